@@ -1,0 +1,12 @@
+//! livehps: real-time 3D human pose and shape from Ouster LiDAR.
+//!
+//! The data path, one module per stage (see ../shared/design/SYSTEM.md):
+//! `capture` (pcap / UDP datagrams) -> `ouster` (packet decode, metadata, scan assembly,
+//! XYZ lookup table) -> later stages (perception, inference, body, ipc).
+
+pub mod body;
+pub mod capture;
+pub mod cli;
+pub mod mocap;
+pub mod npy;
+pub mod ouster;

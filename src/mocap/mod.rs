@@ -1,0 +1,1 @@
+//! Mocap (BVH) parsing and retargeting onto the SMPL-layout body model.

@@ -1,0 +1,344 @@
+//! Scan assembly: lidar packets in, whole scans (H x W images) out.
+//!
+//! Columns land at their measurement_id, so packets may arrive in any order within a frame. A
+//! scan is released as soon as every column of the column window has arrived (no waiting for
+//! the next frame), or when a packet of a newer frame arrives, in which case it is flagged
+//! incomplete with its valid-column count. Packets of a frame already released are late: they
+//! are counted and dropped rather than starting a bogus scan. Frame ids wrap (u16, or u32 with
+//! the FUSA header); "newer" is decided modulo the wrap.
+//!
+//! Both scan buffers are allocated once; steady-state assembly allocates nothing.
+
+use super::metadata::SensorInfo;
+use super::packet::lidar::LidarPacket;
+use super::packet::{Channel, LidarHeaderRepr, LidarProfile, PacketFormat};
+
+/// One scan's images, staggered (columns in measurement order), row-major H x W.
+#[derive(Debug, Clone)]
+pub struct LidarScan {
+    pub w: usize,
+    pub h: usize,
+    pub frame_id: u32,
+    /// Range in millimetres, first return.
+    pub range: Vec<u32>,
+    /// Second return (dual profiles; empty otherwise).
+    pub range2: Vec<u32>,
+    pub signal: Vec<u16>,
+    pub signal2: Vec<u16>,
+    pub reflectivity: Vec<u16>,
+    pub reflectivity2: Vec<u16>,
+    pub near_ir: Vec<u16>,
+    /// Per column: timestamp (ns), measurement id, status word, and whether it arrived.
+    pub timestamp: Vec<u64>,
+    pub measurement_id: Vec<u16>,
+    pub status: Vec<u32>,
+    pub received: Vec<bool>,
+    /// Columns of the window that arrived with valid status.
+    pub valid_columns: usize,
+    /// Columns of the window (what a complete scan has).
+    pub window_columns: usize,
+    pub complete: bool,
+    pub packets: u32,
+    /// The header of the latest packet of this scan (init_id, alerts, thermal state, ...).
+    pub header: LidarHeaderRepr,
+}
+
+impl LidarScan {
+    pub fn new(w: usize, h: usize, profile: LidarProfile) -> LidarScan {
+        let n = w * h;
+        let dual = profile.is_dual();
+        let has = |c| profile.channel(c).is_some();
+        LidarScan {
+            w,
+            h,
+            frame_id: 0,
+            range: vec![0; n],
+            range2: if dual { vec![0; n] } else { Vec::new() },
+            signal: if has(Channel::Signal) { vec![0; n] } else { Vec::new() },
+            signal2: if has(Channel::Signal2) { vec![0; n] } else { Vec::new() },
+            reflectivity: vec![0; n],
+            reflectivity2: if dual { vec![0; n] } else { Vec::new() },
+            near_ir: vec![0; n],
+            timestamp: vec![0; w],
+            measurement_id: vec![0; w],
+            status: vec![0; w],
+            received: vec![false; w],
+            valid_columns: 0,
+            window_columns: w,
+            complete: false,
+            packets: 0,
+            header: LidarHeaderRepr::default(),
+        }
+    }
+
+    fn clear(&mut self, frame_id: u32, window_columns: usize) {
+        for v in [&mut self.range, &mut self.range2] {
+            v.fill(0);
+        }
+        for v in [
+            &mut self.signal,
+            &mut self.signal2,
+            &mut self.reflectivity,
+            &mut self.reflectivity2,
+            &mut self.near_ir,
+        ] {
+            v.fill(0);
+        }
+        self.timestamp.fill(0);
+        self.measurement_id.fill(0);
+        self.status.fill(0);
+        self.received.fill(false);
+        self.frame_id = frame_id;
+        self.valid_columns = 0;
+        self.window_columns = window_columns;
+        self.complete = false;
+        self.packets = 0;
+    }
+
+    /// Pixels with a nonzero first-return range.
+    pub fn valid_points(&self) -> usize {
+        self.range.iter().filter(|r| **r != 0).count()
+    }
+
+    /// Copies a staggered image into image order: row r's column c moves to c + shift[r].
+    pub fn destagger<T: Copy>(&self, shift: &[i32], staggered: &[T], out: &mut [T]) {
+        destagger(self.w, self.h, shift, staggered, out);
+    }
+}
+
+/// Staggered -> image order for a row-major H x W image.
+pub fn destagger<T: Copy>(w: usize, h: usize, shift: &[i32], staggered: &[T], out: &mut [T]) {
+    for r in 0..h.min(shift.len()) {
+        let s = shift[r].rem_euclid(w as i32) as usize;
+        let src = &staggered[r * w..(r + 1) * w];
+        let dst = &mut out[r * w..(r + 1) * w];
+        dst[s..].copy_from_slice(&src[..w - s]);
+        dst[..s].copy_from_slice(&src[w - s..]);
+    }
+}
+
+/// Image order -> staggered, the inverse of [`destagger`].
+pub fn restagger<T: Copy>(w: usize, h: usize, shift: &[i32], image: &[T], out: &mut [T]) {
+    let inv: Vec<i32> = shift.iter().map(|s| -s).collect();
+    destagger(w, h, &inv, image, out);
+}
+
+/// What the assembler counted besides scans.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct AssemblyStats {
+    pub scans_complete: u64,
+    pub scans_partial: u64,
+    /// Packets of a frame already released (arrived after the next frame began or completed).
+    pub late_packets: u64,
+    /// Columns whose measurement id was already filled in this frame.
+    pub duplicate_columns: u64,
+    /// Columns with a measurement id past the frame width.
+    pub bad_measurement_ids: u64,
+    /// Columns flagged invalid by their status.
+    pub invalid_columns: u64,
+    /// Columns outside the column window.
+    pub out_of_window_columns: u64,
+}
+
+/// Turns a stream of lidar packets from one sensor into scans.
+pub struct ScanAssembler {
+    format: PacketFormat,
+    window: (usize, usize),
+    window_columns: usize,
+    modulus: u64,
+    current: LidarScan,
+    done: LidarScan,
+    has_current: bool,
+    last_released: Option<u32>,
+    pub stats: AssemblyStats,
+}
+
+impl ScanAssembler {
+    pub fn new(info: &SensorInfo) -> ScanAssembler {
+        let format = info.packet_format();
+        let (w, h) = (info.columns_per_frame, info.pixels_per_column);
+        ScanAssembler {
+            modulus: format.frame_id_modulus(),
+            window: info.column_window,
+            window_columns: info.window_columns(),
+            current: LidarScan::new(w, h, format.profile),
+            done: LidarScan::new(w, h, format.profile),
+            format,
+            has_current: false,
+            last_released: None,
+            stats: AssemblyStats::default(),
+        }
+    }
+
+    pub fn format(&self) -> &PacketFormat {
+        &self.format
+    }
+
+    /// Whether `a` is an older frame id than `b`, modulo the wrap.
+    fn older(&self, a: u32, b: u32) -> bool {
+        let d = (b as u64 + self.modulus - a as u64) % self.modulus;
+        d != 0 && d < self.modulus / 2
+    }
+
+    fn in_window(&self, m: usize) -> bool {
+        let (a, b) = self.window;
+        if a <= b { (a..=b).contains(&m) } else { m >= a || m <= b }
+    }
+
+    /// Adds one validated packet; calls `on_scan` for each scan it releases (at most two: the
+    /// previous frame's, and this frame's when this packet completes it).
+    pub fn push<T: AsRef<[u8]>>(&mut self, p: &LidarPacket<'_, T>, mut on_scan: impl FnMut(&LidarScan)) {
+        let fid = p.frame_id();
+        if self.has_current && fid != self.current.frame_id {
+            if self.older(fid, self.current.frame_id) {
+                self.stats.late_packets += 1;
+                return;
+            }
+            self.release();
+            on_scan(&self.done);
+        }
+        if !self.has_current {
+            if let Some(last) = self.last_released {
+                if fid == last || self.older(fid, last) {
+                    self.stats.late_packets += 1;
+                    return;
+                }
+            }
+            self.current.clear(fid, self.window_columns);
+            self.has_current = true;
+        }
+        self.write_packet(p);
+        if self.current.valid_columns >= self.window_columns {
+            self.release();
+            on_scan(&self.done);
+        }
+    }
+
+    /// Releases the scan in progress, if any (end of a capture, or a sensor gone silent).
+    pub fn flush(&mut self, mut on_scan: impl FnMut(&LidarScan)) {
+        if self.has_current {
+            self.release();
+            on_scan(&self.done);
+        }
+    }
+
+    fn release(&mut self) {
+        let s = &mut self.current;
+        s.complete = s.valid_columns >= s.window_columns;
+        if s.complete {
+            self.stats.scans_complete += 1;
+        } else {
+            self.stats.scans_partial += 1;
+        }
+        self.last_released = Some(s.frame_id);
+        self.has_current = false;
+        std::mem::swap(&mut self.current, &mut self.done);
+    }
+
+    fn write_packet<T: AsRef<[u8]>>(&mut self, p: &LidarPacket<'_, T>) {
+        let w = self.current.w;
+        self.current.packets += 1;
+        self.current.header = LidarHeaderRepr::parse(p);
+        for c in p.columns() {
+            let m = c.measurement_id() as usize;
+            if m >= w {
+                self.stats.bad_measurement_ids += 1;
+                continue;
+            }
+            if !self.in_window(m) {
+                self.stats.out_of_window_columns += 1;
+                continue;
+            }
+            let scan = &mut self.current;
+            if scan.received[m] {
+                self.stats.duplicate_columns += 1;
+                continue;
+            }
+            scan.status[m] = c.status();
+            scan.received[m] = true;
+            // Invalid columns carry a timestamp on the wire, but nothing was measured: keep
+            // 0 as Ouster's SDK does, so that consumers see "no data" consistently.
+            if !c.is_valid() {
+                self.stats.invalid_columns += 1;
+                continue;
+            }
+            scan.timestamp[m] = c.timestamp();
+            scan.measurement_id[m] = m as u16;
+            scan.valid_columns += 1;
+            write_pixels(self.format.profile, c.pixels(), self.format.pixel_size, m, w, scan);
+        }
+    }
+}
+
+/// Scatters one column's pixels into the scan's images. Monomorphised per profile so the
+/// per-pixel loop is straight-line loads and masks.
+fn write_pixels(profile: LidarProfile, px: &[u8], size: usize, m: usize, w: usize, s: &mut LidarScan) {
+    match profile {
+        LidarProfile::Legacy => scatter::<Legacy>(px, size, m, w, s),
+        LidarProfile::RNG19_RFL8_SIG16_NIR16 => scatter::<Single>(px, size, m, w, s),
+        LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL => scatter::<Dual>(px, size, m, w, s),
+        LidarProfile::RNG15_RFL8_NIR8 => scatter::<LowRate>(px, size, m, w, s),
+        LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL => scatter::<FusaDual>(px, size, m, w, s),
+    }
+}
+
+/// A profile's channel layout as compile-time constants.
+trait Layout {
+    const P: LidarProfile;
+}
+struct Legacy;
+struct Single;
+struct Dual;
+struct LowRate;
+struct FusaDual;
+impl Layout for Legacy {
+    const P: LidarProfile = LidarProfile::Legacy;
+}
+impl Layout for Single {
+    const P: LidarProfile = LidarProfile::RNG19_RFL8_SIG16_NIR16;
+}
+impl Layout for Dual {
+    const P: LidarProfile = LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL;
+}
+impl Layout for LowRate {
+    const P: LidarProfile = LidarProfile::RNG15_RFL8_NIR8;
+}
+impl Layout for FusaDual {
+    const P: LidarProfile = LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL;
+}
+
+#[inline(always)]
+fn scatter<L: Layout>(px: &[u8], size: usize, m: usize, w: usize, s: &mut LidarScan) {
+    // `channel` is a const-foldable match on constants here, so each read is a fixed load.
+    let range = L::P.channel(Channel::Range);
+    let range2 = L::P.channel(Channel::Range2);
+    let signal = L::P.channel(Channel::Signal);
+    let signal2 = L::P.channel(Channel::Signal2);
+    let refl = L::P.channel(Channel::Reflectivity);
+    let refl2 = L::P.channel(Channel::Reflectivity2);
+    let nir = L::P.channel(Channel::NearIr);
+    for (row, p) in px.chunks_exact(size).enumerate() {
+        let i = row * w + m;
+        if let Some(l) = range {
+            s.range[i] = l.read(p);
+        }
+        if let Some(l) = range2 {
+            s.range2[i] = l.read(p);
+        }
+        if let Some(l) = signal {
+            s.signal[i] = l.read(p) as u16;
+        }
+        if let Some(l) = signal2 {
+            s.signal2[i] = l.read(p) as u16;
+        }
+        if let Some(l) = refl {
+            s.reflectivity[i] = l.read(p) as u16;
+        }
+        if let Some(l) = refl2 {
+            s.reflectivity2[i] = l.read(p) as u16;
+        }
+        if let Some(l) = nir {
+            s.near_ir[i] = l.read(p) as u16;
+        }
+    }
+}

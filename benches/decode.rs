@@ -1,1 +1,274 @@
-fn main() {}
+//! Decode throughput per lidar profile, on one core, against Ouster's SDK.
+//!
+//! For each profile an OS1-128 at 2048x10 is simulated (synthetic packets from the same
+//! emitter the simulator uses) and written as a real, IPv4-fragmented pcap with its metadata.
+//! Measured side by side in one run, pinned to one CPU:
+//! - decode: validated packets -> assembled scans, packets held in memory (the daemon's path
+//!   after the socket);
+//! - pcap: file -> datagrams (fragment reassembly) -> scans, the same path ouster-sdk takes;
+//! - xyz: range image -> points through the lookup table;
+//! - ouster-sdk (Python API, C++ core) over the same files, when `.venv` has it.
+//!
+//! Run: cargo bench --bench decode
+
+use livehps::capture::pcap::PcapReader;
+use livehps::capture::pcap_write::{PcapWriter, WriterOptions};
+use livehps::capture::{DatagramSource, Next};
+use livehps::ouster::decoder::{DecodeOptions, SensorDecoder};
+use livehps::ouster::emit::PacketEmitter;
+use livehps::ouster::lut::XyzLut;
+use livehps::ouster::metadata::{SensorInfo, synthetic_sensor};
+use livehps::ouster::packet::{LidarProfile, PixelRepr};
+use livehps::ouster::sensors::{SensorEvent, SensorSet};
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+const FRAMES: u32 = 16;
+const LINE_RATE: f64 = 1280.0; // packets/s of an OS1-128 at 2048x10
+
+fn pin_to_one_cpu() -> Option<usize> {
+    // SAFETY: plain libc calls on a zeroed cpu_set_t owned by this frame.
+    unsafe {
+        let cpu = libc::sched_getcpu();
+        if cpu < 0 {
+            return None;
+        }
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu as usize, &mut set);
+        (libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0)
+            .then_some(cpu as usize)
+    }
+}
+
+/// A scene-like range pattern: ground, walls, some empty sky.
+fn pixel(frame: u32, m: usize, beam: usize) -> PixelRepr {
+    let empty = beam < 20 && (m / 64) % 3 == 0;
+    let r = if empty {
+        0
+    } else {
+        2000 + ((m * 37 + beam * 101 + frame as usize * 13) % 60000) as u32
+    };
+    PixelRepr {
+        range: r & !7,
+        range2: if r == 0 { 0 } else { (r + 1500) & !7 },
+        signal: 40 + (beam as u32 % 200),
+        signal2: 12,
+        reflectivity: (m % 250) as u32,
+        reflectivity2: 4,
+        near_ir: ((m * 3) as u32 % 4000) & !15,
+    }
+}
+
+struct Prepared {
+    info: SensorInfo,
+    frames: Vec<Vec<Vec<u8>>>,
+    pcap: PathBuf,
+    meta: PathBuf,
+}
+
+fn prepare(profile: LidarProfile, dir: &Path) -> Prepared {
+    let info = synthetic_sensor("OS-1-128", 128, "2048x10", profile).expect("sensor");
+    let mut em = PacketEmitter::new(&info);
+    let frames: Vec<Vec<Vec<u8>>> = (0..FRAMES)
+        .map(|f| {
+            let mut pk = Vec::new();
+            em.emit_frame(
+                f + 1,
+                |m| 1_000_000_000 + (f as u64 * 2048 + m as u64) * 48_828,
+                |m, b| pixel(f, m, b),
+                |p| pk.push(p.to_vec()),
+            );
+            pk
+        })
+        .collect();
+    let pcap = dir.join(format!("{}.pcap", profile.name()));
+    let meta = dir.join(format!("{}.json", profile.name()));
+    let mut w = PcapWriter::create(&pcap, WriterOptions::default()).expect("pcap");
+    let src = "192.168.1.50:7502".parse().expect("addr");
+    let dst = "192.168.1.10:7502".parse().expect("addr");
+    let mut t = 1_700_000_000_000_000_000u64;
+    for p in frames.iter().flatten() {
+        w.write_udp(t, src, dst, p).expect("write");
+        t += 781_250;
+    }
+    w.finish().expect("flush");
+    std::fs::write(&meta, info.to_json()).expect("meta");
+    Prepared {
+        info,
+        frames,
+        pcap,
+        meta,
+    }
+}
+
+/// Best of several timed runs of `f`, which returns the work it did.
+fn best_of(runs: usize, mut f: impl FnMut() -> f64) -> f64 {
+    let mut best = 0.0f64;
+    for _ in 0..runs {
+        best = best.max(f());
+    }
+    best
+}
+
+fn decode_rate(p: &Prepared) -> f64 {
+    best_of(5, || {
+        let mut dec = SensorDecoder::new(p.info.clone(), DecodeOptions::default());
+        let n: usize = p.frames.iter().map(Vec::len).sum();
+        let t = Instant::now();
+        for pk in p.frames.iter().flatten() {
+            let _ = dec.lidar(pk, |s| {
+                black_box(s.valid_columns);
+            });
+        }
+        n as f64 / t.elapsed().as_secs_f64()
+    })
+}
+
+fn pcap_rate(p: &Prepared) -> (f64, usize) {
+    let mut scans = 0;
+    let r = best_of(5, || {
+        let t = Instant::now();
+        let mut set = SensorSet::new(vec![p.info.clone()], DecodeOptions::default()).expect("set");
+        let mut reader = PcapReader::open(&p.pcap).expect("open");
+        scans = 0;
+        loop {
+            match reader.next().expect("read") {
+                Next::Datagram(d) => set.push(&d, |_, ev| {
+                    if let SensorEvent::Scan(_) = ev {
+                        scans += 1
+                    }
+                }),
+                Next::Idle => {}
+                Next::End => break,
+            }
+        }
+        set.flush(|_, _| scans += 1);
+        set.stats(0).accepted_lidar as f64 / t.elapsed().as_secs_f64()
+    });
+    (r, scans)
+}
+
+fn xyz_rate(p: &Prepared) -> f64 {
+    let lut = XyzLut::new(&p.info, false);
+    let mut dec = SensorDecoder::new(p.info.clone(), DecodeOptions::default());
+    let mut range = Vec::new();
+    for pk in &p.frames[0] {
+        let _ = dec.lidar(pk, |s| range = s.range.clone());
+    }
+    let mut pts = vec![[0f32; 3]; range.len()];
+    best_of(5, || {
+        let t = Instant::now();
+        for _ in 0..20 {
+            lut.project(&range, &mut pts);
+            black_box(&pts);
+        }
+        (20 * range.len()) as f64 / t.elapsed().as_secs_f64()
+    })
+}
+
+fn sdk_rate(p: &Prepared, cpu: Option<usize>) -> Option<serde_json::Value> {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let py = root.join(".venv/bin/python");
+    if !py.exists() {
+        return None;
+    }
+    let n: usize = p.frames.iter().map(Vec::len).sum();
+    let mut cmd = match cpu {
+        Some(c) => {
+            let mut c2 = std::process::Command::new("taskset");
+            c2.arg("-c").arg(c.to_string()).arg(&py);
+            c2
+        }
+        None => std::process::Command::new(&py),
+    };
+    let out = cmd
+        .arg(root.join("benches/ouster_sdk_rate.py"))
+        .arg(&p.pcap)
+        .arg(&p.meta)
+        .arg("--packets")
+        .arg(n.to_string())
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        eprintln!(
+            "ouster-sdk failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+fn main() {
+    let cpu = pin_to_one_cpu();
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/bench-decode");
+    std::fs::create_dir_all(&dir).expect("bench dir");
+    println!(
+        "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates are best of 5"
+    );
+    println!(
+        "{:<28} {:>12} {:>9} {:>12} {:>12} {:>7} {:>13} {:>13} {:>7}",
+        "profile",
+        "decode pkt/s",
+        "x line",
+        "pcap pkt/s",
+        "sdk pkt/s",
+        "ratio",
+        "xyz pts/s",
+        "sdk pts/s",
+        "ratio"
+    );
+    for profile in LidarProfile::ALL {
+        let p = prepare(profile, &dir);
+        let dec = decode_rate(&p);
+        let (pcap, scans) = pcap_rate(&p);
+        assert_eq!(scans, FRAMES as usize, "{profile:?}: every frame decodes");
+        let xyz = xyz_rate(&p);
+        let sdk = sdk_rate(&p, cpu);
+        let (sp, sx) = match &sdk {
+            Some(v) => (
+                v["packets_per_s"].as_f64().unwrap_or(0.0),
+                v["points_per_s_with_xyz"].as_f64().unwrap_or(0.0),
+            ),
+            None => (0.0, 0.0),
+        };
+        let ratio = |a: f64, b: f64| {
+            if b > 0.0 {
+                format!("{:.1}x", a / b)
+            } else {
+                "-".into()
+            }
+        };
+        // Points/s of ours with XYZ included: decode time plus projection time per scan.
+        let pts_per_scan = (p.info.columns_per_frame * p.info.pixels_per_column) as f64;
+        let pkts_per_scan = p.frames[0].len() as f64;
+        let ours_pts = 1.0 / (pkts_per_scan / pcap / pts_per_scan + 1.0 / xyz);
+        println!(
+            "{:<28} {:>12.0} {:>8.0}x {:>12.0} {:>12} {:>7} {:>13.3e} {:>13} {:>7}",
+            profile.name(),
+            dec,
+            dec / LINE_RATE,
+            pcap,
+            if sp > 0.0 {
+                format!("{sp:.0}")
+            } else {
+                "n/a".into()
+            },
+            ratio(pcap, sp),
+            ours_pts,
+            if sx > 0.0 {
+                format!("{sx:.3e}")
+            } else {
+                "n/a".into()
+            },
+            ratio(ours_pts, sx),
+        );
+    }
+    println!(
+        "decode: packets in memory -> scans; pcap: file -> scans (both ours, with CRC where the profile has one)"
+    );
+    println!(
+        "xyz pts/s: file -> scans -> points, ours vs ouster-sdk's open_source + XYZLut; x line = decode rate / 1280 packets/s"
+    );
+}

@@ -97,7 +97,10 @@ pub fn write_header_fixed<W: Write>(w: &mut W, dtype: Dtype, shape: &[usize]) ->
     );
     let body = FIXED_HEADER_LEN - 10;
     if dict.len() + 1 > body {
-        return Err(io::Error::new(io::ErrorKind::InvalidInput, "npy shape too long"));
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "npy shape too long",
+        ));
     }
     dict.extend(std::iter::repeat_n(' ', body - 1 - dict.len()));
     dict.push('\n');
@@ -137,7 +140,10 @@ pub fn write_array<W: Write, E: Element>(w: &mut W, shape: &[usize], data: &[E])
     if n != data.len() {
         return Err(io::Error::new(
             io::ErrorKind::InvalidInput,
-            format!("npy: shape {shape:?} holds {n} elements, data has {}", data.len()),
+            format!(
+                "npy: shape {shape:?} holds {n} elements, data has {}",
+                data.len()
+            ),
         ));
     }
     write_header(w, E::DTYPE, shape)?;
@@ -166,7 +172,12 @@ pub enum NpyError {
     #[error("Fortran-order arrays are not supported")]
     FortranOrder,
     #[error("data holds {got} bytes, shape {shape:?} of {dtype:?} needs {want}")]
-    Size { got: usize, want: usize, shape: Vec<usize>, dtype: Dtype },
+    Size {
+        got: usize,
+        want: usize,
+        shape: Vec<usize>,
+        dtype: Dtype,
+    },
     #[error("array is {got:?}, expected {want}")]
     Type { got: Dtype, want: &'static str },
 }
@@ -188,8 +199,10 @@ impl NpyArray {
         let header = bytes
             .get(start..start + hlen)
             .ok_or_else(|| NpyError::Header("header longer than file".into()))?;
-        let header = std::str::from_utf8(header).map_err(|_| NpyError::Header("not text".into()))?;
-        let descr = dict_value(header, "descr").ok_or_else(|| NpyError::Header("no descr".into()))?;
+        let header =
+            std::str::from_utf8(header).map_err(|_| NpyError::Header("not text".into()))?;
+        let descr =
+            dict_value(header, "descr").ok_or_else(|| NpyError::Header("no descr".into()))?;
         let descr = descr.trim_matches(|c| c == '\'' || c == '"');
         let dtype = Dtype::from_descr(descr).ok_or_else(|| NpyError::Dtype(descr.to_string()))?;
         let fortran = dict_value(header, "fortran_order").unwrap_or("False");
@@ -202,9 +215,18 @@ impl NpyArray {
         let data = &bytes[start + hlen..];
         let want = shape.iter().product::<usize>() * dtype.size();
         if data.len() != want {
-            return Err(NpyError::Size { got: data.len(), want, shape, dtype });
+            return Err(NpyError::Size {
+                got: data.len(),
+                want,
+                shape,
+                dtype,
+            });
         }
-        Ok(NpyArray { dtype, shape, data: data.to_vec() })
+        Ok(NpyArray {
+            dtype,
+            shape,
+            data: data.to_vec(),
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -241,7 +263,10 @@ impl NpyArray {
     /// The values as i64, for integer arrays only.
     pub fn to_i64(&self) -> Result<Vec<i64>, NpyError> {
         if matches!(self.dtype, Dtype::F32 | Dtype::F64) {
-            return Err(NpyError::Type { got: self.dtype, want: "an integer array" });
+            return Err(NpyError::Type {
+                got: self.dtype,
+                want: "an integer array",
+            });
         }
         Ok(self.to_f64().into_iter().map(|v| v as i64).collect())
     }
@@ -255,9 +280,10 @@ fn c8(c: &[u8]) -> [u8; 8] {
 fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
     let pat_a = format!("'{key}':");
     let pat_b = format!("\"{key}\":");
-    let pos = header.find(&pat_a).map(|p| p + pat_a.len()).or_else(|| {
-        header.find(&pat_b).map(|p| p + pat_b.len())
-    })?;
+    let pos = header
+        .find(&pat_a)
+        .map(|p| p + pat_a.len())
+        .or_else(|| header.find(&pat_b).map(|p| p + pat_b.len()))?;
     let rest = header[pos..].trim_start();
     if rest.starts_with('(') {
         let end = rest.find(')')?;
@@ -273,7 +299,10 @@ fn parse_shape(txt: &str) -> Result<Vec<usize>, NpyError> {
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse::<usize>().map_err(|_| NpyError::Header(format!("bad shape {txt}"))))
+        .map(|s| {
+            s.parse::<usize>()
+                .map_err(|_| NpyError::Header(format!("bad shape {txt}")))
+        })
         .collect()
 }
 
@@ -286,7 +315,11 @@ mod tests {
         let data: Vec<f32> = (0..24).map(|i| i as f32 * 0.5 - 3.0).collect();
         let mut buf = Vec::new();
         write_array(&mut buf, &[2, 3, 4], &data).unwrap();
-        assert_eq!(buf.len() % 64, (24 * 4) % 64, "data must start 64-byte aligned");
+        assert_eq!(
+            buf.len() % 64,
+            (24 * 4) % 64,
+            "data must start 64-byte aligned"
+        );
         let a = NpyArray::parse(&buf).unwrap();
         assert_eq!(a.dtype, Dtype::F32);
         assert_eq!(a.shape, vec![2, 3, 4]);
@@ -299,7 +332,10 @@ mod tests {
         write_array(&mut buf, &[3], &[1u16, 2, 3]).unwrap();
         let text = String::from_utf8_lossy(&buf[10..]);
         assert!(text.contains("'shape': (3,)"), "{text}");
-        assert_eq!(NpyArray::parse(&buf).unwrap().to_i64().unwrap(), vec![1, 2, 3]);
+        assert_eq!(
+            NpyArray::parse(&buf).unwrap().to_i64().unwrap(),
+            vec![1, 2, 3]
+        );
     }
 
     #[test]
@@ -324,7 +360,10 @@ mod tests {
         write_array(&mut buf, &[4], &[1.0f64, 2.0, 3.0, 4.0]).unwrap();
         buf.truncate(buf.len() - 8);
         assert!(matches!(NpyArray::parse(&buf), Err(NpyError::Size { .. })));
-        assert!(matches!(NpyArray::parse(b"hello world"), Err(NpyError::Magic)));
+        assert!(matches!(
+            NpyArray::parse(b"hello world"),
+            Err(NpyError::Magic)
+        ));
         assert!(write_array(&mut Vec::new(), &[5], &[1u8, 2]).is_err());
     }
 }

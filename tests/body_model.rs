@@ -105,7 +105,8 @@ fn write(t: &Toy, name: &str) -> PathBuf {
     let keep = |k: &str| t.skip != Some(k);
     // float64 on purpose for v_template: the loader must take both.
     if keep("v_template") {
-        w.add("v_template", &[t.v_template.len() / 3, 3], &t.v_template).unwrap();
+        w.add("v_template", &[t.v_template.len() / 3, 3], &t.v_template)
+            .unwrap();
     }
     if keep("shapedirs") {
         w.add("shapedirs", &t.shapedirs.0, &t.shapedirs.1).unwrap();
@@ -114,7 +115,8 @@ fn write(t: &Toy, name: &str) -> PathBuf {
         w.add("posedirs", &[NV, 3, 207], &t.posedirs).unwrap();
     }
     if keep("J_regressor") {
-        w.add("J_regressor", &t.j_regressor.0, &t.j_regressor.1).unwrap();
+        w.add("J_regressor", &t.j_regressor.0, &t.j_regressor.1)
+            .unwrap();
     }
     if keep("weights") {
         w.add("weights", &[NV, 24], &t.weights).unwrap();
@@ -220,7 +222,10 @@ fn shape_blend_moves_joints_through_the_regressor() {
 fn load_err(t: &Toy, name: &str) -> String {
     let path = write(t, name);
     let e = BodyModel::load(&path).unwrap_err().to_string();
-    assert!(e.contains(&path.display().to_string()), "error must name the file: {e}");
+    assert!(
+        e.contains(&path.display().to_string()),
+        "error must name the file: {e}"
+    );
     e
 }
 
@@ -237,7 +242,10 @@ fn mismatched_shapes_are_named() {
     let mut t = toy();
     t.j_regressor = (vec![24, NV - 1], vec![0.0; 24 * (NV - 1)]);
     let e = load_err(&t, "bad-jreg.npz");
-    assert!(e.contains("`J_regressor`") && e.contains(&format!("[24, {}]", NV - 1)), "{e}");
+    assert!(
+        e.contains("`J_regressor`") && e.contains(&format!("[24, {}]", NV - 1)),
+        "{e}"
+    );
 
     let mut t = toy();
     t.shapedirs = (vec![NV, 3, 5], vec![0.0; NV * 15]);
@@ -250,7 +258,10 @@ fn bad_values_are_named() {
     let mut t = toy();
     t.kintree[5] = 3;
     let e = load_err(&t, "bad-tree.npz");
-    assert!(e.contains("`kintree_table`") && e.contains("joint 5"), "{e}");
+    assert!(
+        e.contains("`kintree_table`") && e.contains("joint 5"),
+        "{e}"
+    );
 
     let mut t = toy();
     t.faces[2] = NV as u32;
@@ -265,7 +276,10 @@ fn bad_values_are_named() {
     let mut t = toy();
     t.v_template[4] = f64::NAN;
     let e = load_err(&t, "nan.npz");
-    assert!(e.contains("`v_template`") && e.contains("not finite"), "{e}");
+    assert!(
+        e.contains("`v_template`") && e.contains("not finite"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -273,7 +287,15 @@ fn not_an_npz_is_a_clear_error() {
     let path = std::env::temp_dir().join(format!("livehps-not-npz-{}.npz", std::process::id()));
     std::fs::write(&path, b"hello").unwrap();
     let e = BodyModel::load(&path).unwrap_err().to_string();
-    assert!(e.contains(&path.display().to_string()) && e.contains("zip"), "{e}");
-    let e = BodyModel::load(Path::new("/nonexistent/model.npz")).unwrap_err().to_string();
-    assert!(e.contains("/nonexistent/model.npz") && e.contains("cannot open"), "{e}");
+    assert!(
+        e.contains(&path.display().to_string()) && e.contains("zip"),
+        "{e}"
+    );
+    let e = BodyModel::load(Path::new("/nonexistent/model.npz"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("/nonexistent/model.npz") && e.contains("cannot open"),
+        "{e}"
+    );
 }

@@ -28,7 +28,10 @@ fn reference_dir() -> Option<PathBuf> {
     if dir.join("index.json").exists() {
         Some(dir)
     } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!("{}: no SDK reference (run tests/reference/make_ouster_reference.py)", dir.display());
+        panic!(
+            "{}: no SDK reference (run tests/reference/make_ouster_reference.py)",
+            dir.display()
+        );
     } else {
         eprintln!("skipping: no SDK reference at {}", dir.display());
         None
@@ -70,21 +73,43 @@ fn load(dir: &Path, name: &str) -> Option<NpyArray> {
     Some(NpyArray::parse(&bytes).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
 }
 
-fn assert_channel(cap: &str, name: &str, dir: &Path, scans: &[LidarScan], get: impl Fn(&LidarScan) -> Vec<u64>) {
+fn assert_channel(
+    cap: &str,
+    name: &str,
+    dir: &Path,
+    scans: &[LidarScan],
+    get: impl Fn(&LidarScan) -> Vec<u64>,
+) {
     let Some(arr) = load(dir, name) else { return };
     let want = arr.to_i64().unwrap();
     assert_eq!(arr.shape[0], scans.len(), "{cap}: {name}: scan count");
     for (k, s) in scans.iter().enumerate() {
         let got = get(s);
         let per_scan = got.len();
-        assert_eq!(arr.len(), per_scan * scans.len(), "{cap}: {name}: shape {:?}", arr.shape);
+        assert_eq!(
+            arr.len(),
+            per_scan * scans.len(),
+            "{cap}: {name}: shape {:?}",
+            arr.shape
+        );
         let exp = &want[k * per_scan..(k + 1) * per_scan];
-        let bad = got.iter().zip(exp).filter(|(g, e)| **g as i64 != **e).count();
+        let bad = got
+            .iter()
+            .zip(exp)
+            .filter(|(g, e)| **g as i64 != **e)
+            .count();
         if bad > 0 {
-            let first = got.iter().zip(exp).position(|(g, e)| *g as i64 != *e).unwrap();
+            let first = got
+                .iter()
+                .zip(exp)
+                .position(|(g, e)| *g as i64 != *e)
+                .unwrap();
             panic!(
                 "{cap}: scan {k}: {name}: {bad} pixels differ; first at row {} col {}: ours {} sdk {}",
-                first / s.w, first % s.w, got[first], exp[first]
+                first / s.w,
+                first % s.w,
+                got[first],
+                exp[first]
             );
         }
     }
@@ -92,7 +117,9 @@ fn assert_channel(cap: &str, name: &str, dir: &Path, scans: &[LidarScan], get: i
 
 /// IMU samples equal the SDK's (which converts legacy g and deg/s to SI as we do).
 fn assert_imu(cap: &str, dir: &Path, ours: &[ImuRepr]) {
-    let Ok(text) = std::fs::read_to_string(dir.join("imu.json")) else { return };
+    let Ok(text) = std::fs::read_to_string(dir.join("imu.json")) else {
+        return;
+    };
     let packets: Vec<serde_json::Value> = serde_json::from_str(&text).unwrap();
     let mut sdk = Vec::new();
     for p in &packets {
@@ -106,15 +133,25 @@ fn assert_imu(cap: &str, dir: &Path, ours: &[ImuRepr]) {
     assert_eq!(ours.len(), sdk.len(), "{cap}: IMU samples");
     for (i, (o, (a, g))) in ours.iter().zip(&sdk).enumerate() {
         for k in 0..3 {
-            assert!((o.accel[k] - a[k]).abs() < 1e-5, "{cap}: IMU sample {i} accel {:?} vs {a:?}", o.accel);
-            assert!((o.gyro[k] - g[k]).abs() < 1e-6, "{cap}: IMU sample {i} gyro {:?} vs {g:?}", o.gyro);
+            assert!(
+                (o.accel[k] - a[k]).abs() < 1e-5,
+                "{cap}: IMU sample {i} accel {:?} vs {a:?}",
+                o.accel
+            );
+            assert!(
+                (o.gyro[k] - g[k]).abs() < 1e-6,
+                "{cap}: IMU sample {i} gyro {:?} vs {g:?}",
+                o.gyro
+            );
         }
     }
 }
 
 #[test]
 fn every_capture_matches_ouster_sdk() {
-    let Some(refdir) = reference_dir() else { return };
+    let Some(refdir) = reference_dir() else {
+        return;
+    };
     let index: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(refdir.join("index.json")).unwrap()).unwrap();
     let processed = index["processed"].as_array().expect("index.processed");
@@ -124,35 +161,89 @@ fn every_capture_matches_ouster_sdk() {
         let meta = entry["metadata"].as_str().unwrap();
         let cap = pcap.trim_end_matches(".pcap");
         let dir = refdir.join(cap);
-        let (info, scans, imu, set) = decode(&captures_dir().join(pcap), &captures_dir().join(meta));
+        let (info, scans, imu, set) =
+            decode(&captures_dir().join(pcap), &captures_dir().join(meta));
         let stats = set.stats(0);
         assert_eq!(stats.dropped(), 0, "{cap}: packets dropped: {stats:?}");
         assert_imu(cap, &dir, &imu);
         let sdk_scans = entry["scans"].as_u64().unwrap() as usize;
-        assert_eq!(scans.len(), sdk_scans, "{cap}: number of scans (stats {stats:?})");
+        assert_eq!(
+            scans.len(),
+            sdk_scans,
+            "{cap}: number of scans (stats {stats:?})"
+        );
         if entry["udp_profile_lidar"] == "OFF" {
             continue;
         }
         let meta_scans: Vec<serde_json::Value> =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("scans.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(dir.join("scans.json")).unwrap())
+                .unwrap();
         for (s, m) in scans.iter().zip(&meta_scans) {
-            assert_eq!(s.frame_id as u64, m["frame_id"].as_u64().unwrap(), "{cap}: frame_id");
-            assert_eq!(s.complete, m["complete"].as_bool().unwrap(), "{cap}: complete");
-            assert_eq!(s.valid_columns as u64, m["valid_columns"].as_u64().unwrap(), "{cap}: valid columns");
-            assert_eq!(s.valid_points() as u64, m["valid_pixels"].as_u64().unwrap(), "{cap}: valid pixels");
-            assert_eq!(s.header.thermal_shutdown as u64, m["thermal_shutdown"].as_u64().unwrap(), "{cap}");
-            assert_eq!(s.header.shot_limiting as u64, m["shot_limiting"].as_u64().unwrap(), "{cap}");
-            assert_eq!(s.header.countdown_thermal_shutdown as u64, m["shutdown_countdown"].as_u64().unwrap(), "{cap}");
-            assert_eq!(s.header.countdown_shot_limiting as u64, m["shot_limiting_countdown"].as_u64().unwrap(), "{cap}");
+            assert_eq!(
+                s.frame_id as u64,
+                m["frame_id"].as_u64().unwrap(),
+                "{cap}: frame_id"
+            );
+            assert_eq!(
+                s.complete,
+                m["complete"].as_bool().unwrap(),
+                "{cap}: complete"
+            );
+            assert_eq!(
+                s.valid_columns as u64,
+                m["valid_columns"].as_u64().unwrap(),
+                "{cap}: valid columns"
+            );
+            assert_eq!(
+                s.valid_points() as u64,
+                m["valid_pixels"].as_u64().unwrap(),
+                "{cap}: valid pixels"
+            );
+            assert_eq!(
+                s.header.thermal_shutdown as u64,
+                m["thermal_shutdown"].as_u64().unwrap(),
+                "{cap}"
+            );
+            assert_eq!(
+                s.header.shot_limiting as u64,
+                m["shot_limiting"].as_u64().unwrap(),
+                "{cap}"
+            );
+            assert_eq!(
+                s.header.countdown_thermal_shutdown as u64,
+                m["shutdown_countdown"].as_u64().unwrap(),
+                "{cap}"
+            );
+            assert_eq!(
+                s.header.countdown_shot_limiting as u64,
+                m["shot_limiting_countdown"].as_u64().unwrap(),
+                "{cap}"
+            );
         }
-        assert_channel(cap, "range", &dir, &scans, |s| s.range.iter().map(|&v| v as u64).collect());
-        assert_channel(cap, "range2", &dir, &scans, |s| s.range2.iter().map(|&v| v as u64).collect());
-        assert_channel(cap, "signal", &dir, &scans, |s| s.signal.iter().map(|&v| v as u64).collect());
-        assert_channel(cap, "signal2", &dir, &scans, |s| s.signal2.iter().map(|&v| v as u64).collect());
-        assert_channel(cap, "reflectivity", &dir, &scans, |s| s.reflectivity.iter().map(|&v| v as u64).collect());
-        assert_channel(cap, "reflectivity2", &dir, &scans, |s| s.reflectivity2.iter().map(|&v| v as u64).collect());
-        assert_channel(cap, "nir", &dir, &scans, |s| s.near_ir.iter().map(|&v| v as u64).collect());
-        assert_channel(cap, "status", &dir, &scans, |s| s.status.iter().map(|&v| v as u64).collect());
+        assert_channel(cap, "range", &dir, &scans, |s| {
+            s.range.iter().map(|&v| v as u64).collect()
+        });
+        assert_channel(cap, "range2", &dir, &scans, |s| {
+            s.range2.iter().map(|&v| v as u64).collect()
+        });
+        assert_channel(cap, "signal", &dir, &scans, |s| {
+            s.signal.iter().map(|&v| v as u64).collect()
+        });
+        assert_channel(cap, "signal2", &dir, &scans, |s| {
+            s.signal2.iter().map(|&v| v as u64).collect()
+        });
+        assert_channel(cap, "reflectivity", &dir, &scans, |s| {
+            s.reflectivity.iter().map(|&v| v as u64).collect()
+        });
+        assert_channel(cap, "reflectivity2", &dir, &scans, |s| {
+            s.reflectivity2.iter().map(|&v| v as u64).collect()
+        });
+        assert_channel(cap, "nir", &dir, &scans, |s| {
+            s.near_ir.iter().map(|&v| v as u64).collect()
+        });
+        assert_channel(cap, "status", &dir, &scans, |s| {
+            s.status.iter().map(|&v| v as u64).collect()
+        });
         assert_channel(cap, "timestamp", &dir, &scans, |s| s.timestamp.clone());
 
         if let Some(xyz) = load(&dir, "xyz") {
@@ -170,8 +261,14 @@ fn every_capture_matches_ouster_sdk() {
                     }
                 }
             }
-            assert!(worst <= 1e-4, "{cap}: XYZ differs from the SDK by up to {worst} m");
-            eprintln!("{cap}: {} scans, range identical, XYZ max error {worst:.2e} m", scans.len());
+            assert!(
+                worst <= 1e-4,
+                "{cap}: XYZ differs from the SDK by up to {worst} m"
+            );
+            eprintln!(
+                "{cap}: {} scans, range identical, XYZ max error {worst:.2e} m",
+                scans.len()
+            );
         }
         compared += 1;
     }

@@ -55,5 +55,6 @@ pub const SMPL_JOINT_NAMES: [&str; NUM_JOINTS] = [
 
 /// SMPL's kinematic tree: the parent of each joint (-1 for the root). Parents precede
 /// children, so one pass in index order is a valid traversal.
-pub const SMPL_PARENTS: [i32; NUM_JOINTS] =
-    [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21];
+pub const SMPL_PARENTS: [i32; NUM_JOINTS] = [
+    -1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21,
+];

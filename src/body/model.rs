@@ -25,7 +25,11 @@ pub enum Problem {
     #[error(transparent)]
     Npz(#[from] NpzError),
     #[error("key `{key}` has shape {got:?}, expected {want}")]
-    Shape { key: &'static str, got: Vec<usize>, want: String },
+    Shape {
+        key: &'static str,
+        got: Vec<usize>,
+        want: String,
+    },
     #[error("key `{key}`: {msg}")]
     Value { key: &'static str, msg: String },
 }
@@ -78,7 +82,10 @@ pub struct BodyOutput {
 }
 
 fn err(path: &Path, problem: impl Into<Problem>) -> BodyModelError {
-    BodyModelError { path: path.to_path_buf(), problem: problem.into() }
+    BodyModelError {
+        path: path.to_path_buf(),
+        problem: problem.into(),
+    }
 }
 
 /// Checks that `a` has exactly `want` shape (`None` = any length) and is a float array.
@@ -89,26 +96,42 @@ fn expect_shape(
     want_txt: &str,
 ) -> Result<(), Problem> {
     let ok = a.shape.len() == want.len()
-        && a.shape.iter().zip(want).all(|(&g, w)| w.is_none_or(|w| g == w));
+        && a.shape
+            .iter()
+            .zip(want)
+            .all(|(&g, w)| w.is_none_or(|w| g == w));
     if !ok {
-        return Err(Problem::Shape { key, got: a.shape.clone(), want: want_txt.to_string() });
+        return Err(Problem::Shape {
+            key,
+            got: a.shape.clone(),
+            want: want_txt.to_string(),
+        });
     }
     Ok(())
 }
 
 fn floats(key: &'static str, a: &NpyArray) -> Result<Vec<f64>, Problem> {
     if !matches!(a.dtype, Dtype::F32 | Dtype::F64) {
-        return Err(Problem::Value { key, msg: format!("is {:?}, expected float32 or float64", a.dtype) });
+        return Err(Problem::Value {
+            key,
+            msg: format!("is {:?}, expected float32 or float64", a.dtype),
+        });
     }
     let v = a.to_f64();
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(Problem::Value { key, msg: format!("element {i} is not finite") });
+        return Err(Problem::Value {
+            key,
+            msg: format!("element {i} is not finite"),
+        });
     }
     Ok(v)
 }
 
 fn ints(key: &'static str, a: &NpyArray) -> Result<Vec<i64>, Problem> {
-    a.to_i64().map_err(|e| Problem::Value { key, msg: e.to_string() })
+    a.to_i64().map_err(|e| Problem::Value {
+        key,
+        msg: e.to_string(),
+    })
 }
 
 impl BodyModel {
@@ -124,11 +147,17 @@ impl BodyModel {
     fn from_npz(npz: &mut Npz, path: &Path) -> Result<BodyModel, Problem> {
         let a = npz.array("v_template")?;
         if a.shape.len() != 2 || a.shape[1] != 3 || a.shape[0] == 0 {
-            return Err(Problem::Shape { key: "v_template", got: a.shape, want: "(V, 3), V > 0".into() });
+            return Err(Problem::Shape {
+                key: "v_template",
+                got: a.shape,
+                want: "(V, 3), V > 0".into(),
+            });
         }
         let nv = a.shape[0];
-        let v_template: Vec<[f32; 3]> =
-            floats("v_template", &a)?.chunks_exact(3).map(|c| [c[0] as f32, c[1] as f32, c[2] as f32]).collect();
+        let v_template: Vec<[f32; 3]> = floats("v_template", &a)?
+            .chunks_exact(3)
+            .map(|c| [c[0] as f32, c[1] as f32, c[2] as f32])
+            .collect();
         let vt64 = floats("v_template", &a)?;
 
         let a = npz.array("shapedirs")?;
@@ -136,23 +165,38 @@ impl BodyModel {
         expect_shape("shapedirs", &a, &[Some(nv), Some(3), None], &want)?;
         let nb = a.shape[2];
         if nb < NUM_BETAS {
-            return Err(Problem::Shape { key: "shapedirs", got: a.shape, want });
+            return Err(Problem::Shape {
+                key: "shapedirs",
+                got: a.shape,
+                want,
+            });
         }
         let sd64 = floats("shapedirs", &a)?;
         // Keep the first ten components; SMPL+H/SMPL 1.1 files carry up to 300.
         let shapedirs: Vec<[[f32; NUM_BETAS]; 3]> = (0..nv)
-            .map(|v| std::array::from_fn(|c| std::array::from_fn(|b| sd64[(v * 3 + c) * nb + b] as f32)))
+            .map(|v| {
+                std::array::from_fn(|c| std::array::from_fn(|b| sd64[(v * 3 + c) * nb + b] as f32))
+            })
             .collect();
 
         let a = npz.array("posedirs")?;
-        expect_shape("posedirs", &a, &[Some(nv), Some(3), Some(NUM_POSE_FEATURES)], &format!("(V={nv}, 3, 207)"))?;
+        expect_shape(
+            "posedirs",
+            &a,
+            &[Some(nv), Some(3), Some(NUM_POSE_FEATURES)],
+            &format!("(V={nv}, 3, 207)"),
+        )?;
         let pd64 = floats("posedirs", &a)?;
         let posedirs = if pd64.iter().all(|&x| x == 0.0) {
             None
         } else {
             Some(
                 pd64.chunks_exact(NUM_POSE_FEATURES * 3)
-                    .map(|c| std::array::from_fn(|k| std::array::from_fn(|p| c[k * NUM_POSE_FEATURES + p] as f32)))
+                    .map(|c| {
+                        std::array::from_fn(|k| {
+                            std::array::from_fn(|p| c[k * NUM_POSE_FEATURES + p] as f32)
+                        })
+                    })
                     .collect(),
             )
         };
@@ -184,7 +228,12 @@ impl BodyModel {
         }
 
         let a = npz.array("weights")?;
-        expect_shape("weights", &a, &[Some(nv), Some(NUM_JOINTS)], &format!("(V={nv}, 24)"))?;
+        expect_shape(
+            "weights",
+            &a,
+            &[Some(nv), Some(NUM_JOINTS)],
+            &format!("(V={nv}, 24)"),
+        )?;
         let w64 = floats("weights", &a)?;
         let mut skin_start = Vec::with_capacity(nv + 1);
         let mut skin = Vec::new();
@@ -193,11 +242,18 @@ impl BodyModel {
             if (sum - 1.0).abs() > 1e-3 || row.iter().any(|&w| w < 0.0) {
                 return Err(Problem::Value {
                     key: "weights",
-                    msg: format!("vertex {v}: weights must be >= 0 and sum to 1, they sum to {sum}"),
+                    msg: format!(
+                        "vertex {v}: weights must be >= 0 and sum to 1, they sum to {sum}"
+                    ),
                 });
             }
             skin_start.push(skin.len() as u32);
-            skin.extend(row.iter().enumerate().filter(|(_, w)| **w != 0.0).map(|(j, &w)| (j as u8, w as f32)));
+            skin.extend(
+                row.iter()
+                    .enumerate()
+                    .filter(|(_, w)| **w != 0.0)
+                    .map(|(j, &w)| (j as u8, w as f32)),
+            );
         }
         skin_start.push(skin.len() as u32);
 
@@ -209,7 +265,10 @@ impl BodyModel {
             if kt[j] != SMPL_PARENTS[j] as i64 {
                 return Err(Problem::Value {
                     key: "kintree_table",
-                    msg: format!("parent of joint {j} is {}, SMPL's is {}", kt[j], SMPL_PARENTS[j]),
+                    msg: format!(
+                        "parent of joint {j} is {}, SMPL's is {}",
+                        kt[j], SMPL_PARENTS[j]
+                    ),
                 });
             }
         }
@@ -218,9 +277,15 @@ impl BodyModel {
         expect_shape("f", &a, &[None, Some(3)], "(F, 3)")?;
         let fi = ints("f", &a)?;
         if let Some(i) = fi.iter().position(|&x| x < 0 || x as usize >= nv) {
-            return Err(Problem::Value { key: "f", msg: format!("index {} at {i} is outside 0..{nv}", fi[i]) });
+            return Err(Problem::Value {
+                key: "f",
+                msg: format!("index {} at {i} is outside 0..{nv}", fi[i]),
+            });
         }
-        let faces = fi.chunks_exact(3).map(|c| [c[0] as u32, c[1] as u32, c[2] as u32]).collect();
+        let faces = fi
+            .chunks_exact(3)
+            .map(|c| [c[0] as u32, c[1] as u32, c[2] as u32])
+            .collect();
 
         Ok(BodyModel {
             path: path.to_path_buf(),
@@ -261,7 +326,11 @@ impl BodyModel {
             joints: [[0.0; 3]; NUM_JOINTS],
             rotations: [IDENTITY; NUM_JOINTS],
             rest_joints: [[0.0; 3]; NUM_JOINTS],
-            vertices: if with_vertices { vec![[0.0; 3]; self.num_vertices] } else { Vec::new() },
+            vertices: if with_vertices {
+                vec![[0.0; 3]; self.num_vertices]
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -269,7 +338,9 @@ impl BodyModel {
     pub fn rest_joints(&self, betas: &[f32; NUM_BETAS]) -> [[f32; 3]; NUM_JOINTS] {
         std::array::from_fn(|j| {
             std::array::from_fn(|c| {
-                let s: f32 = (0..NUM_BETAS).map(|b| self.j_shapedirs[j][c][b] * betas[b]).sum();
+                let s: f32 = (0..NUM_BETAS)
+                    .map(|b| self.j_shapedirs[j][c][b] * betas[b])
+                    .sum();
                 self.j_template[j][c] + s
             })
         })
@@ -286,7 +357,13 @@ impl BodyModel {
     ///
     /// `pose` holds the local rotation matrices (joint 0's is the global orientation).
     /// Allocates nothing.
-    pub fn forward(&self, pose: &[Mat3; NUM_JOINTS], betas: &[f32; NUM_BETAS], trans: [f32; 3], out: &mut BodyOutput) {
+    pub fn forward(
+        &self,
+        pose: &[Mat3; NUM_JOINTS],
+        betas: &[f32; NUM_BETAS],
+        trans: [f32; 3],
+        out: &mut BodyOutput,
+    ) {
         let rest = self.rest_joints(betas);
         out.rest_joints = rest;
         let mut g_t = [[0.0f32; 3]; NUM_JOINTS];
@@ -294,13 +371,21 @@ impl BodyModel {
         g_t[0] = rest[0];
         for j in 1..NUM_JOINTS {
             let p = SMPL_PARENTS[j] as usize;
-            let rel = [rest[j][0] - rest[p][0], rest[j][1] - rest[p][1], rest[j][2] - rest[p][2]];
+            let rel = [
+                rest[j][0] - rest[p][0],
+                rest[j][1] - rest[p][1],
+                rest[j][2] - rest[p][2],
+            ];
             let off = mat_vec(&out.rotations[p], rel);
             g_t[j] = [g_t[p][0] + off[0], g_t[p][1] + off[1], g_t[p][2] + off[2]];
             out.rotations[j] = mat_mul(&out.rotations[p], &pose[j]);
         }
         for j in 0..NUM_JOINTS {
-            out.joints[j] = [g_t[j][0] + trans[0], g_t[j][1] + trans[1], g_t[j][2] + trans[2]];
+            out.joints[j] = [
+                g_t[j][0] + trans[0],
+                g_t[j][1] + trans[1],
+                g_t[j][2] + trans[2],
+            ];
         }
         if out.vertices.len() != self.num_vertices {
             return;
@@ -330,13 +415,18 @@ impl BodyModel {
             }
             if let Some(pd) = &self.posedirs {
                 for c in 0..3 {
-                    p[c] += pd[v][c].iter().zip(&pose_feature).map(|(a, b)| a * b).sum::<f32>();
+                    p[c] += pd[v][c]
+                        .iter()
+                        .zip(&pose_feature)
+                        .map(|(a, b)| a * b)
+                        .sum::<f32>();
                 }
             }
             // Blend the transforms, then apply once (12 mult-adds per influence).
             let mut m = [[0.0f32; 3]; 3];
             let mut t = [0.0f32; 3];
-            for &(j, w) in &self.skin[self.skin_start[v] as usize..self.skin_start[v + 1] as usize] {
+            for &(j, w) in &self.skin[self.skin_start[v] as usize..self.skin_start[v + 1] as usize]
+            {
                 let j = j as usize;
                 for r in 0..3 {
                     for c in 0..3 {

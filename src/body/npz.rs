@@ -28,13 +28,18 @@ pub struct Npz {
 impl Npz {
     pub fn open(path: &Path) -> Result<Npz, NpzError> {
         let file = File::open(path)?;
-        let zip = zip::ZipArchive::new(BufReader::new(file)).map_err(|e| NpzError::Zip(e.to_string()))?;
+        let zip =
+            zip::ZipArchive::new(BufReader::new(file)).map_err(|e| NpzError::Zip(e.to_string()))?;
         Ok(Npz { zip })
     }
 
     /// The keys (member names without `.npy`).
     pub fn keys(&self) -> Vec<String> {
-        self.zip.file_names().filter_map(|n| n.ok()).map(|n| n.trim_end_matches(".npy").to_string()).collect()
+        self.zip
+            .file_names()
+            .filter_map(|n| n.ok())
+            .map(|n| n.trim_end_matches(".npy").to_string())
+            .collect()
     }
 
     /// Reads and parses member `key` (`key.npy`).
@@ -50,7 +55,10 @@ impl Npz {
         member
             .read_to_end(&mut bytes)
             .map_err(|e| NpzError::Zip(format!("member {name}: {e}")))?;
-        NpyArray::parse(&bytes).map_err(|source| NpzError::Npy { key: key.into(), source })
+        NpyArray::parse(&bytes).map_err(|source| NpzError::Npy {
+            key: key.into(),
+            source,
+        })
     }
 }
 
@@ -67,15 +75,24 @@ impl NpzWriter<std::io::BufWriter<File>> {
 
 impl<W: std::io::Write + std::io::Seek> NpzWriter<W> {
     pub fn new(w: W) -> Self {
-        NpzWriter { zip: zip::ZipWriter::new(w) }
+        NpzWriter {
+            zip: zip::ZipWriter::new(w),
+        }
     }
 
     /// Adds `key.npy`; `data.len()` must equal the product of `shape`.
-    pub fn add<E: crate::npy::Element>(&mut self, key: &str, shape: &[usize], data: &[E]) -> std::io::Result<()> {
+    pub fn add<E: crate::npy::Element>(
+        &mut self,
+        key: &str,
+        shape: &[usize],
+        data: &[E],
+    ) -> std::io::Result<()> {
         let opts = zip::write::SimpleFileOptions::default()
             .compression_method(zip::CompressionMethod::Deflated)
             .large_file(data.len() * std::mem::size_of::<E>() > u32::MAX as usize / 2);
-        self.zip.start_file(format!("{key}.npy"), opts).map_err(std::io::Error::other)?;
+        self.zip
+            .start_file(format!("{key}.npy"), opts)
+            .map_err(std::io::Error::other)?;
         let mut buf = Vec::new();
         crate::npy::write_array(&mut buf, shape, data)?;
         std::io::Write::write_all(&mut self.zip, &buf)

@@ -28,7 +28,11 @@ pub(crate) fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
 }
 
 pub(crate) fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 fn normalize(a: [f32; 3]) -> [f32; 3] {
@@ -54,7 +58,11 @@ pub fn mat_vec(m: &Mat3, v: [f32; 3]) -> [f32; 3] {
 
 /// `m^T`.
 pub fn transpose(m: &Mat3) -> Mat3 {
-    [[m[0][0], m[1][0], m[2][0]], [m[0][1], m[1][1], m[2][1]], [m[0][2], m[1][2], m[2][2]]]
+    [
+        [m[0][0], m[1][0], m[2][0]],
+        [m[0][1], m[1][1], m[2][1]],
+        [m[0][2], m[1][2], m[2][2]],
+    ]
 }
 
 /// 6D (first two rows, see the module docs) -> rotation matrix, by Gram-Schmidt.
@@ -87,9 +95,21 @@ pub fn axis_angle_to_matrix(aa: [f32; 3]) -> Mat3 {
     let [x, y, z] = aa;
     // R = I + a K + b K^2, K the cross-product matrix of aa.
     [
-        [1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z],
-        [a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z],
-        [-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)],
+        [
+            1.0 - b * (y * y + z * z),
+            -a * z + b * x * y,
+            a * y + b * x * z,
+        ],
+        [
+            a * z + b * x * y,
+            1.0 - b * (x * x + z * z),
+            -a * x + b * y * z,
+        ],
+        [
+            -a * y + b * x * z,
+            a * x + b * y * z,
+            1.0 - b * (x * x + y * y),
+        ],
     ]
 }
 
@@ -99,29 +119,68 @@ pub fn matrix_to_quaternion(m: &Mat3) -> [f32; 4] {
     let tr = m[0][0] + m[1][1] + m[2][2];
     let q = if tr > m[0][0].max(m[1][1]).max(m[2][2]) {
         let s = (1.0 + tr).max(0.0).sqrt() * 2.0;
-        [0.25 * s, (m[2][1] - m[1][2]) / s, (m[0][2] - m[2][0]) / s, (m[1][0] - m[0][1]) / s]
+        [
+            0.25 * s,
+            (m[2][1] - m[1][2]) / s,
+            (m[0][2] - m[2][0]) / s,
+            (m[1][0] - m[0][1]) / s,
+        ]
     } else if m[0][0] >= m[1][1] && m[0][0] >= m[2][2] {
         let s = (1.0 + m[0][0] - m[1][1] - m[2][2]).max(0.0).sqrt() * 2.0;
-        [(m[2][1] - m[1][2]) / s, 0.25 * s, (m[0][1] + m[1][0]) / s, (m[0][2] + m[2][0]) / s]
+        [
+            (m[2][1] - m[1][2]) / s,
+            0.25 * s,
+            (m[0][1] + m[1][0]) / s,
+            (m[0][2] + m[2][0]) / s,
+        ]
     } else if m[1][1] >= m[2][2] {
         let s = (1.0 + m[1][1] - m[0][0] - m[2][2]).max(0.0).sqrt() * 2.0;
-        [(m[0][2] - m[2][0]) / s, (m[0][1] + m[1][0]) / s, 0.25 * s, (m[1][2] + m[2][1]) / s]
+        [
+            (m[0][2] - m[2][0]) / s,
+            (m[0][1] + m[1][0]) / s,
+            0.25 * s,
+            (m[1][2] + m[2][1]) / s,
+        ]
     } else {
         let s = (1.0 + m[2][2] - m[0][0] - m[1][1]).max(0.0).sqrt() * 2.0;
-        [(m[1][0] - m[0][1]) / s, (m[0][2] + m[2][0]) / s, (m[1][2] + m[2][1]) / s, 0.25 * s]
+        [
+            (m[1][0] - m[0][1]) / s,
+            (m[0][2] + m[2][0]) / s,
+            (m[1][2] + m[2][1]) / s,
+            0.25 * s,
+        ]
     };
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt().max(NORM_EPS);
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        .sqrt()
+        .max(NORM_EPS);
     let sign = if q[0] < 0.0 { -1.0 } else { 1.0 };
-    [sign * q[0] / n, sign * q[1] / n, sign * q[2] / n, sign * q[3] / n]
+    [
+        sign * q[0] / n,
+        sign * q[1] / n,
+        sign * q[2] / n,
+        sign * q[3] / n,
+    ]
 }
 
 /// Unit quaternion `[w, x, y, z]` -> rotation matrix.
 pub fn quaternion_to_matrix(q: [f32; 4]) -> Mat3 {
     let [w, x, y, z] = q;
     [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ]
 }
 
@@ -130,7 +189,11 @@ pub fn matrix_to_axis_angle(m: &Mat3) -> [f32; 3] {
     let [w, x, y, z] = matrix_to_quaternion(m);
     let s = (x * x + y * y + z * z).sqrt();
     // angle = 2 atan2(|v|, w); angle / |v| -> 2 / w as |v| -> 0 (w ~ 1 there).
-    let k = if s < 1e-7 { 2.0 / w.max(NORM_EPS) } else { 2.0 * s.atan2(w) / s };
+    let k = if s < 1e-7 {
+        2.0 / w.max(NORM_EPS)
+    } else {
+        2.0 * s.atan2(w) / s
+    };
     [k * x, k * y, k * z]
 }
 
@@ -156,7 +219,9 @@ mod tests {
 
     /// A small deterministic generator so tests need no extra crate.
     fn lcg(state: &mut u64) -> f32 {
-        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((*state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     }
 
@@ -166,7 +231,10 @@ mod tests {
         // x -> y, y -> -x.
         let want = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
         assert!(close(&r, &want, 1e-6), "{r:?}");
-        assert_eq!(matrix_to_sixd(&r), [r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2]]);
+        assert_eq!(
+            matrix_to_sixd(&r),
+            [r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2]]
+        );
         let aa = matrix_to_axis_angle(&r);
         assert!((aa[2] - std::f32::consts::FRAC_PI_2).abs() < 1e-6 && aa[0].abs() < 1e-6);
     }
@@ -178,10 +246,17 @@ mod tests {
         assert!(close(&r, &IDENTITY, 1e-7), "{r:?}");
         // Rows y and x -> b3 = y x x = -z: a proper rotation, a half turn about (1,1,0).
         let r = sixd_to_matrix(&[0.0, 1.0, 0.0, 1.0, 0.0, 0.0]);
-        assert!(close(&r, &[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], 1e-7));
+        assert!(close(
+            &r,
+            &[[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]],
+            1e-7
+        ));
         let aa = matrix_to_axis_angle(&r);
         let s = std::f32::consts::PI / 2f32.sqrt();
-        assert!((aa[0].abs() - s).abs() < 1e-5 && (aa[1].abs() - s).abs() < 1e-5, "{aa:?}");
+        assert!(
+            (aa[0].abs() - s).abs() < 1e-5 && (aa[1].abs() - s).abs() < 1e-5,
+            "{aa:?}"
+        );
     }
 
     #[test]
@@ -203,7 +278,11 @@ mod tests {
             assert!(close(&sixd_to_matrix(&matrix_to_sixd(&r)), &r, 2e-6));
             let back = axis_angle_to_matrix(matrix_to_axis_angle(&r));
             assert!(close(&back, &r, 2e-5), "{aa:?}");
-            assert!(close(&quaternion_to_matrix(matrix_to_quaternion(&r)), &r, 2e-6));
+            assert!(close(
+                &quaternion_to_matrix(matrix_to_quaternion(&r)),
+                &r,
+                2e-6
+            ));
             assert!(angle_between(&r, &back) < 1e-3);
         }
     }

@@ -156,7 +156,7 @@ pub struct Ipv4Header {
 impl<T: AsRef<[u8]> + AsMut<[u8]>> Ipv4Packet<T> {
     /// Writes a 20-byte header (no options) with a correct checksum.
     pub fn emit_header(&mut self, h: &Ipv4Header) {
-        debug_assert!(h.frag_offset % 8 == 0);
+        debug_assert!(h.frag_offset.is_multiple_of(8));
         let mut fo = (h.frag_offset / 8) as u16 & OFFSET_MASK;
         if h.dont_frag {
             fo |= FLAG_DF;
@@ -195,7 +195,12 @@ pub struct FragmentKey {
 
 impl FragmentKey {
     pub fn of<T: AsRef<[u8]>>(p: &Ipv4Packet<T>) -> Self {
-        FragmentKey { src: p.src_addr(), dst: p.dst_addr(), protocol: p.protocol(), ident: p.ident() }
+        FragmentKey {
+            src: p.src_addr(),
+            dst: p.dst_addr(),
+            protocol: p.protocol(),
+            ident: p.ident(),
+        }
     }
 }
 
@@ -293,7 +298,12 @@ impl Reassembler {
         let slots = (0..slots.max(1))
             .map(|_| Slot {
                 state: State::Free,
-                key: FragmentKey { src: Ipv4Addr::UNSPECIFIED, dst: Ipv4Addr::UNSPECIFIED, protocol: 0, ident: 0 },
+                key: FragmentKey {
+                    src: Ipv4Addr::UNSPECIFIED,
+                    dst: Ipv4Addr::UNSPECIFIED,
+                    protocol: 0,
+                    ident: 0,
+                },
                 seq: 0,
                 first_ts: 0,
                 total: None,
@@ -304,7 +314,12 @@ impl Reassembler {
                 data: vec![0u8; Self::MAX_DATAGRAM].into_boxed_slice(),
             })
             .collect();
-        Reassembler { slots, timeout_ns, seq: 0, dropped: 0 }
+        Reassembler {
+            slots,
+            timeout_ns,
+            seq: 0,
+            dropped: 0,
+        }
     }
 
     /// Fragments that never became part of a completed datagram.
@@ -332,20 +347,33 @@ impl Reassembler {
     }
 
     /// Adds one fragment: `offset` in bytes, `more` the MF flag, `data` its payload.
-    pub fn push(&mut self, timestamp_ns: u64, key: FragmentKey, offset: usize, more: bool, data: &[u8]) -> Outcome {
+    pub fn push(
+        &mut self,
+        timestamp_ns: u64,
+        key: FragmentKey,
+        offset: usize,
+        more: bool,
+        data: &[u8],
+    ) -> Outcome {
         for i in 0..self.slots.len() {
             let s = &self.slots[i];
             if s.state == State::Done {
                 self.slots[i].state = State::Free;
-            } else if s.state == State::Busy && timestamp_ns.saturating_sub(s.first_ts) > self.timeout_ns {
+            } else if s.state == State::Busy
+                && timestamp_ns.saturating_sub(s.first_ts) > self.timeout_ns
+            {
                 self.drop_slot(i);
             }
         }
         let end = offset + data.len();
-        if end > Self::MAX_DATAGRAM || (more && data.len() % 8 != 0) {
+        if end > Self::MAX_DATAGRAM || (more && !data.len().is_multiple_of(8)) {
             return Outcome::Malformed;
         }
-        let i = match self.slots.iter().position(|s| s.state == State::Busy && s.key == key) {
+        let i = match self
+            .slots
+            .iter()
+            .position(|s| s.state == State::Busy && s.key == key)
+        {
             Some(i) => i,
             None => self.take_slot(key, timestamp_ns),
         };
@@ -362,7 +390,11 @@ impl Reassembler {
         match s.total {
             Some(total) if s.blocks_have == total.div_ceil(8) => {
                 s.state = State::Done;
-                Outcome::Complete(Completed { slot: i, len: total, timestamp_ns })
+                Outcome::Complete(Completed {
+                    slot: i,
+                    len: total,
+                    timestamp_ns,
+                })
             }
             _ => Outcome::Pending,
         }
@@ -404,7 +436,9 @@ impl Reassembler {
         let i = match self.slots.iter().position(|s| s.state == State::Free) {
             Some(i) => i,
             None => {
-                let oldest = (0..self.slots.len()).min_by_key(|&i| self.slots[i].seq).unwrap_or(0);
+                let oldest = (0..self.slots.len())
+                    .min_by_key(|&i| self.slots[i].seq)
+                    .unwrap_or(0);
                 self.drop_slot(oldest);
                 oldest
             }
@@ -436,15 +470,28 @@ mod tests {
     use super::*;
 
     fn key(ident: u16) -> FragmentKey {
-        FragmentKey { src: Ipv4Addr::new(10, 0, 0, 1), dst: Ipv4Addr::new(10, 0, 0, 2), protocol: 17, ident }
+        FragmentKey {
+            src: Ipv4Addr::new(10, 0, 0, 1),
+            dst: Ipv4Addr::new(10, 0, 0, 2),
+            protocol: 17,
+            ident,
+        }
     }
 
     fn pattern(n: usize, seed: u8) -> Vec<u8> {
-        (0..n).map(|i| (i as u8).wrapping_mul(31).wrapping_add(seed)).collect()
+        (0..n)
+            .map(|i| (i as u8).wrapping_mul(31).wrapping_add(seed))
+            .collect()
     }
 
     /// Pushes `data` as fragments of `size` bytes in the given order; returns the outcomes.
-    fn push_all(r: &mut Reassembler, id: u16, data: &[u8], size: usize, order: &[usize]) -> Vec<Outcome> {
+    fn push_all(
+        r: &mut Reassembler,
+        id: u16,
+        data: &[u8],
+        size: usize,
+        order: &[usize],
+    ) -> Vec<Outcome> {
         let n = data.len().div_ceil(size);
         order
             .iter()
@@ -473,23 +520,49 @@ mod tests {
         Ipv4Packet::new_unchecked(&mut b[..]).emit_header(&h);
         let p = Ipv4Packet::new_checked(&b[..]).unwrap();
         assert!(p.verify_checksum());
-        assert_eq!((p.src_addr(), p.dst_addr(), p.ident(), p.frag_offset()), (h.src, h.dst, 0xbeef, 1480));
+        assert_eq!(
+            (p.src_addr(), p.dst_addr(), p.ident(), p.frag_offset()),
+            (h.src, h.dst, 0xbeef, 1480)
+        );
         assert!(p.more_frags() && !p.dont_frag() && p.is_fragment());
         assert_eq!(p.payload().len(), 8);
-        assert_eq!(Ipv4Packet::new_checked(&b[..27]).err(), Some(WireError::Truncated));
+        assert_eq!(
+            Ipv4Packet::new_checked(&b[..27]).err(),
+            Some(WireError::Truncated)
+        );
         b[0] = 0x65;
-        assert_eq!(Ipv4Packet::new_checked(&b[..]).err(), Some(WireError::Malformed));
+        assert_eq!(
+            Ipv4Packet::new_checked(&b[..]).err(),
+            Some(WireError::Malformed)
+        );
     }
 
     #[test]
     fn out_of_order_and_duplicate_fragments_complete_once() {
         let mut r = Reassembler::new(4, Reassembler::DEFAULT_TIMEOUT_NS);
         let data = pattern(24896 + 8, 3);
-        let out = push_all(&mut r, 1, &data, 1480, &[16, 3, 0, 3, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 14, 13, 16]);
-        let done: Vec<_> = out.iter().filter_map(|o| match o { Outcome::Complete(c) => Some(*c), _ => None }).collect();
+        let out = push_all(
+            &mut r,
+            1,
+            &data,
+            1480,
+            &[
+                16, 3, 0, 3, 1, 2, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15, 14, 13, 16,
+            ],
+        );
+        let done: Vec<_> = out
+            .iter()
+            .filter_map(|o| match o {
+                Outcome::Complete(c) => Some(*c),
+                _ => None,
+            })
+            .collect();
         assert_eq!(done.len(), 1, "{out:?}");
         assert_eq!(r.datagram(&done[0]), &data[..]);
-        assert_eq!(done[0].timestamp_ns, 1013, "completion time is the completing fragment's");
+        assert_eq!(
+            done[0].timestamp_ns, 1013,
+            "completion time is the completing fragment's"
+        );
         // The trailing duplicate of the last fragment started a new, never-completed datagram.
         assert_eq!(*out.last().unwrap(), Outcome::Pending);
         r.flush();
@@ -508,11 +581,23 @@ mod tests {
         // An agreeing overlap is fine.
         let out = push_all(&mut r, 10, &data, 1480, &[0, 1, 2]);
         assert!(matches!(out[2], Outcome::Complete(_)));
-        assert!(matches!(r.push(0, key(11), 0, true, &data[..1480]), Outcome::Pending));
-        assert_eq!(r.push(0, key(11), 8, true, &data[8..1488]), Outcome::Pending);
+        assert!(matches!(
+            r.push(0, key(11), 0, true, &data[..1480]),
+            Outcome::Pending
+        ));
+        assert_eq!(
+            r.push(0, key(11), 8, true, &data[8..1488]),
+            Outcome::Pending
+        );
         // Two different final fragments contradict each other.
-        assert_eq!(r.push(0, key(11), 2960, false, &data[2960..3000]), Outcome::Pending);
-        assert_eq!(r.push(0, key(11), 2960, false, &data[2960..3008]), Outcome::Conflict);
+        assert_eq!(
+            r.push(0, key(11), 2960, false, &data[2960..3000]),
+            Outcome::Pending
+        );
+        assert_eq!(
+            r.push(0, key(11), 2960, false, &data[2960..3008]),
+            Outcome::Conflict
+        );
     }
 
     #[test]
@@ -524,8 +609,14 @@ mod tests {
         r.push(2, key(3), 0, true, &data[..1480]); // evicts 1
         assert_eq!(r.dropped(), 1);
         // 2 and 3 are still there: completing them works.
-        assert!(matches!(r.push(3, key(2), 1480, false, &data[1480..]), Outcome::Complete(_)));
-        assert!(matches!(r.push(4, key(3), 1480, false, &data[1480..]), Outcome::Complete(_)));
+        assert!(matches!(
+            r.push(3, key(2), 1480, false, &data[1480..]),
+            Outcome::Complete(_)
+        ));
+        assert!(matches!(
+            r.push(4, key(3), 1480, false, &data[1480..]),
+            Outcome::Complete(_)
+        ));
         r.push(10, key(4), 0, true, &data[..1480]);
         r.push(2_000, key(5), 0, true, &data[..1480]); // key 4 timed out
         assert_eq!(r.dropped(), 2);
@@ -535,7 +626,10 @@ mod tests {
     #[test]
     fn impossible_fragments_are_rejected() {
         let mut r = Reassembler::new(1, Reassembler::DEFAULT_TIMEOUT_NS);
-        assert_eq!(r.push(0, key(1), 65528, false, &[0; 16]), Outcome::Malformed);
+        assert_eq!(
+            r.push(0, key(1), 65528, false, &[0; 16]),
+            Outcome::Malformed
+        );
         assert_eq!(r.push(0, key(1), 0, true, &[0; 13]), Outcome::Malformed);
         assert_eq!(r.pending(), 0);
     }

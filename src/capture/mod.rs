@@ -76,7 +76,11 @@ pub enum CaptureError {
     #[error("{path}: not a pcap or pcapng file: {detail}")]
     Format { path: String, detail: String },
     #[error("{path}: corrupt capture at byte offset {offset}: {detail}")]
-    Corrupt { path: String, offset: u64, detail: String },
+    Corrupt {
+        path: String,
+        offset: u64,
+        detail: String,
+    },
     #[error("{path}: unsupported link type {linktype}")]
     LinkType { path: String, linktype: u32 },
     #[error("udp socket {addr}: {detail}")]

@@ -15,8 +15,8 @@ use std::path::Path;
 
 use super::ipv4::{Completed, FragmentKey, Ipv4Packet, Outcome, Reassembler};
 use super::wire::{
-    EthernetFrame, IPPROTO_UDP, Ipv6Packet, Ipv6Upper, UdpPacket, WireError, be16, cooked, ethertype,
-    skip_vlan_tags,
+    EthernetFrame, IPPROTO_UDP, Ipv6Packet, Ipv6Upper, UdpPacket, WireError, be16, cooked,
+    ethertype, skip_vlan_tags,
 };
 use super::{CaptureError, Datagram, DatagramSource, Next, SourceStats};
 
@@ -82,8 +82,15 @@ struct Iface {
 
 #[derive(Debug)]
 enum Format {
-    Classic { big_endian: bool, nanos: bool, linktype: u32 },
-    Ng { big_endian: bool, ifaces: Vec<Iface> },
+    Classic {
+        big_endian: bool,
+        nanos: bool,
+        linktype: u32,
+    },
+    Ng {
+        big_endian: bool,
+        ifaces: Vec<Iface>,
+    },
 }
 
 /// The packet data of the current record: `record[start..start + len]`.
@@ -96,12 +103,20 @@ struct Record {
 
 fn rd16(big: bool, b: &[u8], at: usize) -> u16 {
     let v = [b[at], b[at + 1]];
-    if big { u16::from_be_bytes(v) } else { u16::from_le_bytes(v) }
+    if big {
+        u16::from_be_bytes(v)
+    } else {
+        u16::from_le_bytes(v)
+    }
 }
 
 fn rd32(big: bool, b: &[u8], at: usize) -> u32 {
     let v = [b[at], b[at + 1], b[at + 2], b[at + 3]];
-    if big { u32::from_be_bytes(v) } else { u32::from_le_bytes(v) }
+    if big {
+        u32::from_be_bytes(v)
+    } else {
+        u32::from_le_bytes(v)
+    }
 }
 
 /// Reads until `buf` is full or the input ends; returns how much was read.
@@ -144,7 +159,10 @@ impl PcapReader {
     pub fn open_with(path: impl AsRef<Path>, options: PcapOptions) -> Result<Self, CaptureError> {
         let path = path.as_ref();
         let name = path.display().to_string();
-        let file = File::open(path).map_err(|source| CaptureError::Io { path: name.clone(), source })?;
+        let file = File::open(path).map_err(|source| CaptureError::Io {
+            path: name.clone(),
+            source,
+        })?;
         Self::from_reader_with(name, BufReader::with_capacity(1 << 16, file), options)
     }
 }
@@ -155,12 +173,19 @@ impl<R: Read> PcapReader<R> {
         Self::from_reader_with(name, input, PcapOptions::default())
     }
 
-    pub fn from_reader_with(name: impl Into<String>, input: R, options: PcapOptions) -> Result<Self, CaptureError> {
+    pub fn from_reader_with(
+        name: impl Into<String>,
+        input: R,
+        options: PcapOptions,
+    ) -> Result<Self, CaptureError> {
         let mut r = PcapReader {
             name: name.into(),
             input,
             offset: 0,
-            format: Format::Ng { big_endian: false, ifaces: Vec::new() },
+            format: Format::Ng {
+                big_endian: false,
+                ifaces: Vec::new(),
+            },
             record: vec![0u8; MAX_BLOCK].into_boxed_slice(),
             reasm: Reassembler::new(options.reassembly_slots, options.reassembly_timeout_ns),
             stats: SourceStats::default(),
@@ -178,32 +203,49 @@ impl<R: Read> PcapReader<R> {
     }
 
     fn format_err(&self, detail: impl Into<String>) -> CaptureError {
-        CaptureError::Format { path: self.name.clone(), detail: detail.into() }
+        CaptureError::Format {
+            path: self.name.clone(),
+            detail: detail.into(),
+        }
     }
 
     fn corrupt(&self, offset: u64, detail: impl Into<String>) -> CaptureError {
-        CaptureError::Corrupt { path: self.name.clone(), offset, detail: detail.into() }
+        CaptureError::Corrupt {
+            path: self.name.clone(),
+            offset,
+            detail: detail.into(),
+        }
     }
 
     /// Reads into `record[range]`; returns how many bytes arrived (fewer at end of input).
     fn read_record(&mut self, range: Range<usize>) -> Result<usize, CaptureError> {
-        let n = read_full(&mut self.input, &mut self.record[range])
-            .map_err(|source| CaptureError::Io { path: self.name.clone(), source })?;
+        let n = read_full(&mut self.input, &mut self.record[range]).map_err(|source| {
+            CaptureError::Io {
+                path: self.name.clone(),
+                source,
+            }
+        })?;
         self.offset += n as u64;
         Ok(n)
     }
 
     fn read_array<const N: usize>(&mut self) -> Result<([u8; N], usize), CaptureError> {
         let mut b = [0u8; N];
-        let n = read_full(&mut self.input, &mut b)
-            .map_err(|source| CaptureError::Io { path: self.name.clone(), source })?;
+        let n = read_full(&mut self.input, &mut b).map_err(|source| CaptureError::Io {
+            path: self.name.clone(),
+            source,
+        })?;
         self.offset += n as u64;
         Ok((b, n))
     }
 
     fn skip(&mut self, n: u64) -> Result<u64, CaptureError> {
-        let got = io::copy(&mut (&mut self.input).take(n), &mut io::sink())
-            .map_err(|source| CaptureError::Io { path: self.name.clone(), source })?;
+        let got = io::copy(&mut (&mut self.input).take(n), &mut io::sink()).map_err(|source| {
+            CaptureError::Io {
+                path: self.name.clone(),
+                source,
+            }
+        })?;
         self.offset += got;
         Ok(got)
     }
@@ -211,7 +253,9 @@ impl<R: Read> PcapReader<R> {
     fn read_file_header(&mut self) -> Result<(), CaptureError> {
         let (magic, n) = self.read_array::<4>()?;
         if n < 4 {
-            return Err(self.format_err(format!("file is {n} bytes long, too short for a capture header")));
+            return Err(self.format_err(format!(
+                "file is {n} bytes long, too short for a capture header"
+            )));
         }
         let (big_endian, nanos) = match magic {
             [0xd4, 0xc3, 0xb2, 0xa1] => (false, false),
@@ -224,11 +268,19 @@ impl<R: Read> PcapReader<R> {
                     _ => Err(self.format_err("pcapng section header block cut short")),
                 };
             }
-            m => return Err(self.format_err(format!("unrecognised magic number {:02x}{:02x}{:02x}{:02x}", m[0], m[1], m[2], m[3]))),
+            m => {
+                return Err(self.format_err(format!(
+                    "unrecognised magic number {:02x}{:02x}{:02x}{:02x}",
+                    m[0], m[1], m[2], m[3]
+                )));
+            }
         };
         let (h, n) = self.read_array::<20>()?;
         if n < 20 {
-            return Err(self.format_err(format!("pcap file header cut short ({} of 24 bytes)", 4 + n)));
+            return Err(self.format_err(format!(
+                "pcap file header cut short ({} of 24 bytes)",
+                4 + n
+            )));
         }
         let (major, minor) = (rd16(big_endian, &h, 0), rd16(big_endian, &h, 2));
         if major != 2 {
@@ -237,16 +289,27 @@ impl<R: Read> PcapReader<R> {
         // The upper bits of this field carry FCS information; the link type is the low 16.
         let linktype = rd32(big_endian, &h, 16) & 0xffff;
         if !linktype::SUPPORTED.contains(&linktype) {
-            return Err(CaptureError::LinkType { path: self.name.clone(), linktype });
+            return Err(CaptureError::LinkType {
+                path: self.name.clone(),
+                linktype,
+            });
         }
-        self.format = Format::Classic { big_endian, nanos, linktype };
+        self.format = Format::Classic {
+            big_endian,
+            nanos,
+            linktype,
+        };
         Ok(())
     }
 
     /// The next packet record, or `None` at the end (counting a cut-short final record).
     fn next_record(&mut self) -> Result<Option<Record>, CaptureError> {
         match self.format {
-            Format::Classic { big_endian, nanos, linktype } => self.next_classic(big_endian, nanos, linktype),
+            Format::Classic {
+                big_endian,
+                nanos,
+                linktype,
+            } => self.next_classic(big_endian, nanos, linktype),
             Format::Ng { .. } => loop {
                 match self.next_ng_block(None)? {
                     NgBlock::Packet(r) => return Ok(Some(r)),
@@ -257,7 +320,12 @@ impl<R: Read> PcapReader<R> {
         }
     }
 
-    fn next_classic(&mut self, big: bool, nanos: bool, linktype: u32) -> Result<Option<Record>, CaptureError> {
+    fn next_classic(
+        &mut self,
+        big: bool,
+        nanos: bool,
+        linktype: u32,
+    ) -> Result<Option<Record>, CaptureError> {
         let at = self.offset;
         let (h, n) = self.read_array::<16>()?;
         if n < 16 {
@@ -266,7 +334,10 @@ impl<R: Read> PcapReader<R> {
         }
         let incl = rd32(big, &h, 8) as usize;
         if incl > MAX_RECORD {
-            return Err(self.corrupt(at, format!("record claims {incl} captured bytes (limit {MAX_RECORD})")));
+            return Err(self.corrupt(
+                at,
+                format!("record claims {incl} captured bytes (limit {MAX_RECORD})"),
+            ));
         }
         if self.read_record(0..incl)? < incl {
             self.stats.truncated += 1;
@@ -275,7 +346,12 @@ impl<R: Read> PcapReader<R> {
         let (sec, frac) = (u64::from(rd32(big, &h, 0)), u64::from(rd32(big, &h, 4)));
         let frac_ns = if nanos { frac } else { frac * 1000 };
         let timestamp_ns = sec.saturating_mul(1_000_000_000).saturating_add(frac_ns);
-        Ok(Some(Record { timestamp_ns, linktype, start: 0, len: incl }))
+        Ok(Some(Record {
+            timestamp_ns,
+            linktype,
+            start: 0,
+            len: incl,
+        }))
     }
 
     /// Reads one pcapng block. `shb_magic` is given when the caller already read the first
@@ -309,8 +385,11 @@ impl<R: Read> PcapReader<R> {
             return self.read_section_header(at, head);
         }
         let (kind, len) = (rd32(cur_big, &head, 0), rd32(cur_big, &head, 4) as usize);
-        if len < 12 || len % 4 != 0 {
-            return Err(self.corrupt(at, format!("pcapng block of type {kind:#x} has impossible length {len}")));
+        if len < 12 || !len.is_multiple_of(4) {
+            return Err(self.corrupt(
+                at,
+                format!("pcapng block of type {kind:#x} has impossible length {len}"),
+            ));
         }
         if !matches!(kind, BLOCK_IDB | BLOCK_EPB | BLOCK_SPB | BLOCK_OPB) {
             // Statistics, name resolution, custom blocks, ...: not needed, and possibly big.
@@ -322,7 +401,10 @@ impl<R: Read> PcapReader<R> {
             return Ok(NgBlock::Other);
         }
         if len > MAX_BLOCK {
-            return Err(self.corrupt(at, format!("pcapng block of type {kind:#x} claims {len} bytes (limit {MAX_BLOCK})")));
+            return Err(self.corrupt(
+                at,
+                format!("pcapng block of type {kind:#x} claims {len} bytes (limit {MAX_BLOCK})"),
+            ));
         }
         let body = len - 8;
         if self.read_record(0..body)? < body {
@@ -331,11 +413,16 @@ impl<R: Read> PcapReader<R> {
         }
         let trailer = rd32(cur_big, &self.record, body - 4) as usize;
         if trailer != len {
-            return Err(self.corrupt(at, format!("pcapng block length {len} does not match its trailing copy {trailer}")));
+            return Err(self.corrupt(
+                at,
+                format!("pcapng block length {len} does not match its trailing copy {trailer}"),
+            ));
         }
         let body = body - 4;
         match kind {
-            BLOCK_IDB => self.read_interface(at, cur_big, body).map(|()| NgBlock::Other),
+            BLOCK_IDB => self
+                .read_interface(at, cur_big, body)
+                .map(|()| NgBlock::Other),
             _ => self.read_packet_block(at, cur_big, kind, body),
         }
     }
@@ -349,11 +436,19 @@ impl<R: Read> PcapReader<R> {
         let big = match (u32::from_le_bytes(bom), u32::from_be_bytes(bom)) {
             (PCAPNG_BYTE_ORDER, _) => false,
             (_, PCAPNG_BYTE_ORDER) => true,
-            _ => return Err(self.corrupt(at, format!("pcapng section header with bad byte-order magic {bom:02x?}"))),
+            _ => {
+                return Err(self.corrupt(
+                    at,
+                    format!("pcapng section header with bad byte-order magic {bom:02x?}"),
+                ));
+            }
         };
         let len = rd32(big, &head, 4) as usize;
-        if len < 28 || len % 4 != 0 || len > MAX_BLOCK {
-            return Err(self.corrupt(at, format!("pcapng section header has impossible length {len}")));
+        if len < 28 || !len.is_multiple_of(4) || len > MAX_BLOCK {
+            return Err(self.corrupt(
+                at,
+                format!("pcapng section header has impossible length {len}"),
+            ));
         }
         let rest = len - 12;
         if self.read_record(0..rest)? < rest {
@@ -366,7 +461,10 @@ impl<R: Read> PcapReader<R> {
         }
         let trailer = rd32(big, &self.record, rest - 4) as usize;
         if trailer != len {
-            return Err(self.corrupt(at, format!("pcapng block length {len} does not match its trailing copy {trailer}")));
+            return Err(self.corrupt(
+                at,
+                format!("pcapng block length {len} does not match its trailing copy {trailer}"),
+            ));
         }
         // A new section starts afresh: its own byte order and interface numbering.
         match &mut self.format {
@@ -374,7 +472,12 @@ impl<R: Read> PcapReader<R> {
                 *big_endian = big;
                 ifaces.clear();
             }
-            f => *f = Format::Ng { big_endian: big, ifaces: Vec::new() },
+            f => {
+                *f = Format::Ng {
+                    big_endian: big,
+                    ifaces: Vec::new(),
+                }
+            }
         }
         Ok(NgBlock::Section)
     }
@@ -385,7 +488,11 @@ impl<R: Read> PcapReader<R> {
         }
         let b = &self.record[..body];
         let linktype = u32::from(rd16(big, b, 0));
-        let mut iface = Iface { linktype, units_per_sec: 1_000_000, offset_s: 0 };
+        let mut iface = Iface {
+            linktype,
+            units_per_sec: 1_000_000,
+            offset_s: 0,
+        };
         let mut o = 8;
         while o + 4 <= body {
             let (code, olen) = (rd16(big, b, o), usize::from(rd16(big, b, o + 2)));
@@ -401,44 +508,75 @@ impl<R: Read> PcapReader<R> {
                     } else if v <= 38 {
                         10u128.pow(u32::from(v))
                     } else {
-                        return Err(self.corrupt(at, format!("pcapng interface has impossible if_tsresol {v}")));
+                        return Err(self.corrupt(
+                            at,
+                            format!("pcapng interface has impossible if_tsresol {v}"),
+                        ));
                     };
                 }
                 (14, 8) => {
                     let mut v = [0u8; 8];
                     v.copy_from_slice(&b[o..o + 8]);
-                    iface.offset_s = if big { i64::from_be_bytes(v) } else { i64::from_le_bytes(v) };
+                    iface.offset_s = if big {
+                        i64::from_be_bytes(v)
+                    } else {
+                        i64::from_le_bytes(v)
+                    };
                 }
                 _ => {}
             }
             o += olen.div_ceil(4) * 4;
         }
         if !linktype::SUPPORTED.contains(&linktype) {
-            return Err(CaptureError::LinkType { path: self.name.clone(), linktype });
+            return Err(CaptureError::LinkType {
+                path: self.name.clone(),
+                linktype,
+            });
         }
         let name = self.name.clone();
         if let Format::Ng { ifaces, .. } = &mut self.format {
             if ifaces.len() >= MAX_INTERFACES {
-                return Err(CaptureError::Corrupt { path: name, offset: at, detail: "too many pcapng interfaces".into() });
+                return Err(CaptureError::Corrupt {
+                    path: name,
+                    offset: at,
+                    detail: "too many pcapng interfaces".into(),
+                });
             }
             ifaces.push(iface);
         }
         Ok(())
     }
 
-    fn read_packet_block(&mut self, at: u64, big: bool, kind: u32, body: usize) -> Result<NgBlock, CaptureError> {
+    fn read_packet_block(
+        &mut self,
+        at: u64,
+        big: bool,
+        kind: u32,
+        body: usize,
+    ) -> Result<NgBlock, CaptureError> {
         let b = &self.record[..body];
-        let (iface_id, start, caplen, ticks) = match kind {
+        let (iface_id, start, caplen, ticks): (usize, usize, usize, _) = match kind {
             BLOCK_SPB if body >= 4 => (0, 4, (rd32(big, b, 0) as usize).min(body - 4), None),
             BLOCK_EPB | BLOCK_OPB if body >= 20 => {
-                let id = if kind == BLOCK_EPB { rd32(big, b, 0) as usize } else { usize::from(rd16(big, b, 0)) };
+                let id = if kind == BLOCK_EPB {
+                    rd32(big, b, 0) as usize
+                } else {
+                    usize::from(rd16(big, b, 0))
+                };
                 let ticks = (u64::from(rd32(big, b, 4)) << 32) | u64::from(rd32(big, b, 8));
                 (id, 20, rd32(big, b, 12) as usize, Some(ticks))
             }
-            _ => return Err(self.corrupt(at, format!("pcapng packet block of type {kind} too short"))),
+            _ => {
+                return Err(
+                    self.corrupt(at, format!("pcapng packet block of type {kind} too short"))
+                );
+            }
         };
-        if start + caplen > body {
-            return Err(self.corrupt(at, format!("pcapng packet block's captured length {caplen} exceeds the block")));
+        if start.saturating_add(caplen) > body {
+            return Err(self.corrupt(
+                at,
+                format!("pcapng packet block's captured length {caplen} exceeds the block"),
+            ));
         }
         let iface = match &self.format {
             Format::Ng { ifaces, .. } => ifaces.get(iface_id).copied(),
@@ -452,13 +590,19 @@ impl<R: Read> PcapReader<R> {
         };
         let timestamp_ns = match ticks {
             Some(t) => {
-                let ns = i128::try_from(u128::from(t) * 1_000_000_000 / iface.units_per_sec).unwrap_or(i128::MAX);
+                let ns = i128::try_from(u128::from(t) * 1_000_000_000 / iface.units_per_sec)
+                    .unwrap_or(i128::MAX);
                 let ns = ns.saturating_add(i128::from(iface.offset_s) * 1_000_000_000);
                 ns.clamp(0, i128::from(u64::MAX)) as u64
             }
             None => self.last_ts,
         };
-        Ok(NgBlock::Packet(Record { timestamp_ns, linktype: iface.linktype, start, len: caplen }))
+        Ok(NgBlock::Packet(Record {
+            timestamp_ns,
+            linktype: iface.linktype,
+            start,
+            len: caplen,
+        }))
     }
 
     fn sync_stats(&mut self) {
@@ -505,7 +649,12 @@ impl<R: Read> DatagramSource for PcapReader<R> {
                     let s = rec.start + payload.start;
                     (src, dst, &self.record[s..rec.start + payload.end])
                 }
-                Ok(Decoded::Reassembled { src, dst, done, payload }) => {
+                Ok(Decoded::Reassembled {
+                    src,
+                    dst,
+                    done,
+                    payload,
+                }) => {
                     self.sync_stats();
                     (src, dst, &self.reasm.datagram(&done)[payload])
                 }
@@ -529,7 +678,12 @@ impl<R: Read> DatagramSource for PcapReader<R> {
                 }
             };
             self.stats.datagrams += 1;
-            return Ok(Next::Datagram(Datagram { timestamp_ns: rec.timestamp_ns, src, dst, payload }));
+            return Ok(Next::Datagram(Datagram {
+                timestamp_ns: rec.timestamp_ns,
+                src,
+                dst,
+                payload,
+            }));
         }
     }
 
@@ -540,8 +694,17 @@ impl<R: Read> DatagramSource for PcapReader<R> {
 
 /// What one frame turned out to be. Payload ranges index the frame or the reassembled bytes.
 enum Decoded {
-    Whole { src: SocketAddr, dst: SocketAddr, payload: Range<usize> },
-    Reassembled { src: SocketAddr, dst: SocketAddr, done: Completed, payload: Range<usize> },
+    Whole {
+        src: SocketAddr,
+        dst: SocketAddr,
+        payload: Range<usize>,
+    },
+    Reassembled {
+        src: SocketAddr,
+        dst: SocketAddr,
+        done: Completed,
+        payload: Range<usize>,
+    },
     /// A fragment was stored (or dropped, which the reassembler counts).
     Pending,
     NotUdp,
@@ -563,16 +726,30 @@ fn network(linktype: u32, frame: &[u8]) -> Result<Option<(Net, usize)>, WireErro
             _ => None,
         })
     };
-    let need = |n: usize| if frame.len() < n { Err(WireError::Truncated) } else { Ok(()) };
+    let need = |n: usize| {
+        if frame.len() < n {
+            Err(WireError::Truncated)
+        } else {
+            Ok(())
+        }
+    };
     match linktype {
         linktype::ETHERNET => by_ethertype(EthernetFrame::new_checked(frame)?.network()),
         linktype::LINUX_SLL => {
             need(cooked::SLL_HEADER_LEN)?;
-            by_ethertype(skip_vlan_tags(frame, be16(frame, cooked::SLL_PROTOCOL), cooked::SLL_HEADER_LEN))
+            by_ethertype(skip_vlan_tags(
+                frame,
+                be16(frame, cooked::SLL_PROTOCOL),
+                cooked::SLL_HEADER_LEN,
+            ))
         }
         linktype::LINUX_SLL2 => {
             need(cooked::SLL2_HEADER_LEN)?;
-            by_ethertype(skip_vlan_tags(frame, be16(frame, cooked::SLL2_PROTOCOL), cooked::SLL2_HEADER_LEN))
+            by_ethertype(skip_vlan_tags(
+                frame,
+                be16(frame, cooked::SLL2_PROTOCOL),
+                cooked::SLL2_HEADER_LEN,
+            ))
         }
         linktype::RAW => {
             need(1)?;
@@ -601,7 +778,12 @@ fn network(linktype: u32, frame: &[u8]) -> Result<Option<(Net, usize)>, WireErro
     }
 }
 
-fn decode(linktype: u32, frame: &[u8], ts: u64, reasm: &mut Reassembler) -> Result<Decoded, WireError> {
+fn decode(
+    linktype: u32,
+    frame: &[u8],
+    ts: u64,
+    reasm: &mut Reassembler,
+) -> Result<Decoded, WireError> {
     let Some((net, off)) = network(linktype, frame)? else {
         return Ok(Decoded::NotUdp);
     };
@@ -623,7 +805,13 @@ fn decode(linktype: u32, frame: &[u8], ts: u64, reasm: &mut Reassembler) -> Resu
                     payload: base + p.start..base + p.end,
                 });
             }
-            match reasm.push(ts, FragmentKey::of(&ip), ip.frag_offset(), ip.more_frags(), ip.payload()) {
+            match reasm.push(
+                ts,
+                FragmentKey::of(&ip),
+                ip.frag_offset(),
+                ip.more_frags(),
+                ip.payload(),
+            ) {
                 Outcome::Pending | Outcome::Conflict => Ok(Decoded::Pending),
                 Outcome::Malformed => Err(WireError::Malformed),
                 Outcome::Complete(done) => {

@@ -11,7 +11,9 @@ use std::path::Path;
 use super::CaptureError;
 use super::ipv4::{Ipv4Header, Ipv4Packet};
 use super::pcap::linktype;
-use super::wire::{EthernetFrame, IPPROTO_UDP, Ipv6Packet, UdpPacket, checksum_add, checksum_fold, ethertype};
+use super::wire::{
+    EthernetFrame, IPPROTO_UDP, Ipv6Packet, UdpPacket, checksum_add, checksum_fold, ethertype,
+};
 
 /// Timestamp resolution of the written file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -71,10 +73,17 @@ impl FrameBuilder {
     pub fn new(options: WriterOptions) -> io::Result<Self> {
         // 68 is the smallest MTU IPv4 allows (RFC 791).
         if !(68..=65535).contains(&options.mtu) {
-            return Err(invalid(format!("MTU {} is outside 68..=65535", options.mtu)));
+            return Err(invalid(format!(
+                "MTU {} is outside 68..=65535",
+                options.mtu
+            )));
         }
         let frame = Vec::with_capacity(ETH + IP6 + UDP + MAX_UDP_PAYLOAD_V6);
-        Ok(FrameBuilder { options, ident: options.first_ident, frame })
+        Ok(FrameBuilder {
+            options,
+            ident: options.first_ident,
+            frame,
+        })
     }
 
     /// Calls `emit` with each frame of one datagram, in order; returns how many there were.
@@ -86,10 +95,15 @@ impl FrameBuilder {
         mut emit: impl FnMut(&[u8]) -> io::Result<()>,
     ) -> io::Result<usize> {
         match (src.ip(), dst.ip()) {
-            (IpAddr::V4(s), IpAddr::V4(d)) => self.frames_v4(s, d, src.port(), dst.port(), payload, &mut emit),
+            (IpAddr::V4(s), IpAddr::V4(d)) => {
+                self.frames_v4(s, d, src.port(), dst.port(), payload, &mut emit)
+            }
             (IpAddr::V6(s), IpAddr::V6(d)) => {
                 if payload.len() > MAX_UDP_PAYLOAD_V6 {
-                    return Err(invalid(format!("UDP payload of {} bytes is over the IPv6 limit", payload.len())));
+                    return Err(invalid(format!(
+                        "UDP payload of {} bytes is over the IPv6 limit",
+                        payload.len()
+                    )));
                 }
                 let udp_len = UDP + payload.len();
                 self.start_frame(ethertype::IPV6, IP6 + udp_len);
@@ -99,15 +113,27 @@ impl FrameBuilder {
                 pseudo = checksum_add(pseudo, &[0, 0, 0, IPPROTO_UDP]);
                 let ip = &mut self.frame[ETH..];
                 // IPv6 is written unfragmented whatever the MTU: Ouster sensors send IPv4.
-                Ipv6Packet::new_unchecked(&mut *ip).emit_header(udp_len as u16, IPPROTO_UDP, self.options.ttl, s, d);
+                Ipv6Packet::new_unchecked(&mut *ip).emit_header(
+                    udp_len as u16,
+                    IPPROTO_UDP,
+                    self.options.ttl,
+                    s,
+                    d,
+                );
                 let udp = &mut ip[IP6..];
-                UdpPacket::new_unchecked(&mut *udp).emit_header(src.port(), dst.port(), udp_len as u16);
+                UdpPacket::new_unchecked(&mut *udp).emit_header(
+                    src.port(),
+                    dst.port(),
+                    udp_len as u16,
+                );
                 udp[UDP..].copy_from_slice(payload);
                 UdpPacket::new_unchecked(udp).fill_checksum(pseudo);
                 emit(&self.frame)?;
                 Ok(1)
             }
-            _ => Err(invalid(format!("source {src} and destination {dst} are of different IP versions"))),
+            _ => Err(invalid(format!(
+                "source {src} and destination {dst} are of different IP versions"
+            ))),
         }
     }
 
@@ -130,7 +156,10 @@ impl FrameBuilder {
         emit: &mut impl FnMut(&[u8]) -> io::Result<()>,
     ) -> io::Result<usize> {
         if payload.len() > MAX_UDP_PAYLOAD_V4 {
-            return Err(invalid(format!("UDP payload of {} bytes is over the IPv4 limit", payload.len())));
+            return Err(invalid(format!(
+                "UDP payload of {} bytes is over the IPv4 limit",
+                payload.len()
+            )));
         }
         let udp_len = UDP + payload.len();
         let mut udp_header = [0u8; UDP];
@@ -201,14 +230,21 @@ impl PcapWriter {
     pub fn create(path: impl AsRef<Path>, options: WriterOptions) -> Result<Self, CaptureError> {
         let path = path.as_ref();
         let name = path.display().to_string();
-        let file = File::create(path).map_err(|source| CaptureError::Io { path: name.clone(), source })?;
+        let file = File::create(path).map_err(|source| CaptureError::Io {
+            path: name.clone(),
+            source,
+        })?;
         Self::new(name, BufWriter::with_capacity(1 << 16, file), options)
     }
 }
 
 impl<W: Write> PcapWriter<W> {
     /// Writes the file header to `out`; `name` stands for it in error messages.
-    pub fn new(name: impl Into<String>, mut out: W, options: WriterOptions) -> Result<Self, CaptureError> {
+    pub fn new(
+        name: impl Into<String>,
+        mut out: W,
+        options: WriterOptions,
+    ) -> Result<Self, CaptureError> {
         let name = name.into();
         let nanos = options.resolution == TsResolution::Nano;
         let res = (|| {
@@ -225,20 +261,37 @@ impl<W: Write> PcapWriter<W> {
             Ok(builder)
         })();
         match res {
-            Ok(builder) => Ok(PcapWriter { name, out, builder, nanos, frames: 0 }),
+            Ok(builder) => Ok(PcapWriter {
+                name,
+                out,
+                builder,
+                nanos,
+                frames: 0,
+            }),
             Err(source) => Err(CaptureError::Io { path: name, source }),
         }
     }
 
     fn io_err(&self, source: io::Error) -> CaptureError {
-        CaptureError::Io { path: self.name.clone(), source }
+        CaptureError::Io {
+            path: self.name.clone(),
+            source,
+        }
     }
 
     /// Writes one datagram (as one or more frames, all with the same timestamp).
-    pub fn write_udp(&mut self, timestamp_ns: u64, src: SocketAddr, dst: SocketAddr, payload: &[u8]) -> Result<(), CaptureError> {
+    pub fn write_udp(
+        &mut self,
+        timestamp_ns: u64,
+        src: SocketAddr,
+        dst: SocketAddr,
+        payload: &[u8],
+    ) -> Result<(), CaptureError> {
         let nanos = self.nanos;
         let out = &mut self.out;
-        match self.builder.frames(src, dst, payload, |f| write_record(out, nanos, timestamp_ns, f)) {
+        match self.builder.frames(src, dst, payload, |f| {
+            write_record(out, nanos, timestamp_ns, f)
+        }) {
             Ok(n) => {
                 self.frames += n as u64;
                 Ok(())
@@ -272,9 +325,17 @@ impl<W: Write> PcapWriter<W> {
     }
 }
 
-fn write_record<W: Write>(out: &mut W, nanos: bool, timestamp_ns: u64, frame: &[u8]) -> io::Result<()> {
-    let sec = u32::try_from(timestamp_ns / 1_000_000_000)
-        .map_err(|_| invalid(format!("timestamp {timestamp_ns} ns is past what pcap can hold (year 2106)")))?;
+fn write_record<W: Write>(
+    out: &mut W,
+    nanos: bool,
+    timestamp_ns: u64,
+    frame: &[u8],
+) -> io::Result<()> {
+    let sec = u32::try_from(timestamp_ns / 1_000_000_000).map_err(|_| {
+        invalid(format!(
+            "timestamp {timestamp_ns} ns is past what pcap can hold (year 2106)"
+        ))
+    })?;
     let sub = (timestamp_ns % 1_000_000_000) as u32;
     let frac = if nanos { sub } else { sub / 1000 };
     let len = frame.len() as u32;
@@ -297,7 +358,12 @@ mod tests {
     }
 
     fn frames_of(payload_len: usize, mtu: usize) -> Vec<Vec<u8>> {
-        let mut b = FrameBuilder::new(WriterOptions { mtu, first_ident: 0x1234, ..Default::default() }).unwrap();
+        let mut b = FrameBuilder::new(WriterOptions {
+            mtu,
+            first_ident: 0x1234,
+            ..Default::default()
+        })
+        .unwrap();
         let payload: Vec<u8> = (0..payload_len).map(|i| (i * 7) as u8).collect();
         let mut out = Vec::new();
         b.frames(v4("192.0.2.10:7502"), v4("192.0.2.1:7502"), &payload, |f| {
@@ -321,7 +387,10 @@ mod tests {
             assert_eq!(ip.frag_offset(), k * 1480);
             assert_eq!(ip.more_frags(), k < 16);
             assert!(!ip.dont_frag());
-            assert_eq!(usize::from(ip.total_len()), if k < 16 { 1500 } else { 20 + 1224 });
+            assert_eq!(
+                usize::from(ip.total_len()),
+                if k < 16 { 1500 } else { 20 + 1224 }
+            );
             assert_eq!(f.len(), 14 + usize::from(ip.total_len()));
             reassembled.extend_from_slice(ip.payload());
         }
@@ -340,10 +409,16 @@ mod tests {
         assert!(ip.dont_frag() && !ip.is_fragment());
         assert_eq!(ip.total_len(), 1500);
         let f = frames_of(1473, 1500);
-        assert_eq!(f.iter().map(|f| f.len() - 14).collect::<Vec<_>>(), vec![1500, 21]);
+        assert_eq!(
+            f.iter().map(|f| f.len() - 14).collect::<Vec<_>>(),
+            vec![1500, 21]
+        );
         // Odd MTUs round each fragment down to 8 bytes: (1400 - 20) & !7 = 1376.
         let f = frames_of(3000, 1400);
-        assert_eq!(f.iter().map(|f| f.len() - 34).collect::<Vec<_>>(), vec![1376, 1376, 256]);
+        assert_eq!(
+            f.iter().map(|f| f.len() - 34).collect::<Vec<_>>(),
+            vec![1376, 1376, 256]
+        );
         assert_eq!(frames_of(0, 1500).len(), 1);
     }
 
@@ -351,10 +426,25 @@ mod tests {
     fn bad_input_is_an_error_not_a_panic() {
         let mut b = FrameBuilder::new(WriterOptions::default()).unwrap();
         let ok = |_: &[u8]| Ok(());
-        assert!(b.frames(v4("1.2.3.4:1"), v4("1.2.3.5:2"), &vec![0; 65508], ok).is_err());
-        assert!(b.frames(v4("1.2.3.4:1"), "[::1]:2".parse().unwrap(), &[], ok).is_err());
-        assert!(FrameBuilder::new(WriterOptions { mtu: 67, ..Default::default() }).is_err());
+        assert!(
+            b.frames(v4("1.2.3.4:1"), v4("1.2.3.5:2"), &vec![0; 65508], ok)
+                .is_err()
+        );
+        assert!(
+            b.frames(v4("1.2.3.4:1"), "[::1]:2".parse().unwrap(), &[], ok)
+                .is_err()
+        );
+        assert!(
+            FrameBuilder::new(WriterOptions {
+                mtu: 67,
+                ..Default::default()
+            })
+            .is_err()
+        );
         let mut w = PcapWriter::new("mem", Vec::new(), WriterOptions::default()).unwrap();
-        assert!(w.write_udp(u64::MAX, v4("1.2.3.4:1"), v4("1.2.3.5:2"), &[]).is_err());
+        assert!(
+            w.write_udp(u64::MAX, v4("1.2.3.4:1"), v4("1.2.3.5:2"), &[])
+                .is_err()
+        );
     }
 }

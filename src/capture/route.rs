@@ -50,7 +50,10 @@ pub struct SensorRouter {
 
 impl SensorRouter {
     pub fn new() -> SensorRouter {
-        SensorRouter { endpoints: heapless::Vec::new(), stats: RouteStats::default() }
+        SensorRouter {
+            endpoints: heapless::Vec::new(),
+            stats: RouteStats::default(),
+        }
     }
 
     /// Adds a sensor; returns its index, or None when MAX_SENSORS are registered.
@@ -109,7 +112,9 @@ impl SensorRouter {
             if e.addr.is_some() || port != e.lidar_port || e.serial == 0 {
                 continue;
             }
-            let Some((off, n)) = e.serial_field else { continue };
+            let Some((off, n)) = e.serial_field else {
+                continue;
+            };
             if d.payload.len() < off + n {
                 continue;
             }
@@ -119,7 +124,10 @@ impl SensorRouter {
             }
             if sn == e.serial {
                 self.endpoints[i].addr = Some(d.src.ip());
-                return Some(Route { sensor: i, stream: Stream::Lidar });
+                return Some(Route {
+                    sensor: i,
+                    stream: Stream::Lidar,
+                });
             }
         }
         // Only lidar headers carry serials. An IMU datagram (or a legacy one) on a shared port
@@ -150,7 +158,13 @@ mod tests {
     }
 
     fn ep(serial: u64) -> SensorEndpoint {
-        SensorEndpoint { lidar_port: 7502, imu_port: 7503, addr: None, serial, serial_field: Some((7, 5)) }
+        SensorEndpoint {
+            lidar_port: 7502,
+            imu_port: 7503,
+            addr: None,
+            serial,
+            serial_field: Some((7, 5)),
+        }
     }
 
     fn header_with_serial(sn: u64) -> Vec<u8> {
@@ -166,8 +180,20 @@ mod tests {
     fn one_sensor_takes_everything_on_its_ports() {
         let mut r = SensorRouter::new();
         r.add(ep(0));
-        assert_eq!(r.route(&dg("10.0.0.5:1000", 7502, b"x")), Some(Route { sensor: 0, stream: Stream::Lidar }));
-        assert_eq!(r.route(&dg("10.0.0.5:1000", 7503, b"x")), Some(Route { sensor: 0, stream: Stream::Imu }));
+        assert_eq!(
+            r.route(&dg("10.0.0.5:1000", 7502, b"x")),
+            Some(Route {
+                sensor: 0,
+                stream: Stream::Lidar
+            })
+        );
+        assert_eq!(
+            r.route(&dg("10.0.0.5:1000", 7503, b"x")),
+            Some(Route {
+                sensor: 0,
+                stream: Stream::Imu
+            })
+        );
         assert_eq!(r.route(&dg("10.0.0.5:1000", 9999, b"x")), None);
         assert_eq!(r.stats.foreign, 1);
     }
@@ -179,11 +205,29 @@ mod tests {
         r.add(ep(222));
         let a = header_with_serial(222);
         let b = header_with_serial(111);
-        assert_eq!(r.route(&dg("10.0.0.2:1", 7502, &a)).map(|x| x.sensor), Some(1));
-        assert_eq!(r.route(&dg("10.0.0.1:1", 7502, &b)).map(|x| x.sensor), Some(0));
+        assert_eq!(
+            r.route(&dg("10.0.0.2:1", 7502, &a)).map(|x| x.sensor),
+            Some(1)
+        );
+        assert_eq!(
+            r.route(&dg("10.0.0.1:1", 7502, &b)).map(|x| x.sensor),
+            Some(0)
+        );
         // Bound now: IMU datagrams follow their source address.
-        assert_eq!(r.route(&dg("10.0.0.2:1", 7503, b"imu")), Some(Route { sensor: 1, stream: Stream::Imu }));
-        assert_eq!(r.route(&dg("10.0.0.1:1", 7503, b"imu")), Some(Route { sensor: 0, stream: Stream::Imu }));
+        assert_eq!(
+            r.route(&dg("10.0.0.2:1", 7503, b"imu")),
+            Some(Route {
+                sensor: 1,
+                stream: Stream::Imu
+            })
+        );
+        assert_eq!(
+            r.route(&dg("10.0.0.1:1", 7503, b"imu")),
+            Some(Route {
+                sensor: 0,
+                stream: Stream::Imu
+            })
+        );
         // A third source on the shared port is foreign.
         assert_eq!(r.route(&dg("10.0.0.9:1", 7502, &a)), None);
     }

@@ -84,7 +84,10 @@ pub struct UdpSource {
 }
 
 fn sock_err(addr: impl std::fmt::Display, what: &str, e: io::Error) -> CaptureError {
-    CaptureError::Socket { addr: addr.to_string(), detail: format!("{what}: {e}") }
+    CaptureError::Socket {
+        addr: addr.to_string(),
+        detail: format!("{what}: {e}"),
+    }
 }
 
 #[cfg(target_os = "linux")]
@@ -100,7 +103,11 @@ fn enable(socket: &Socket, option: libc::c_int) -> io::Result<()> {
             mem::size_of::<libc::c_int>() as libc::socklen_t,
         )
     };
-    if r == 0 { Ok(()) } else { Err(io::Error::last_os_error()) }
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
 }
 
 impl UdpSource {
@@ -109,7 +116,10 @@ impl UdpSource {
         if config.ports.is_empty() || config.ports.len() > 64 {
             return Err(CaptureError::Socket {
                 addr: config.bind.to_string(),
-                detail: format!("between 1 and 64 ports are needed, {} given", config.ports.len()),
+                detail: format!(
+                    "between 1 and 64 ports are needed, {} given",
+                    config.ports.len()
+                ),
             });
         }
         let mut ports = Vec::with_capacity(config.ports.len());
@@ -122,7 +132,11 @@ impl UdpSource {
         }
         let pollfds = ports
             .iter()
-            .map(|p| libc::pollfd { fd: p.socket.as_raw_fd(), events: libc::POLLIN, revents: 0 })
+            .map(|p| libc::pollfd {
+                fd: p.socket.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            })
             .collect();
         Ok(UdpSource {
             ports,
@@ -142,14 +156,24 @@ impl UdpSource {
         let socket = Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP))
             .map_err(|e| sock_err(addr, "cannot create socket", e))?;
         // Lets a restarted daemon bind at once, and a second listener share a multicast port.
-        socket.set_reuse_address(true).map_err(|e| sock_err(addr, "SO_REUSEADDR", e))?;
+        socket
+            .set_reuse_address(true)
+            .map_err(|e| sock_err(addr, "SO_REUSEADDR", e))?;
         let requested = config.recv_buffer_bytes;
         if requested > 0 {
-            socket.set_recv_buffer_size(requested).map_err(|e| sock_err(addr, "SO_RCVBUF", e))?;
+            socket
+                .set_recv_buffer_size(requested)
+                .map_err(|e| sock_err(addr, "SO_RCVBUF", e))?;
         }
-        let effective = socket.recv_buffer_size().map_err(|e| sock_err(addr, "SO_RCVBUF", e))?;
+        let effective = socket
+            .recv_buffer_size()
+            .map_err(|e| sock_err(addr, "SO_RCVBUF", e))?;
         // Linux doubles what it grants (bookkeeping overhead) and reports the doubled value.
-        let granted = if cfg!(target_os = "linux") { effective / 2 } else { effective };
+        let granted = if cfg!(target_os = "linux") {
+            effective / 2
+        } else {
+            effective
+        };
         if requested > 0 && granted < requested {
             tracing::warn!(
                 "udp {addr}: the kernel capped SO_RCVBUF at {granted} bytes (asked for {requested}); \
@@ -158,12 +182,17 @@ impl UdpSource {
             );
         }
         #[cfg(target_os = "linux")]
-        for (opt, name) in [(libc::SO_RXQ_OVFL, "SO_RXQ_OVFL"), (libc::SO_TIMESTAMPNS, "SO_TIMESTAMPNS")] {
+        for (opt, name) in [
+            (libc::SO_RXQ_OVFL, "SO_RXQ_OVFL"),
+            (libc::SO_TIMESTAMPNS, "SO_TIMESTAMPNS"),
+        ] {
             if let Err(e) = enable(&socket, opt) {
                 tracing::debug!("udp {addr}: {name} unavailable ({e}); carrying on without it");
             }
         }
-        socket.bind(&addr.into()).map_err(|e| sock_err(addr, "cannot bind", e))?;
+        socket
+            .bind(&addr.into())
+            .map_err(|e| sock_err(addr, "cannot bind", e))?;
         match (config.multicast_group, addr.ip()) {
             (None, _) => {}
             (Some(IpAddr::V4(g)), IpAddr::V4(_)) => socket
@@ -173,16 +202,29 @@ impl UdpSource {
                 .join_multicast_v6(&g, config.multicast_interface_v6)
                 .map_err(|e| sock_err(addr, &format!("cannot join multicast group {g}"), e))?,
             (Some(g), _) => {
-                return Err(sock_err(addr, "multicast", io::Error::other(format!("group {g} is not of the bind address's IP version"))));
+                return Err(sock_err(
+                    addr,
+                    "multicast",
+                    io::Error::other(format!("group {g} is not of the bind address's IP version")),
+                ));
             }
         }
-        socket.set_nonblocking(true).map_err(|e| sock_err(addr, "O_NONBLOCK", e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| sock_err(addr, "O_NONBLOCK", e))?;
         let local = socket
             .local_addr()
             .ok()
             .and_then(|a| a.as_socket())
             .ok_or_else(|| sock_err(addr, "bound address", io::Error::other("unreadable")))?;
-        Ok((Port { socket, local, drops_seen: 0 }, effective))
+        Ok((
+            Port {
+                socket,
+                local,
+                drops_seen: 0,
+            },
+            effective,
+        ))
     }
 
     /// The bound addresses, in the order of the configured ports (ephemeral ports resolved).
@@ -200,7 +242,13 @@ impl UdpSource {
             p.revents = 0;
         }
         // SAFETY: pollfds is a live array of the length given.
-        let r = unsafe { libc::poll(self.pollfds.as_mut_ptr(), self.pollfds.len() as libc::nfds_t, timeout_ms) };
+        let r = unsafe {
+            libc::poll(
+                self.pollfds.as_mut_ptr(),
+                self.pollfds.len() as libc::nfds_t,
+                timeout_ms,
+            )
+        };
         if r < 0 {
             let e = io::Error::last_os_error();
             if e.kind() == io::ErrorKind::Interrupted {
@@ -221,7 +269,10 @@ impl UdpSource {
     fn recv(&mut self, i: usize) -> Result<Option<(usize, SocketAddr, u64)>, CaptureError> {
         loop {
             let mut name = MaybeUninit::<libc::sockaddr_storage>::zeroed();
-            let mut iov = libc::iovec { iov_base: self.buf.as_mut_ptr().cast(), iov_len: self.buf.len() };
+            let mut iov = libc::iovec {
+                iov_base: self.buf.as_mut_ptr().cast(),
+                iov_len: self.buf.len(),
+            };
             // SAFETY: msghdr is plain data; all-zero is a valid empty value.
             let mut msg: libc::msghdr = unsafe { mem::zeroed() };
             msg.msg_name = name.as_mut_ptr().cast();
@@ -254,7 +305,8 @@ impl UdpSource {
                 continue;
             }
             // SAFETY: the kernel wrote a socket address of msg_namelen bytes.
-            let src = unsafe { socket_addr(name.as_ptr()) }.unwrap_or(SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), 0));
+            let src = unsafe { socket_addr(name.as_ptr()) }
+                .unwrap_or(SocketAddr::new(IpAddr::V4(Ipv4Addr::UNSPECIFIED), 0));
             let ts = kernel_ts.unwrap_or_else(now_ns);
             return Ok(Some((n as usize, src, ts)));
         }
@@ -262,7 +314,9 @@ impl UdpSource {
 }
 
 fn now_ns() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// The drop counter and kernel timestamp among a received message's control messages.
@@ -276,10 +330,14 @@ unsafe fn read_cmsgs(msg: &libc::msghdr) -> (Option<u32>, Option<u64>) {
         while !c.is_null() {
             let data = libc::CMSG_DATA(c);
             match ((*c).cmsg_level, (*c).cmsg_type) {
-                (libc::SOL_SOCKET, libc::SO_RXQ_OVFL) => drops = Some(std::ptr::read_unaligned(data.cast::<u32>())),
+                (libc::SOL_SOCKET, libc::SO_RXQ_OVFL) => {
+                    drops = Some(std::ptr::read_unaligned(data.cast::<u32>()))
+                }
                 (libc::SOL_SOCKET, libc::SCM_TIMESTAMPNS) => {
                     let t = std::ptr::read_unaligned(data.cast::<libc::timespec>());
-                    ts = u64::try_from(t.tv_sec).ok().map(|s| s * 1_000_000_000 + t.tv_nsec as u64);
+                    ts = u64::try_from(t.tv_sec)
+                        .ok()
+                        .map(|s| s * 1_000_000_000 + t.tv_nsec as u64);
                 }
                 _ => {}
             }
@@ -304,7 +362,12 @@ unsafe fn socket_addr(s: *const libc::sockaddr_storage) -> Option<SocketAddr> {
             libc::AF_INET6 => {
                 let a = &*s.cast::<libc::sockaddr_in6>();
                 let ip = Ipv6Addr::from(a.sin6_addr.s6_addr);
-                Some(SocketAddr::V6(SocketAddrV6::new(ip, u16::from_be(a.sin6_port), a.sin6_flowinfo, a.sin6_scope_id)))
+                Some(SocketAddr::V6(SocketAddrV6::new(
+                    ip,
+                    u16::from_be(a.sin6_port),
+                    a.sin6_flowinfo,
+                    a.sin6_scope_id,
+                )))
             }
             _ => None,
         }
@@ -324,7 +387,10 @@ impl DatagramSource for UdpSource {
                     return Ok(Next::Idle);
                 }
             }
-            let Some(i) = (0..n).map(|k| (self.cursor + k) % n).find(|&i| self.ready & (1 << i) != 0) else {
+            let Some(i) = (0..n)
+                .map(|k| (self.cursor + k) % n)
+                .find(|&i| self.ready & (1 << i) != 0)
+            else {
                 continue;
             };
             self.cursor = (i + 1) % n;
@@ -335,7 +401,12 @@ impl DatagramSource for UdpSource {
             }
         };
         self.stats.datagrams += 1;
-        Ok(Next::Datagram(Datagram { timestamp_ns: ts, src, dst: self.ports[i].local, payload: &self.buf[..len] }))
+        Ok(Next::Datagram(Datagram {
+            timestamp_ns: ts,
+            src,
+            dst: self.ports[i].local,
+            payload: &self.buf[..len],
+        }))
     }
 
     fn stats(&self) -> &SourceStats {

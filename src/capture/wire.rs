@@ -102,7 +102,7 @@ impl<T: AsRef<[u8]>> EthernetFrame<T> {
     }
 }
 
-impl<'a, T: AsRef<[u8]> + ?Sized> EthernetFrame<&'a T> {
+impl<T: AsRef<[u8]> + ?Sized> EthernetFrame<&T> {
     /// The ethertype and offset of the network-layer packet, looking through any number of
     /// stacked VLAN tags (a switch mirror port often adds one, QinQ two).
     pub fn network(&self) -> Result<(u16, usize), WireError> {
@@ -274,7 +274,14 @@ impl<T: AsRef<[u8]>> Ipv6Packet<T> {
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> Ipv6Packet<T> {
     /// Writes a fixed header with no extension headers.
-    pub fn emit_header(&mut self, payload_len: u16, next: u8, hops: u8, src: Ipv6Addr, dst: Ipv6Addr) {
+    pub fn emit_header(
+        &mut self,
+        payload_len: u16,
+        next: u8,
+        hops: u8,
+        src: Ipv6Addr,
+        dst: Ipv6Addr,
+    ) {
         let b = self.buffer.as_mut();
         b[ip6::VER_TC_FLOW].copy_from_slice(&[0x60, 0, 0, 0]);
         put16(b, ip6::PAYLOAD_LEN, payload_len);
@@ -409,19 +416,34 @@ mod tests {
         UdpPacket::new_unchecked(&mut d[..]).emit_header(1, 2, 12);
         assert_eq!(UdpPacket::new_checked(&d[..]).unwrap().payload().len(), 4);
         UdpPacket::new_unchecked(&mut d[..]).emit_header(1, 2, 13);
-        assert_eq!(UdpPacket::new_checked(&d[..]).err(), Some(WireError::Truncated));
+        assert_eq!(
+            UdpPacket::new_checked(&d[..]).err(),
+            Some(WireError::Truncated)
+        );
         UdpPacket::new_unchecked(&mut d[..]).emit_header(1, 2, 7);
-        assert_eq!(UdpPacket::new_checked(&d[..]).err(), Some(WireError::Malformed));
+        assert_eq!(
+            UdpPacket::new_checked(&d[..]).err(),
+            Some(WireError::Malformed)
+        );
     }
 
     #[test]
     fn ipv6_walks_extension_headers_and_flags_fragments() {
-        let mut p = vec![0u8; 40 + 8 + 8 + 8];
-        Ipv6Packet::new_unchecked(&mut p[..]).emit_header(24, 0, 64, Ipv6Addr::LOCALHOST, Ipv6Addr::LOCALHOST);
+        let mut p = [0u8; 40 + 8 + 8 + 8];
+        Ipv6Packet::new_unchecked(&mut p[..]).emit_header(
+            24,
+            0,
+            64,
+            Ipv6Addr::LOCALHOST,
+            Ipv6Addr::LOCALHOST,
+        );
         p[40] = 44; // hop-by-hop -> fragment
         p[48] = IPPROTO_UDP; // fragment -> UDP, offset 0, M=0: atomic
         let v = Ipv6Packet::new_checked(&p[..]).unwrap();
-        assert_eq!(v.upper_layer(), Ok(Ipv6Upper::Protocol(IPPROTO_UDP, 56..64)));
+        assert_eq!(
+            v.upper_layer(),
+            Ok(Ipv6Upper::Protocol(IPPROTO_UDP, 56..64))
+        );
         p[51] = 1; // M flag set: a real fragment
         let v = Ipv6Packet::new_checked(&p[..]).unwrap();
         assert_eq!(v.upper_layer(), Ok(Ipv6Upper::Fragment));

@@ -37,7 +37,11 @@ pub fn default_meta_path(capture: &Path) -> PathBuf {
 }
 
 pub fn load_metas(capture: &Path, metas: &[PathBuf]) -> Result<Vec<SensorInfo>, CliError> {
-    let paths = if metas.is_empty() { vec![default_meta_path(capture)] } else { metas.to_vec() };
+    let paths = if metas.is_empty() {
+        vec![default_meta_path(capture)]
+    } else {
+        metas.to_vec()
+    };
     let mut infos = Vec::new();
     for p in &paths {
         if !p.exists() {
@@ -61,7 +65,8 @@ struct XyzWriter {
 
 impl XyzWriter {
     fn create(path: &Path, info: &SensorInfo) -> Result<XyzWriter, CliError> {
-        let f = std::fs::File::create(path).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+        let f = std::fs::File::create(path)
+            .map_err(|e| CliError(format!("{}: {e}", path.display())))?;
         let mut file = std::io::BufWriter::new(f);
         let (h, w) = (info.pixels_per_column, info.columns_per_frame);
         npy::write_header_fixed(&mut file, npy::Dtype::F32, &[0, h, w, 3])
@@ -89,10 +94,18 @@ impl XyzWriter {
     fn finish(mut self) -> Result<(), CliError> {
         let err = |e: std::io::Error| CliError(format!("{}: {e}", self.path.display()));
         self.file.flush().map_err(err)?;
-        let mut f = self.file.into_inner().map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
-        f.seek(SeekFrom::Start(0)).map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
-        npy::write_header_fixed(&mut f, npy::Dtype::F32, &[self.scans, self.lut.h, self.lut.w, 3])
+        let mut f = self
+            .file
+            .into_inner()
             .map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
+        f.seek(SeekFrom::Start(0))
+            .map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
+        npy::write_header_fixed(
+            &mut f,
+            npy::Dtype::F32,
+            &[self.scans, self.lut.h, self.lut.w, 3],
+        )
+        .map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
         Ok(())
     }
 }
@@ -103,14 +116,21 @@ pub fn run(args: DecodeArgs) -> Result<(), CliError> {
         Some(p) => Some(XyzWriter::create(p, &infos[0])?),
         None => None,
     };
-    let options = DecodeOptions { check_crc: !args.no_crc_check, ..DecodeOptions::default() };
+    let options = DecodeOptions {
+        check_crc: !args.no_crc_check,
+        ..DecodeOptions::default()
+    };
     let mut sensors = SensorSet::new(infos, options)?;
     let mut reader = PcapReader::open(&args.capture)?;
     let mut out = std::io::stdout().lock();
     let mut scan_index = 0usize;
     let mut io_error: Option<std::io::Error> = None;
     if !args.json {
-        let _ = writeln!(out, "{:>6} {:>6} {:>10} {:>9} {:>8} {:>10}", "sensor", "scan", "frame_id", "complete", "columns", "points");
+        let _ = writeln!(
+            out,
+            "{:>6} {:>6} {:>10} {:>9} {:>8} {:>10}",
+            "sensor", "scan", "frame_id", "complete", "columns", "points"
+        );
     }
     let mut on_event = |sensor: usize, ev: SensorEvent<'_>| {
         let SensorEvent::Scan(s) = ev else { return };
@@ -170,7 +190,11 @@ pub fn run(args: DecodeArgs) -> Result<(), CliError> {
     if args.json {
         let _ = writeln!(out, "{}", serde_json::json!({ "totals": totals }));
     } else {
-        let _ = writeln!(out, "totals: {}", serde_json::to_string_pretty(&totals).unwrap_or_default());
+        let _ = writeln!(
+            out,
+            "totals: {}",
+            serde_json::to_string_pretty(&totals).unwrap_or_default()
+        );
     }
     Ok(())
 }

@@ -7,7 +7,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
-#[command(name = "livehps", version, about = "Real-time 3D humans from Ouster LiDAR")]
+#[command(
+    name = "livehps",
+    version,
+    about = "Real-time 3D humans from Ouster LiDAR"
+)]
 pub struct Cli {
     /// Log filter (error, warn, info, debug, trace, or a tracing EnvFilter directive).
     #[arg(long, global = true, default_value = "warn")]

@@ -25,7 +25,10 @@ pub struct DecodeStats {
 impl DecodeStats {
     /// Total packets dropped before assembly.
     pub fn dropped(&self) -> u64 {
-        self.wrong_size + self.unknown_packet_type + self.bad_crc + self.serial_mismatch
+        self.wrong_size
+            + self.unknown_packet_type
+            + self.bad_crc
+            + self.serial_mismatch
             + self.init_id_mismatch
     }
 
@@ -55,7 +58,11 @@ pub struct DecodeOptions {
 
 impl Default for DecodeOptions {
     fn default() -> Self {
-        DecodeOptions { check_crc: true, check_serial: true, check_init_id: true }
+        DecodeOptions {
+            check_crc: true,
+            check_serial: true,
+            check_init_id: true,
+        }
     }
 }
 
@@ -71,7 +78,13 @@ impl SensorDecoder {
     pub fn new(info: SensorInfo, options: DecodeOptions) -> SensorDecoder {
         let format = info.packet_format();
         let assembler = ScanAssembler::new(&info);
-        SensorDecoder { info, format, assembler, options, stats: DecodeStats::default() }
+        SensorDecoder {
+            info,
+            format,
+            assembler,
+            options,
+            stats: DecodeStats::default(),
+        }
     }
 
     pub fn info(&self) -> &SensorInfo {
@@ -83,11 +96,17 @@ impl SensorDecoder {
     }
 
     pub fn stats(&self) -> DecodeStats {
-        DecodeStats { assembly: self.assembler.stats, ..self.stats }
+        DecodeStats {
+            assembly: self.assembler.stats,
+            ..self.stats
+        }
     }
 
     /// Validates a lidar datagram without assembling it.
-    pub fn check_lidar<'b>(&self, bytes: &'b [u8]) -> Result<LidarPacket<'_, &'b [u8]>, PacketError> {
+    pub fn check_lidar<'b>(
+        &self,
+        bytes: &'b [u8],
+    ) -> Result<LidarPacket<'_, &'b [u8]>, PacketError> {
         let p = LidarPacket::new_checked(bytes, &self.format)?;
         if self.options.check_crc && !p.crc_ok() {
             return Err(PacketError::BadCrc);
@@ -110,7 +129,11 @@ impl SensorDecoder {
     }
 
     /// Decodes a lidar datagram; `on_scan` receives each scan it completes.
-    pub fn lidar(&mut self, bytes: &[u8], on_scan: impl FnMut(&LidarScan)) -> Result<(), PacketError> {
+    pub fn lidar(
+        &mut self,
+        bytes: &[u8],
+        on_scan: impl FnMut(&LidarScan),
+    ) -> Result<(), PacketError> {
         self.stats.lidar_packets += 1;
         // The checked view borrows all of `self`; re-wrap unchecked to assemble.
         let checked = self.check_lidar(bytes).map(|_| ());
@@ -129,7 +152,11 @@ impl SensorDecoder {
     }
 
     /// Decodes an IMU datagram into its samples (`on_sample` per measurement).
-    pub fn imu(&mut self, bytes: &[u8], mut on_sample: impl FnMut(&ImuRepr)) -> Result<(), PacketError> {
+    pub fn imu(
+        &mut self,
+        bytes: &[u8],
+        mut on_sample: impl FnMut(&ImuRepr),
+    ) -> Result<(), PacketError> {
         self.stats.imu_packets += 1;
         match ImuPacket::new_checked(bytes, self.format.imu) {
             Ok(p) => {

@@ -54,7 +54,13 @@ impl PacketEmitter {
         let profile = self.format.profile;
         let legacy = profile == LidarProfile::Legacy;
         let (a, b) = self.window;
-        let in_window = |m: usize| if a <= b { (a..=b).contains(&m) } else { m >= a || m <= b };
+        let in_window = |m: usize| {
+            if a <= b {
+                (a..=b).contains(&m)
+            } else {
+                m >= a || m <= b
+            }
+        };
         self.header.frame_id = frame_id;
         for first in (0..w).step_by(cpp) {
             if !(first..(first + cpp).min(w)).any(in_window) {

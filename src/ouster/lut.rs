@@ -40,7 +40,11 @@ impl XyzLut {
             let az = -info.beam_azimuth_angles[row].to_radians();
             for col in 0..w {
                 let enc = 2.0 * std::f64::consts::PI * (1.0 - col as f64 / w as f64);
-                let d = [(enc + az).cos() * alt.cos(), (enc + az).sin() * alt.cos(), alt.sin()];
+                let d = [
+                    (enc + az).cos() * alt.cos(),
+                    (enc + az).sin() * alt.cos(),
+                    alt.sin(),
+                ];
                 let o = [
                     b2l[3] * enc.cos() - n * d[0],
                     b2l[3] * enc.sin() - n * d[1],
@@ -57,7 +61,12 @@ impl XyzLut {
                 offset.push(o.map(|x| x as f32));
             }
         }
-        XyzLut { w, h, direction, offset }
+        XyzLut {
+            w,
+            h,
+            direction,
+            offset,
+        }
     }
 
     /// Points for a staggered range image (mm). Pixels with no return (range 0) give the

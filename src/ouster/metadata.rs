@@ -60,16 +60,20 @@ pub struct SensorInfo {
     pub extrinsic: [f64; 16],
 }
 
-pub const IDENTITY4: [f64; 16] = [1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.];
+pub const IDENTITY4: [f64; 16] = [
+    1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1.,
+];
 
 /// Ouster's default lidar-to-sensor transform: the lidar frame is rotated 180 degrees about z
 /// and sits 36.18 mm above the sensor frame's origin.
-pub const DEFAULT_LIDAR_TO_SENSOR: [f64; 16] =
-    [-1., 0., 0., 0., 0., -1., 0., 0., 0., 0., 1., 36.18, 0., 0., 0., 1.];
+pub const DEFAULT_LIDAR_TO_SENSOR: [f64; 16] = [
+    -1., 0., 0., 0., 0., -1., 0., 0., 0., 0., 1., 36.18, 0., 0., 0., 1.,
+];
 
 /// Ouster's default IMU-to-sensor transform.
-pub const DEFAULT_IMU_TO_SENSOR: [f64; 16] =
-    [1., 0., 0., 6.253, 0., 1., 0., -11.775, 0., 0., 1., 7.645, 0., 0., 0., 1.];
+pub const DEFAULT_IMU_TO_SENSOR: [f64; 16] = [
+    1., 0., 0., 6.253, 0., 1., 0., -11.775, 0., 0., 1., 7.645, 0., 0., 0., 1.,
+];
 
 /// The beam origin offset of a product line, used when the metadata lacks one (Ouster's
 /// values; the prefix must be the dashed product name as the sensor reports it).
@@ -108,7 +112,10 @@ pub fn default_pixel_shift(w: usize, beams: usize) -> Vec<i32> {
 /// Each beam's column offset from the beam with the smallest azimuth, in columns of `w`.
 pub fn pixel_shift_from_azimuths(azimuths: &[f64], w: usize) -> Vec<i32> {
     let min = azimuths.iter().copied().fold(f64::INFINITY, f64::min);
-    azimuths.iter().map(|az| ((az - min) / 360.0 * w as f64).round() as i32).collect()
+    azimuths
+        .iter()
+        .map(|az| ((az - min) / 360.0 * w as f64).round() as i32)
+        .collect()
 }
 
 /// A plausible OS-family sensor for simulation and tests: `beams` beams spread evenly over
@@ -125,10 +132,17 @@ pub fn synthetic_sensor(
         field: field.into(),
         problem,
     };
-    let (w, fps) = parse_lidar_mode(lidar_mode)
-        .ok_or_else(|| err("lidar_mode", format!("unknown mode {lidar_mode:?} (e.g. 2048x10)")))?;
+    let (w, fps) = parse_lidar_mode(lidar_mode).ok_or_else(|| {
+        err(
+            "lidar_mode",
+            format!("unknown mode {lidar_mode:?} (e.g. 2048x10)"),
+        )
+    })?;
     if !matches!(beams, 16 | 32 | 64 | 128) {
-        return Err(err("beams", format!("{beams} (expected 16, 32, 64 or 128)")));
+        return Err(err(
+            "beams",
+            format!("{beams} (expected 16, 32, 64 or 128)"),
+        ));
     }
     let half_fov = if prod_line.contains("OS-0") {
         45.0
@@ -214,15 +228,21 @@ impl<'a> Doc<'a> {
     }
 
     fn required(&self, paths: &[&str]) -> Result<(&'a Value, String), MetadataError> {
-        self.find(paths).ok_or_else(|| self.err(paths[0], "missing (required)"))
+        self.find(paths)
+            .ok_or_else(|| self.err(paths[0], "missing (required)"))
     }
 
     fn f64s(&self, v: &Value, field: &str, n: Option<usize>) -> Result<Vec<f64>, MetadataError> {
-        let arr = v.as_array().ok_or_else(|| self.err(field, "expected an array of numbers"))?;
+        let arr = v
+            .as_array()
+            .ok_or_else(|| self.err(field, "expected an array of numbers"))?;
         let mut out = Vec::with_capacity(arr.len());
         for (i, x) in arr.iter().enumerate() {
             let f = x.as_f64().filter(|f| f.is_finite()).ok_or_else(|| {
-                self.err(&format!("{field}[{i}]"), format!("expected a finite number, got {x}"))
+                self.err(
+                    &format!("{field}[{i}]"),
+                    format!("expected a finite number, got {x}"),
+                )
             })?;
             out.push(f);
         }
@@ -302,10 +322,15 @@ impl SensorInfo {
     }
 
     fn from_value(root: &Value, source_name: &str) -> Result<SensorInfo, MetadataError> {
-        let d = Doc { root, name: source_name };
+        let d = Doc {
+            root,
+            name: source_name,
+        };
 
-        let (alt_v, alt_f) =
-            d.required(&["beam_intrinsics.beam_altitude_angles", "beam_altitude_angles"])?;
+        let (alt_v, alt_f) = d.required(&[
+            "beam_intrinsics.beam_altitude_angles",
+            "beam_altitude_angles",
+        ])?;
         let beam_altitude_angles = d.f64s(alt_v, &alt_f, None)?;
         let n_beams = beam_altitude_angles.len();
         if n_beams == 0 || n_beams > 256 {
@@ -315,7 +340,9 @@ impl SensorInfo {
             d.required(&["beam_intrinsics.beam_azimuth_angles", "beam_azimuth_angles"])?;
         let beam_azimuth_angles = d.f64s(az_v, &az_f, Some(n_beams))?;
 
-        let prod_line = d.string(&["sensor_info.prod_line", "prod_line"])?.unwrap_or_default();
+        let prod_line = d
+            .string(&["sensor_info.prod_line", "prod_line"])?
+            .unwrap_or_default();
         let lidar_mode = d
             .string(&["config_params.lidar_mode", "lidar_mode"])?
             .unwrap_or_else(|| "1024x10".to_string());
@@ -324,29 +351,37 @@ impl SensorInfo {
         // Data-format fields live under `lidar_data_format` (nested) or `data_format` (flat).
         let dfk = |k: &str| [format!("lidar_data_format.{k}"), format!("data_format.{k}")];
         let cpf_paths = dfk("columns_per_frame");
-        let columns_per_frame = match d.uint(&[cpf_paths[0].as_str(), cpf_paths[1].as_str()], 65536)? {
-            Some(w) => w as usize,
-            None => match mode {
-                Some((w, _)) => w,
-                None => {
-                    return Err(d.err(
-                        "config_params.lidar_mode",
-                        format!("unknown lidar mode {lidar_mode:?} and no columns_per_frame"),
-                    ));
-                }
-            },
-        };
+        let columns_per_frame =
+            match d.uint(&[cpf_paths[0].as_str(), cpf_paths[1].as_str()], 65536)? {
+                Some(w) => w as usize,
+                None => match mode {
+                    Some((w, _)) => w,
+                    None => {
+                        return Err(d.err(
+                            "config_params.lidar_mode",
+                            format!("unknown lidar mode {lidar_mode:?} and no columns_per_frame"),
+                        ));
+                    }
+                },
+            };
         if !(16..=8192).contains(&columns_per_frame) {
-            return Err(d.err(&cpf_paths[0], format!("{columns_per_frame} is not a valid width")));
+            return Err(d.err(
+                &cpf_paths[0],
+                format!("{columns_per_frame} is not a valid width"),
+            ));
         }
         let cpp_paths = dfk("columns_per_packet");
-        let columns_per_packet = d.uint(&[cpp_paths[0].as_str(), cpp_paths[1].as_str()], 64)?.unwrap_or(16) as usize;
+        let columns_per_packet = d
+            .uint(&[cpp_paths[0].as_str(), cpp_paths[1].as_str()], 64)?
+            .unwrap_or(16) as usize;
         if columns_per_packet == 0 {
             return Err(d.err(&cpp_paths[0], "must be at least 1"));
         }
         let ppc_paths = dfk("pixels_per_column");
-        let pixels_per_column =
-            d.uint(&[ppc_paths[0].as_str(), ppc_paths[1].as_str()], 256)?.map(|v| v as usize).unwrap_or(n_beams);
+        let pixels_per_column = d
+            .uint(&[ppc_paths[0].as_str(), ppc_paths[1].as_str()], 256)?
+            .map(|v| v as usize)
+            .unwrap_or(n_beams);
         if pixels_per_column != n_beams {
             return Err(d.err(
                 &ppc_paths[0],
@@ -380,7 +415,10 @@ impl SensorInfo {
                 let (a, b) = (vals[0], vals[1]);
                 let w = columns_per_frame as f64;
                 if a < 0.0 || b < 0.0 || a >= w || b >= w || a.fract() != 0.0 || b.fract() != 0.0 {
-                    return Err(d.err(&f, format!("[{a}, {b}] is not within 0..{columns_per_frame}")));
+                    return Err(d.err(
+                        &f,
+                        format!("[{a}, {b}] is not within 0..{columns_per_frame}"),
+                    ));
                 }
                 (a as usize, b as usize)
             }
@@ -417,7 +455,10 @@ impl SensorInfo {
         let imu_profile = match d.find(&imu_refs) {
             None => ImuProfile::Legacy,
             Some((Value::String(s), f)) => ImuProfile::from_name(s).ok_or_else(|| {
-                d.err(&f, format!("unsupported IMU profile {s:?} (LEGACY, ACCEL32_GYRO32_NMEA)"))
+                d.err(
+                    &f,
+                    format!("unsupported IMU profile {s:?} (LEGACY, ACCEL32_GYRO32_NMEA)"),
+                )
             })?,
             Some((v, f)) => return Err(d.err(&f, format!("expected a profile name, got {v}"))),
         };
@@ -435,7 +476,10 @@ impl SensorInfo {
             }
             Some("FUSA") => HeaderType::Fusa,
             Some(other) => {
-                return Err(d.err(ht_refs[0], format!("unknown header type {other:?} (STANDARD, FUSA)")));
+                return Err(d.err(
+                    ht_refs[0],
+                    format!("unknown header type {other:?} (STANDARD, FUSA)"),
+                ));
             }
         };
 
@@ -458,25 +502,44 @@ impl SensorInfo {
         let mut default_b2l = IDENTITY4;
         default_b2l[3] = lidar_origin_to_beam_origin_mm;
         let beam_to_lidar_transform = d.mat4(
-            &["beam_intrinsics.beam_to_lidar_transform", "beam_to_lidar_transform"],
+            &[
+                "beam_intrinsics.beam_to_lidar_transform",
+                "beam_to_lidar_transform",
+            ],
             default_b2l,
         )?;
         let lidar_to_sensor_transform = d.mat4(
-            &["lidar_intrinsics.lidar_to_sensor_transform", "lidar_to_sensor_transform"],
+            &[
+                "lidar_intrinsics.lidar_to_sensor_transform",
+                "lidar_to_sensor_transform",
+            ],
             DEFAULT_LIDAR_TO_SENSOR,
         )?;
         let imu_to_sensor_transform = d.mat4(
-            &["imu_intrinsics.imu_to_sensor_transform", "imu_to_sensor_transform"],
+            &[
+                "imu_intrinsics.imu_to_sensor_transform",
+                "imu_to_sensor_transform",
+            ],
             DEFAULT_IMU_TO_SENSOR,
         )?;
         let extrinsic = d.mat4(&["ouster-sdk.extrinsic"], IDENTITY4)?;
 
-        let prod_sn = d.uint(&["sensor_info.prod_sn", "prod_sn"], u64::MAX)?.unwrap_or(0);
+        let prod_sn = d
+            .uint(&["sensor_info.prod_sn", "prod_sn"], u64::MAX)?
+            .unwrap_or(0);
         let init_id = d
-            .uint(&["sensor_info.initialization_id", "initialization_id"], 0xff_ffff)?
+            .uint(
+                &["sensor_info.initialization_id", "initialization_id"],
+                0xff_ffff,
+            )?
             .unwrap_or(0) as u32;
         let image_rev = d
-            .string(&["sensor_info.image_rev", "image_rev", "sensor_info.build_rev", "build_rev"])?
+            .string(&[
+                "sensor_info.image_rev",
+                "image_rev",
+                "sensor_info.build_rev",
+                "build_rev",
+            ])?
             .unwrap_or_default();
         let imu_measurements_per_packet = match imu_profile {
             ImuProfile::Legacy => 1,
@@ -485,8 +548,8 @@ impl SensorInfo {
                 .filter(|n| *n > 0)
                 .unwrap_or(8) as usize,
         };
-        let lidar_enabled = lidar_enabled
-            && d.find(&prof_refs).and_then(|(v, _)| v.as_str()) != Some("OFF");
+        let lidar_enabled =
+            lidar_enabled && d.find(&prof_refs).and_then(|(v, _)| v.as_str()) != Some("OFF");
 
         Ok(SensorInfo {
             source_name: source_name.to_string(),
@@ -568,13 +631,21 @@ impl SensorInfo {
     /// The number of measurement ids inside the column window (handles wrapping windows).
     pub fn window_columns(&self) -> usize {
         let (a, b) = self.column_window;
-        if a <= b { b - a + 1 } else { self.columns_per_frame - a + b + 1 }
+        if a <= b {
+            b - a + 1
+        } else {
+            self.columns_per_frame - a + b + 1
+        }
     }
 
     /// Whether a measurement id lies inside the (possibly wrapping) column window.
     pub fn in_window(&self, m: usize) -> bool {
         let (a, b) = self.column_window;
-        if a <= b { (a..=b).contains(&m) } else { m >= a || m <= b }
+        if a <= b {
+            (a..=b).contains(&m)
+        } else {
+            m >= a || m <= b
+        }
     }
 
     /// Writes the current nested JSON form (what the simulator ships and the sensor serves).

@@ -5,7 +5,8 @@
 //! the next frame), or when a packet of a newer frame arrives, in which case it is flagged
 //! incomplete with its valid-column count. Packets of a frame already released are late: they
 //! are counted and dropped rather than starting a bogus scan. Frame ids wrap (u16, or u32 with
-//! the FUSA header); "newer" is decided modulo the wrap.
+//! the FUSA header); "late" is decided modulo the wrap, and a frame id far behind the current
+//! one means the sensor's counter restarted, which begins a new scan.
 //!
 //! Both scan buffers are allocated once; steady-state assembly allocates nothing.
 
@@ -54,8 +55,16 @@ impl LidarScan {
             frame_id: 0,
             range: vec![0; n],
             range2: if dual { vec![0; n] } else { Vec::new() },
-            signal: if has(Channel::Signal) { vec![0; n] } else { Vec::new() },
-            signal2: if has(Channel::Signal2) { vec![0; n] } else { Vec::new() },
+            signal: if has(Channel::Signal) {
+                vec![0; n]
+            } else {
+                Vec::new()
+            },
+            signal2: if has(Channel::Signal2) {
+                vec![0; n]
+            } else {
+                Vec::new()
+            },
             reflectivity: vec![0; n],
             reflectivity2: if dual { vec![0; n] } else { Vec::new() },
             near_ir: vec![0; n],
@@ -123,6 +132,9 @@ pub fn restagger<T: Copy>(w: usize, h: usize, shift: &[i32], image: &[T], out: &
     destagger(w, h, &inv, image, out);
 }
 
+/// How many frames back a packet may be and still count as late rather than as a restart.
+pub const LATE_FRAMES: u64 = 2;
+
 /// What the assembler counted besides scans.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub struct AssemblyStats {
@@ -174,20 +186,30 @@ impl ScanAssembler {
         &self.format
     }
 
-    /// Whether `a` is an older frame id than `b`, modulo the wrap.
+    /// Whether `a` is a slightly older frame id than `b` (modulo the wrap): a late packet.
+    /// Further back than [`LATE_FRAMES`] is no late packet but a restarted frame counter
+    /// (sensor reboot, replayed capture), which starts a new scan instead of being dropped.
     fn older(&self, a: u32, b: u32) -> bool {
         let d = (b as u64 + self.modulus - a as u64) % self.modulus;
-        d != 0 && d < self.modulus / 2
+        d != 0 && d <= LATE_FRAMES
     }
 
     fn in_window(&self, m: usize) -> bool {
         let (a, b) = self.window;
-        if a <= b { (a..=b).contains(&m) } else { m >= a || m <= b }
+        if a <= b {
+            (a..=b).contains(&m)
+        } else {
+            m >= a || m <= b
+        }
     }
 
     /// Adds one validated packet; calls `on_scan` for each scan it releases (at most two: the
     /// previous frame's, and this frame's when this packet completes it).
-    pub fn push<T: AsRef<[u8]>>(&mut self, p: &LidarPacket<'_, T>, mut on_scan: impl FnMut(&LidarScan)) {
+    pub fn push<T: AsRef<[u8]>>(
+        &mut self,
+        p: &LidarPacket<'_, T>,
+        mut on_scan: impl FnMut(&LidarScan),
+    ) {
         let fid = p.frame_id();
         if self.has_current && fid != self.current.frame_id {
             if self.older(fid, self.current.frame_id) {
@@ -265,14 +287,28 @@ impl ScanAssembler {
             scan.timestamp[m] = c.timestamp();
             scan.measurement_id[m] = m as u16;
             scan.valid_columns += 1;
-            write_pixels(self.format.profile, c.pixels(), self.format.pixel_size, m, w, scan);
+            write_pixels(
+                self.format.profile,
+                c.pixels(),
+                self.format.pixel_size,
+                m,
+                w,
+                scan,
+            );
         }
     }
 }
 
 /// Scatters one column's pixels into the scan's images. Monomorphised per profile so the
 /// per-pixel loop is straight-line loads and masks.
-fn write_pixels(profile: LidarProfile, px: &[u8], size: usize, m: usize, w: usize, s: &mut LidarScan) {
+fn write_pixels(
+    profile: LidarProfile,
+    px: &[u8],
+    size: usize,
+    m: usize,
+    w: usize,
+    s: &mut LidarScan,
+) {
     match profile {
         LidarProfile::Legacy => scatter::<Legacy>(px, size, m, w, s),
         LidarProfile::RNG19_RFL8_SIG16_NIR16 => scatter::<Single>(px, size, m, w, s),

@@ -25,7 +25,10 @@ pub struct TooManySensors;
 
 impl SensorSet {
     /// One decoder per metadata. Sensors sharing ports are told apart by serial number.
-    pub fn new(infos: Vec<SensorInfo>, options: DecodeOptions) -> Result<SensorSet, TooManySensors> {
+    pub fn new(
+        infos: Vec<SensorInfo>,
+        options: DecodeOptions,
+    ) -> Result<SensorSet, TooManySensors> {
         let mut router = SensorRouter::new();
         let mut decoders = Vec::with_capacity(infos.len());
         for info in infos {
@@ -71,7 +74,9 @@ impl SensorSet {
     /// Routes and decodes one datagram; `on_event(sensor, event)` receives what it produced.
     /// Rejected packets are counted in the decoder's statistics, never surfaced as errors.
     pub fn push(&mut self, d: &Datagram<'_>, mut on_event: impl FnMut(usize, SensorEvent<'_>)) {
-        let Some(r) = self.router.route(d) else { return };
+        let Some(r) = self.router.route(d) else {
+            return;
+        };
         let dec = &mut self.decoders[r.sensor];
         // Rejections are counted by the decoder; the Err carries nothing more to act on.
         let _ = match r.stream {

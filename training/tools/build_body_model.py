@@ -17,9 +17,9 @@ What it does, deterministically (seeded; float64 throughout, float32 on disk):
      taller.
   5. The 24 SMPL joints are the heads of chosen Anny bones (BONE_OF_JOINT). Joints are fit
      as an affine function of betas over the samples (least squares in PCA space), and
-     J_regressor is solved, row by row, as the smallest change from a local distance-weighted
-     average of the vertices around each joint that reproduces that affine function exactly:
-     J_regressor @ (v_template + shapedirs @ betas) = J(betas) for every betas.
+     J_regressor is solved, row by row, over the vertices around each joint, so that it
+     reproduces that affine function exactly: J_regressor @ (v_template + shapedirs @ betas)
+     = J(betas) for every betas (see solve_regressor).
   6. Skin weights: Anny's per-bone weights summed onto the SMPL joint each bone belongs to.
   7. posedirs are zero (no pose correctives); faces are Anny's triangles.
 
@@ -220,11 +220,17 @@ def t_pose(verts, heads, labels, parents, w_dense):
     return posed, posed_heads
 
 
-def solve_regressor(v_template, shapedirs, j_affine, j_dirs, support_k=240):
-    """J_regressor (24, V): per joint, the smallest change from a Gaussian-weighted average of
-    its support_k nearest template vertices that reproduces J(betas) = j_affine + j_dirs @
-    betas exactly for every betas (34 linear equations: x, y, z of the template and of each
-    of the 10 shape directions, and weights summing to 1)."""
+def solve_regressor(v_template, shapedirs, j_affine, j_dirs, support_k=1000, lower=-0.1):
+    """J_regressor (24, V) that reproduces J(betas) = j_affine + j_dirs @ betas for every
+    betas: per joint, 34 linear equations on its weights (x, y, z of the template and of each
+    of the 10 shape directions, and the weights summing to 1), over the support_k template
+    vertices nearest the joint. A bounded least-squares solve (weights in [lower, 1], a tiny
+    pull towards a Gaussian-weighted local average) finds a local, nearly non-negative
+    solution; a final minimum-norm step removes the remaining residual, so the equations hold
+    to round-off. (Non-negative weights alone cannot: the hip and knee joints are off by up
+    to 12 mm then; unbounded minimum-norm weights swing to +-2.)"""
+    from scipy.optimize import lsq_linear
+
     nv = v_template.shape[0]
     nj = j_affine.shape[0]
     reg = np.zeros((nj, nv))
@@ -234,7 +240,6 @@ def solve_regressor(v_template, shapedirs, j_affine, j_dirs, support_k=240):
         sigma = max(d[sup].max() / 2.0, 1e-3)
         w0 = np.exp(-0.5 * (d[sup] / sigma) ** 2)
         w0 /= w0.sum()
-        # Rows: v_template x,y,z; shapedirs k x,y,z; ones.
         a = [v_template[sup, c] for c in range(3)]
         b = [j_affine[j, c] for c in range(3)]
         for k in range(shapedirs.shape[2]):
@@ -245,9 +250,16 @@ def solve_regressor(v_template, shapedirs, j_affine, j_dirs, support_k=240):
         b.append(1.0)
         a = np.stack(a)
         b = np.array(b)
-        # Minimum-norm correction: w = w0 + A^T (A A^T)^-1 (b - A w0).
-        delta, *_ = np.linalg.lstsq(a, b - a @ w0, rcond=None)
-        reg[j, sup] = w0 + delta
+        lam = 1e-5  # sqrt of the pull's weight
+        res = lsq_linear(
+            np.concatenate([a, lam * np.eye(len(sup))]),
+            np.concatenate([b, lam * w0]),
+            bounds=(lower, 1.0),
+            method="bvls",
+        )
+        w = res.x
+        delta, *_ = np.linalg.lstsq(a, b - a @ w, rcond=None)
+        reg[j, sup] = w + delta
     return reg
 
 
@@ -346,6 +358,7 @@ def build(samples: int, seed: int):
         joint_fit_err_mean=float(joint_fit_err.mean()),
         joint_fit_err_max=float(joint_fit_err.max()),
         regressor_err=float(max(np.abs(check).max(), np.abs(check_dirs).max())),
+        regressor_range=(float(reg.min()), float(reg.max())),
         vertex_recon_err_mean=float(vert_err.mean()),
         sample_heights=(float(heights.min()), float(heights.mean()), float(heights.max())),
     )

@@ -13,7 +13,11 @@ const fn make_tables() -> [[u64; 256]; 8] {
         let mut c = i as u64;
         let mut k = 0;
         while k < 8 {
-            c = if c & 1 != 0 { (c >> 1) ^ POLY_REFLECTED } else { c >> 1 };
+            c = if c & 1 != 0 {
+                (c >> 1) ^ POLY_REFLECTED
+            } else {
+                c >> 1
+            };
             k += 1;
         }
         t[0][i] = c;

@@ -101,7 +101,9 @@ impl LidarProfile {
 
     /// The channels this profile carries.
     pub fn channels(self) -> impl Iterator<Item = Channel> {
-        Channel::ALL.into_iter().filter(move |c| self.channel(*c).is_some())
+        Channel::ALL
+            .into_iter()
+            .filter(move |c| self.channel(*c).is_some())
     }
 }
 
@@ -141,7 +143,12 @@ pub struct ChannelLayout {
 
 impl ChannelLayout {
     pub const fn new(offset: usize, bytes: usize, mask: u32, shift: u32) -> Self {
-        ChannelLayout { offset, bytes, mask, shift }
+        ChannelLayout {
+            offset,
+            bytes,
+            mask,
+            shift,
+        }
     }
 
     /// The channel's value in a pixel's bytes, in the sensor's full-resolution unit.
@@ -204,11 +211,25 @@ pub struct FieldLayout {
 
 impl FieldLayout {
     pub const fn new(offset: usize, bytes: usize) -> Self {
-        let mask = if bytes >= 8 { u64::MAX } else { (1u64 << (8 * bytes)) - 1 };
-        FieldLayout { offset, bytes, mask, shift: 0 }
+        let mask = if bytes >= 8 {
+            u64::MAX
+        } else {
+            (1u64 << (8 * bytes)) - 1
+        };
+        FieldLayout {
+            offset,
+            bytes,
+            mask,
+            shift: 0,
+        }
     }
     pub const fn masked(offset: usize, bytes: usize, mask: u64, shift: u32) -> Self {
-        FieldLayout { offset, bytes, mask, shift }
+        FieldLayout {
+            offset,
+            bytes,
+            mask,
+            shift,
+        }
     }
     #[inline(always)]
     pub fn read(&self, b: &[u8]) -> u64 {
@@ -284,7 +305,10 @@ pub struct ImuFormat {
 }
 
 impl ImuFormat {
-    pub const LEGACY: ImuFormat = ImuFormat { profile: ImuProfile::Legacy, measurements_per_packet: 1 };
+    pub const LEGACY: ImuFormat = ImuFormat {
+        profile: ImuProfile::Legacy,
+        measurements_per_packet: 1,
+    };
 }
 
 /// The packet type of lidar data in the non-legacy headers.
@@ -325,12 +349,14 @@ impl PacketFormat {
         imu: ImuFormat,
     ) -> PacketFormat {
         let legacy = profile == LidarProfile::Legacy;
-        let (packet_header_size, col_header_size, col_footer_size, packet_footer_size) =
-            if legacy { (0, 16, 4, 0) } else { (32, 12, 0, 32) };
+        let (packet_header_size, col_header_size, col_footer_size, packet_footer_size) = if legacy {
+            (0, 16, 4, 0)
+        } else {
+            (32, 12, 0, 32)
+        };
         let pixel_size = profile.pixel_size();
         let col_size = col_header_size + pixels_per_column * pixel_size + col_footer_size;
-        let packet_size =
-            packet_header_size + columns_per_packet * col_size + packet_footer_size;
+        let packet_size = packet_header_size + columns_per_packet * col_size + packet_footer_size;
         let header = if legacy {
             None
         } else {
@@ -381,14 +407,46 @@ mod tests {
     #[test]
     fn packet_sizes_match_the_sensor_documentation() {
         // OS1-64 legacy: 16 columns of 16 + 64*12 + 4 bytes.
-        let f = PacketFormat::new(LidarProfile::Legacy, HeaderType::Standard, 64, 16, 1024, CrcMode::Absent, ImuFormat::LEGACY);
+        let f = PacketFormat::new(
+            LidarProfile::Legacy,
+            HeaderType::Standard,
+            64,
+            16,
+            1024,
+            CrcMode::Absent,
+            ImuFormat::LEGACY,
+        );
         assert_eq!(f.packet_size, 12608);
         // OS1-128 single return: 32 + 16 * (12 + 128*12) + 32.
-        let f = PacketFormat::new(LidarProfile::RNG19_RFL8_SIG16_NIR16, HeaderType::Standard, 128, 16, 2048, CrcMode::Checked, ImuFormat::LEGACY);
+        let f = PacketFormat::new(
+            LidarProfile::RNG19_RFL8_SIG16_NIR16,
+            HeaderType::Standard,
+            128,
+            16,
+            2048,
+            CrcMode::Checked,
+            ImuFormat::LEGACY,
+        );
         assert_eq!(f.packet_size, 24832);
-        let f = PacketFormat::new(LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL, HeaderType::Standard, 128, 16, 1024, CrcMode::Checked, ImuFormat::LEGACY);
+        let f = PacketFormat::new(
+            LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL,
+            HeaderType::Standard,
+            128,
+            16,
+            1024,
+            CrcMode::Checked,
+            ImuFormat::LEGACY,
+        );
         assert_eq!(f.packet_size, 32 + 16 * (12 + 128 * 16) + 32);
-        let f = PacketFormat::new(LidarProfile::RNG15_RFL8_NIR8, HeaderType::Standard, 128, 16, 512, CrcMode::Checked, ImuFormat::LEGACY);
+        let f = PacketFormat::new(
+            LidarProfile::RNG15_RFL8_NIR8,
+            HeaderType::Standard,
+            128,
+            16,
+            512,
+            CrcMode::Checked,
+            ImuFormat::LEGACY,
+        );
         assert_eq!(f.packet_size, 8448);
     }
 

@@ -116,7 +116,10 @@ impl<T: AsRef<[u8]>> ImuPacket<T> {
         }
         let o = nmea::FIRST_BLOCK + i * nmea::BLOCK;
         let b = self.bytes();
-        Some((le::u16_at(b, o + nmea::block::MEASUREMENT_ID), le::u16_at(b, o + nmea::block::STATUS)))
+        Some((
+            le::u16_at(b, o + nmea::block::MEASUREMENT_ID),
+            le::u16_at(b, o + nmea::block::STATUS),
+        ))
     }
 }
 
@@ -163,8 +166,10 @@ impl ImuRepr {
     /// Writes a legacy packet (48 bytes) holding this sample; `sys_ts` is the read time.
     pub fn emit_legacy(&self, sys_ts: u64, out: &mut [u8]) {
         out[legacy::SYS_TS..legacy::SYS_TS + 8].copy_from_slice(&sys_ts.to_le_bytes());
-        out[legacy::ACCEL_TS..legacy::ACCEL_TS + 8].copy_from_slice(&self.timestamp_ns.to_le_bytes());
-        out[legacy::GYRO_TS..legacy::GYRO_TS + 8].copy_from_slice(&self.gyro_timestamp_ns.to_le_bytes());
+        out[legacy::ACCEL_TS..legacy::ACCEL_TS + 8]
+            .copy_from_slice(&self.timestamp_ns.to_le_bytes());
+        out[legacy::GYRO_TS..legacy::GYRO_TS + 8]
+            .copy_from_slice(&self.gyro_timestamp_ns.to_le_bytes());
         for k in 0..3 {
             let a = (self.accel[k] / G) as f32;
             let g = self.gyro[k].to_degrees() as f32;
@@ -228,7 +233,10 @@ mod tests {
         let p = ImuPacket::new_checked(&buf[..], ImuFormat::LEGACY).unwrap();
         let r = ImuRepr::parse(&p, 0);
         assert_eq!(r.timestamp_ns, s.timestamp_ns);
-        assert!((r.accel[2] - G).abs() < 1e-5, "1 g must read as 9.80665 m/s^2");
+        assert!(
+            (r.accel[2] - G).abs() < 1e-5,
+            "1 g must read as 9.80665 m/s^2"
+        );
         for k in 0..3 {
             assert!((r.gyro[k] - s.gyro[k]).abs() < 1e-6);
         }
@@ -237,7 +245,10 @@ mod tests {
 
     #[test]
     fn nmea_profile_round_trip_and_crc() {
-        let f = ImuFormat { profile: ImuProfile::Accel32Gyro32Nmea, measurements_per_packet: 8 };
+        let f = ImuFormat {
+            profile: ImuProfile::Accel32Gyro32Nmea,
+            measurements_per_packet: 8,
+        };
         let mut buf = vec![0u8; packet_size(f)];
         assert_eq!(buf.len(), 452, "the size seen in firmware 3.2 captures");
         emit_nmea_header(7, 0xabcdef, 122247000785, &mut buf);
@@ -258,14 +269,20 @@ mod tests {
         assert_eq!(r.accel, [0.5, -0.25, 9.75]);
         assert_eq!(p.sample_ids(3), Some((127, 1)));
         buf[200] ^= 1;
-        assert_eq!(ImuPacket::new_checked(&buf[..], f).err(), Some(PacketError::BadCrc));
+        assert_eq!(
+            ImuPacket::new_checked(&buf[..], f).err(),
+            Some(PacketError::BadCrc)
+        );
     }
 
     #[test]
     fn wrong_size_is_rejected() {
         assert_eq!(
             ImuPacket::new_checked(&[0u8; 47][..], ImuFormat::LEGACY).err(),
-            Some(PacketError::WrongSize { expected: 48, got: 47 })
+            Some(PacketError::WrongSize {
+                expected: 48,
+                got: 47
+            })
         );
     }
 }

@@ -1,10 +1,12 @@
 //! Lidar data packets: a header (non-legacy profiles), `columns_per_packet` columns of
 //! `pixels_per_column` pixels, and a footer whose last 8 bytes hold a CRC-64 (firmware 3.x).
 
-use super::crc::crc64_xz;
-use super::format::{CRC_PLACEHOLDER, Channel, CrcMode, LidarProfile, PACKET_TYPE_LIDAR, PacketFormat};
-use super::le;
 use super::PacketError;
+use super::crc::crc64_xz;
+use super::format::{
+    CRC_PLACEHOLDER, Channel, CrcMode, LidarProfile, PACKET_TYPE_LIDAR, PacketFormat,
+};
+use super::le;
 
 /// A zero-copy view of a lidar packet laid out by `format`.
 #[derive(Debug, Clone, Copy)]
@@ -24,7 +26,10 @@ impl<'f, T: AsRef<[u8]>> LidarPacket<'f, T> {
     pub fn new_checked(buffer: T, format: &'f PacketFormat) -> Result<Self, PacketError> {
         let got = buffer.as_ref().len();
         if got != format.packet_size {
-            return Err(PacketError::WrongSize { expected: format.packet_size, got });
+            return Err(PacketError::WrongSize {
+                expected: format.packet_size,
+                got,
+            });
         }
         let p = LidarPacket { buffer, format };
         if let Some(h) = &format.header {
@@ -48,8 +53,14 @@ impl<'f, T: AsRef<[u8]>> LidarPacket<'f, T> {
         self.buffer
     }
 
-    fn header_field(&self, pick: impl Fn(&super::format::HeaderLayout) -> super::format::FieldLayout) -> Option<u64> {
-        self.format.header.as_ref().map(|h| pick(h).read(self.bytes()))
+    fn header_field(
+        &self,
+        pick: impl Fn(&super::format::HeaderLayout) -> super::format::FieldLayout,
+    ) -> Option<u64> {
+        self.format
+            .header
+            .as_ref()
+            .map(|h| pick(h).read(self.bytes()))
     }
 
     /// The frame id: from the packet header, or from the first column for legacy packets.
@@ -73,11 +84,13 @@ impl<'f, T: AsRef<[u8]>> LidarPacket<'f, T> {
     }
 
     pub fn countdown_thermal_shutdown(&self) -> Option<u8> {
-        self.header_field(|h| h.countdown_thermal_shutdown).map(|v| v as u8)
+        self.header_field(|h| h.countdown_thermal_shutdown)
+            .map(|v| v as u8)
     }
 
     pub fn countdown_shot_limiting(&self) -> Option<u8> {
-        self.header_field(|h| h.countdown_shot_limiting).map(|v| v as u8)
+        self.header_field(|h| h.countdown_shot_limiting)
+            .map(|v| v as u8)
     }
 
     pub fn thermal_shutdown(&self) -> Option<u8> {
@@ -113,7 +126,10 @@ impl<'f, T: AsRef<[u8]>> LidarPacket<'f, T> {
     pub fn column(&self, i: usize) -> Column<'_> {
         let f = self.format;
         let start = f.packet_header_size + i * f.col_size;
-        Column { bytes: &self.bytes()[start..start + f.col_size], format: f }
+        Column {
+            bytes: &self.bytes()[start..start + f.col_size],
+            format: f,
+        }
     }
 
     pub fn columns(&self) -> impl Iterator<Item = Column<'_>> {
@@ -129,7 +145,10 @@ impl<'f, T: AsRef<[u8]> + AsMut<[u8]>> LidarPacket<'f, T> {
     pub fn column_mut(&mut self, i: usize) -> ColumnMut<'_> {
         let f = self.format;
         let start = f.packet_header_size + i * f.col_size;
-        ColumnMut { bytes: &mut self.buffer.as_mut()[start..start + f.col_size], format: f }
+        ColumnMut {
+            bytes: &mut self.buffer.as_mut()[start..start + f.col_size],
+            format: f,
+        }
     }
 
     /// Writes the footer CRC where the firmware would.
@@ -267,8 +286,10 @@ impl LidarHeaderRepr {
         h.init_id.write(b, self.init_id as u64);
         h.prod_sn.write(b, self.prod_sn);
         h.alert_flags.write(b, self.alert_flags as u64);
-        h.countdown_thermal_shutdown.write(b, self.countdown_thermal_shutdown as u64);
-        h.countdown_shot_limiting.write(b, self.countdown_shot_limiting as u64);
+        h.countdown_thermal_shutdown
+            .write(b, self.countdown_thermal_shutdown as u64);
+        h.countdown_shot_limiting
+            .write(b, self.countdown_shot_limiting as u64);
         h.thermal_shutdown.write(b, self.thermal_shutdown as u64);
         h.shot_limiting.write(b, self.shot_limiting as u64);
     }
@@ -375,7 +396,15 @@ mod tests {
     use super::*;
 
     fn format(profile: LidarProfile, header: HeaderType) -> PacketFormat {
-        PacketFormat::new(profile, header, 16, 8, 512, CrcMode::Checked, ImuFormat::LEGACY)
+        PacketFormat::new(
+            profile,
+            header,
+            16,
+            8,
+            512,
+            CrcMode::Checked,
+            ImuFormat::LEGACY,
+        )
     }
 
     /// Emits a packet with distinct values everywhere, parses it back, and compares.
@@ -384,7 +413,11 @@ mod tests {
         let mut buf = vec![0u8; f.packet_size];
         let mut p = LidarPacket::new_unchecked(&mut buf[..], &f);
         let hdr = LidarHeaderRepr {
-            frame_id: if header == HeaderType::Fusa { 0x0102_0304 } else { 0xbeef },
+            frame_id: if header == HeaderType::Fusa {
+                0x0102_0304
+            } else {
+                0xbeef
+            },
             init_id: 0x00ab_cdef,
             prod_sn: 0x1c_766d_eea5,
             alert_flags: 0x41,
@@ -399,9 +432,21 @@ mod tests {
             let col = ColumnRepr {
                 timestamp: 1_000_000_000 + i as u64 * 48_828,
                 measurement_id: 100 + i as u16,
-                status: if profile == LidarProfile::Legacy { LEGACY_STATUS_VALID } else { 1 },
-                frame_id: if profile == LidarProfile::Legacy { 0xbeef } else { 0 },
-                encoder_count: if profile == LidarProfile::Legacy { (100 + i as u32) * 176 } else { 0 },
+                status: if profile == LidarProfile::Legacy {
+                    LEGACY_STATUS_VALID
+                } else {
+                    1
+                },
+                frame_id: if profile == LidarProfile::Legacy {
+                    0xbeef
+                } else {
+                    0
+                },
+                encoder_count: if profile == LidarProfile::Legacy {
+                    (100 + i as u32) * 176
+                } else {
+                    0
+                },
             };
             let mut cm = p.column_mut(i);
             col.emit(&mut cm);
@@ -409,7 +454,8 @@ mod tests {
                 let mut px = PixelRepr::default();
                 for c in profile.channels() {
                     let l = profile.channel(c).unwrap();
-                    let v = ((i * 131 + b * 17 + c as usize * 7) as u32 * 2654435761) % l.max_value();
+                    let v =
+                        ((i * 131 + b * 17 + c as usize * 7) as u32 * 2654435761) % l.max_value();
                     *px.slot(c) = (v >> l.shift) << l.shift;
                 }
                 px.emit(profile, cm.pixel_mut(b));
@@ -427,7 +473,18 @@ mod tests {
         }
         for (i, col) in cols.iter().enumerate() {
             let c = q.column(i);
-            assert_eq!(ColumnRepr::parse(&c), if profile == LidarProfile::Legacy { *col } else { ColumnRepr { frame_id: 0, encoder_count: 0, ..*col } });
+            assert_eq!(
+                ColumnRepr::parse(&c),
+                if profile == LidarProfile::Legacy {
+                    *col
+                } else {
+                    ColumnRepr {
+                        frame_id: 0,
+                        encoder_count: 0,
+                        ..*col
+                    }
+                }
+            );
             assert!(c.is_valid());
         }
     }
@@ -448,11 +505,17 @@ mod tests {
         let buf = vec![0u8; f.packet_size - 1];
         assert_eq!(
             LidarPacket::new_checked(&buf[..], &f).err(),
-            Some(PacketError::WrongSize { expected: f.packet_size, got: f.packet_size - 1 })
+            Some(PacketError::WrongSize {
+                expected: f.packet_size,
+                got: f.packet_size - 1
+            })
         );
         let mut buf = vec![0u8; f.packet_size];
         buf[0] = 2; // IMU packet type
-        assert_eq!(LidarPacket::new_checked(&buf[..], &f).err(), Some(PacketError::UnknownPacketType(2)));
+        assert_eq!(
+            LidarPacket::new_checked(&buf[..], &f).err(),
+            Some(PacketError::UnknownPacketType(2))
+        );
     }
 
     #[test]

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Runs every test of the project on a fresh machine: installs what the tests need (Rust crates
+# via cargo, a Python venv with Ouster's SDK as the reference decoder and the training stack),
+# generates the reference data, then runs the Rust and Python test suites.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PY=${PYTHON:-python3}
+VENV=.venv
+if [ ! -x "$VENV/bin/python" ]; then
+    "$PY" -m venv "$VENV"
+fi
+"$VENV/bin/pip" install --quiet --disable-pip-version-check -r tests/reference/requirements.txt
+if [ -f training/pyproject.toml ]; then
+    "$VENV/bin/pip" install --quiet --disable-pip-version-check -e "training[test]"
+fi
+
+# Reference decodes of every shared capture by ouster-sdk, compared against ours in cargo test.
+if [ -d ../shared/captures/ouster-sdk ]; then
+    "$VENV/bin/python" tests/reference/make_ouster_reference.py \
+        --captures ../shared/captures/ouster-sdk --out target/ouster-ref
+    export LIVEHPS_REQUIRE_REFERENCE=1
+else
+    echo "note: ../shared/captures/ouster-sdk not found; SDK comparison tests will skip" >&2
+fi
+
+export LIVEHPS_PYTHON="$PWD/$VENV/bin/python"
+# Unit, integration and doc tests (benchmarks are run separately: cargo bench).
+cargo test
+
+if [ -d training/tests ]; then
+    "$VENV/bin/python" -m pytest -q training/tests
+fi

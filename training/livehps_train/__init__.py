@@ -1,0 +1,2 @@
+"""livehps training code. `livehps_train.body` is the body model (the same FK and LBS as the
+Rust `livehps::body`)."""

@@ -1,0 +1,147 @@
+"""The LiveHPS network (paper Sec. 3): point-based body tracker, consecutive pose optimizer
+(CPO), multi-head SMPL solver (pose / shape heads with the CPO block structure, skeleton-aware
+translation solver).
+
+Input: points [B,T,256,3], each frame centred on its own point mean (data.py).
+Outputs (ONNX names, SYSTEM.md "Files: Model"): joints [B,T,24,3] root-relative (refined by the
+CPO), pose6d [B,T,24,6] local rotations (joint 0 = global orientation in the sensor frame),
+betas [B,10], trans_bias [B,T,3] (SMPL translation = bias + the frame's point mean).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .config import NUM_BETAS, NUM_JOINTS, ModelConfig
+from .layers import MLP, Attention, Encoder
+
+# 6D of the identity rotation (first two columns of I, column-major: c1 then c2). The pose
+# head predicts an offset from it so an untrained model outputs the rest pose, not garbage.
+IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
+
+class BodyTracker(nn.Module):
+    """PointNet (shared per-point MLP, max-pool) + bidirectional GRU + MLP -> joints.
+
+    Returns (feature F [B,T,2*gru_hidden], joints [B,T,24,3]). The vertex tracker of the
+    distillation is a second instance of this class."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.pointnet = MLP([3] + cfg.pointnet)
+        self.gru = nn.GRU(cfg.pointnet[-1], cfg.gru_hidden, batch_first=True, bidirectional=True)
+        self.decoder = MLP([2 * cfg.gru_hidden] + cfg.tracker_mlp + [NUM_JOINTS * 3], last_act=False)
+        self.feature_dim = 2 * cfg.gru_hidden
+
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        b, t = points.shape[:2]
+        per_frame = self.pointnet(points).amax(dim=2)  # [B,T,C]
+        feat, _ = self.gru(per_frame)
+        joints = self.decoder(feat).reshape(b, t, NUM_JOINTS, 3)
+        return feat, joints
+
+
+class STBlock(nn.Module):
+    """The CPO block: temporal attention over frames on [F_p, joints], then spatial attention
+    over 24 joint tokens built from [F_t, joint xyz, F_p]. Returns the spatial tokens
+    [B,T,24,spatial_dim]; each user (CPO, pose head, shape head) puts its own decoder on top."""
+
+    def __init__(self, cfg: ModelConfig, feat_dim: int):
+        super().__init__()
+        self.t_in = nn.Linear(feat_dim + NUM_JOINTS * 3, cfg.temporal_dim)
+        self.t_pos = nn.Parameter(torch.zeros(cfg.T, cfg.temporal_dim))
+        self.temporal = Encoder(cfg.temporal_dim, cfg.temporal_heads, cfg.temporal_layers, cfg.ff_mult, cfg.dropout)
+        self.t_out = nn.Linear(cfg.temporal_dim, cfg.temporal_out)
+        self.s_in = nn.Linear(cfg.temporal_out + 3 + feat_dim, cfg.spatial_dim)
+        self.s_pos = nn.Parameter(torch.zeros(NUM_JOINTS, cfg.spatial_dim))
+        self.spatial = Encoder(cfg.spatial_dim, cfg.spatial_heads, cfg.spatial_layers, cfg.ff_mult, cfg.dropout)
+        nn.init.normal_(self.t_pos, std=0.02)
+        nn.init.normal_(self.s_pos, std=0.02)
+
+    def forward(self, feat: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        b, t = feat.shape[:2]
+        x = self.t_in(torch.cat([feat, joints.reshape(b, t, NUM_JOINTS * 3)], dim=-1))
+        # Windows shorter than the configured T (generalization table) use the first t slots.
+        x = self.temporal(x + self.t_pos[:t])
+        ft = self.t_out(x)  # F_t [B,T,k2]
+        tok = torch.cat(
+            [
+                ft.unsqueeze(2).expand(b, t, NUM_JOINTS, ft.shape[-1]),
+                joints,
+                feat.unsqueeze(2).expand(b, t, NUM_JOINTS, feat.shape[-1]),
+            ],
+            dim=-1,
+        )
+        tok = self.s_in(tok) + self.s_pos
+        d = tok.shape[-1]
+        tok = self.spatial(tok.reshape(b * t, NUM_JOINTS, d))
+        return tok.reshape(b, t, NUM_JOINTS, d)
+
+
+class TranslationSolver(nn.Module):
+    """Skeleton-aware translation: queries from the 24 refined joints, keys/values from the 256
+    centred points, -> per-frame bias from the point mean to the SMPL translation."""
+
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        d = cfg.trans_dim
+        self.q_in = MLP([3, d, d], last_act=False)
+        self.kv_in = MLP([3, d, d], last_act=False)
+        self.j_pos = nn.Parameter(torch.zeros(NUM_JOINTS, d))
+        self.att = Attention(d, cfg.trans_heads)
+        self.norm = nn.LayerNorm(d)
+        self.head = MLP([d, d, 3], last_act=False)
+        nn.init.normal_(self.j_pos, std=0.02)
+
+    def forward(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        b, t, p = points.shape[:3]
+        q = self.q_in(joints.reshape(b * t, NUM_JOINTS, 3)) + self.j_pos
+        kv = self.kv_in(points.reshape(b * t, p, 3))
+        y = self.norm(q + self.att(q, kv))
+        return self.head(y.mean(dim=1)).reshape(b, t, 3)
+
+
+class LiveHPS(nn.Module):
+    def __init__(self, cfg: ModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.tracker = BodyTracker(cfg)
+        f = self.tracker.feature_dim
+        self.cpo = STBlock(cfg, f) if cfg.use_cpo else None
+        self.cpo_head = nn.Linear(cfg.spatial_dim, 3) if cfg.use_cpo else None
+        self.pose_block = STBlock(cfg, f)
+        self.pose_head = nn.Linear(cfg.spatial_dim, 6)
+        self.shape_block = STBlock(cfg, f)
+        self.shape_head = MLP([cfg.spatial_dim, cfg.spatial_dim, NUM_BETAS], last_act=False)
+        self.trans = TranslationSolver(cfg) if cfg.translation == "solver" else None
+        self.register_buffer("identity6d", torch.tensor(IDENTITY_6D), persistent=False)
+        for head in (self.cpo_head, self.pose_head):
+            if head is not None:  # start from "no correction" / identity rotations
+                nn.init.zeros_(head.weight)
+                nn.init.zeros_(head.bias)
+
+    def forward(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
+        feat, j_track = self.tracker(points)
+        if self.cpo is not None:
+            j_ref = j_track + self.cpo_head(self.cpo(feat, j_track))
+        else:
+            j_ref = j_track
+        pose6d = self.pose_head(self.pose_block(feat, j_ref)) + self.identity6d
+        betas = self.shape_head(self.shape_block(feat, j_ref).amax(dim=(1, 2)))
+        if self.trans is not None:
+            bias = self.trans(points, j_ref)
+        else:  # "Average" baseline: translation = the point mean
+            bias = torch.zeros_like(points[:, :, 0, :])
+        return {
+            "joints": j_ref,
+            "pose6d": pose6d,
+            "betas": betas,
+            "trans_bias": bias,
+            "tracker_joints": j_track,
+            "feature": feat,
+        }
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

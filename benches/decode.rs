@@ -3,8 +3,8 @@
 //! For each profile an OS1-128 at 2048x10 is simulated (synthetic packets from the same
 //! emitter the simulator uses) and written as a real, IPv4-fragmented pcap with its metadata.
 //! Measured side by side in one run, pinned to one CPU:
-//! - decode: validated packets -> assembled scans, packets held in memory (the daemon's path
-//!   after the socket);
+//! - decode: each packet copied into a receive buffer (as a socket read does), validated and
+//!   assembled into scans: the daemon's path after the socket;
 //! - pcap: file -> datagrams (fragment reassembly) -> scans, the same path ouster-sdk takes;
 //! - xyz: range image -> points through the lookup table;
 //! - ouster-sdk (Python API, C++ core) over the same files, when `.venv` has it.
@@ -115,9 +115,12 @@ fn decode_rate(p: &Prepared) -> f64 {
     best_of(5, || {
         let mut dec = SensorDecoder::new(p.info.clone(), DecodeOptions::default());
         let n: usize = p.frames.iter().map(Vec::len).sum();
+        // As after a socket read: each packet is copied into one receive buffer, then decoded.
+        let mut buf = vec![0u8; p.frames[0][0].len()];
         let t = Instant::now();
         for pk in p.frames.iter().flatten() {
-            let _ = dec.lidar(pk, |s| {
+            buf.copy_from_slice(pk);
+            let _ = dec.lidar(&buf, |s| {
                 black_box(s.valid_columns);
             });
         }
@@ -170,7 +173,7 @@ fn xyz_rate(p: &Prepared) -> f64 {
 fn sdk_rate(p: &Prepared, cpu: Option<usize>) -> Option<serde_json::Value> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let py = root.join(".venv/bin/python");
-    if !py.exists() {
+    if !py.exists() || std::env::var_os("LIVEHPS_BENCH_NO_SDK").is_some() {
         return None;
     }
     let n: usize = p.frames.iter().map(Vec::len).sum();

@@ -10,3 +10,5 @@ pub mod cli;
 pub mod mocap;
 pub mod npy;
 pub mod ouster;
+pub mod perception;
+pub mod sim;

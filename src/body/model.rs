@@ -396,47 +396,75 @@ impl BodyModel {
             let rj = mat_vec(&out.rotations[j], rest[j]);
             a_t[j] = std::array::from_fn(|c| out.joints[j][c] - rj[c]);
         }
-        let mut pose_feature = [0.0f32; NUM_POSE_FEATURES];
+        let pose_feature = self.pose_feature(pose);
+        for v in 0..self.num_vertices {
+            out.vertices[v] = self.skin(v, &pose_feature, betas, &out.rotations, &a_t);
+        }
+    }
+
+    fn pose_feature(&self, pose: &[Mat3; NUM_JOINTS]) -> [f32; NUM_POSE_FEATURES] {
+        let mut f = [0.0f32; NUM_POSE_FEATURES];
         if self.posedirs.is_some() {
             for j in 1..NUM_JOINTS {
                 for r in 0..3 {
                     for c in 0..3 {
                         let id = if r == c { 1.0 } else { 0.0 };
-                        pose_feature[(j - 1) * 9 + r * 3 + c] = pose[j][r][c] - id;
+                        f[(j - 1) * 9 + r * 3 + c] = pose[j][r][c] - id;
                     }
                 }
             }
         }
-        for v in 0..self.num_vertices {
-            let mut p = self.v_template[v];
-            let sd = &self.shapedirs[v];
+        f
+    }
+
+    /// One posed vertex, for callers that need a few (e.g. the feet) without skinning all.
+    /// `out` must hold the result of `forward` with the same `pose`, `betas` and `trans`.
+    pub fn vertex(&self, v: usize, pose: &[Mat3; NUM_JOINTS], betas: &[f32; NUM_BETAS], out: &BodyOutput) -> [f32; 3] {
+        let mut a_t = [[0.0f32; 3]; NUM_JOINTS];
+        for j in 0..NUM_JOINTS {
+            let rj = mat_vec(&out.rotations[j], out.rest_joints[j]);
+            a_t[j] = std::array::from_fn(|c| out.joints[j][c] - rj[c]);
+        }
+        self.skin(v, &self.pose_feature(pose), betas, &out.rotations, &a_t)
+    }
+
+    /// Joint `j`'s skin weight at vertex `v`.
+    pub fn weight(&self, v: usize, j: usize) -> f32 {
+        let range = self.skin_start[v] as usize..self.skin_start[v + 1] as usize;
+        self.skin[range].iter().find(|(k, _)| *k as usize == j).map_or(0.0, |(_, w)| *w)
+    }
+
+    fn skin(
+        &self,
+        v: usize,
+        pose_feature: &[f32; NUM_POSE_FEATURES],
+        betas: &[f32; NUM_BETAS],
+        rotations: &[Mat3; NUM_JOINTS],
+        a_t: &[[f32; 3]; NUM_JOINTS],
+    ) -> [f32; 3] {
+        let mut p = self.v_template[v];
+        let sd = &self.shapedirs[v];
+        for c in 0..3 {
+            p[c] += (0..NUM_BETAS).map(|b| sd[c][b] * betas[b]).sum::<f32>();
+        }
+        if let Some(pd) = &self.posedirs {
             for c in 0..3 {
-                p[c] += (0..NUM_BETAS).map(|b| sd[c][b] * betas[b]).sum::<f32>();
+                p[c] += pd[v][c].iter().zip(pose_feature).map(|(a, b)| a * b).sum::<f32>();
             }
-            if let Some(pd) = &self.posedirs {
-                for c in 0..3 {
-                    p[c] += pd[v][c]
-                        .iter()
-                        .zip(&pose_feature)
-                        .map(|(a, b)| a * b)
-                        .sum::<f32>();
-                }
-            }
-            // Blend the transforms, then apply once (12 mult-adds per influence).
-            let mut m = [[0.0f32; 3]; 3];
-            let mut t = [0.0f32; 3];
-            for &(j, w) in &self.skin[self.skin_start[v] as usize..self.skin_start[v + 1] as usize]
-            {
-                let j = j as usize;
-                for r in 0..3 {
-                    for c in 0..3 {
-                        m[r][c] += w * out.rotations[j][r][c];
-                    }
-                    t[r] += w * a_t[j][r];
-                }
-            }
-            let q = mat_vec(&m, p);
-            out.vertices[v] = [q[0] + t[0], q[1] + t[1], q[2] + t[2]];
         }
+        // Blend the transforms, then apply once (12 mult-adds per influence).
+        let mut m = [[0.0f32; 3]; 3];
+        let mut t = [0.0f32; 3];
+        for &(j, w) in &self.skin[self.skin_start[v] as usize..self.skin_start[v + 1] as usize] {
+            let j = j as usize;
+            for r in 0..3 {
+                for c in 0..3 {
+                    m[r][c] += w * rotations[j][r][c];
+                }
+                t[r] += w * a_t[j][r];
+            }
+        }
+        let q = mat_vec(&m, p);
+        [q[0] + t[0], q[1] + t[1], q[2] + t[2]]
     }
 }

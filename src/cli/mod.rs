@@ -2,6 +2,7 @@
 //! clear line naming the file and what was wrong, and exits non-zero.
 
 pub mod decode;
+pub mod simulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -24,6 +25,8 @@ pub struct Cli {
 pub enum Command {
     /// Decode a capture: per-scan completeness, packet and drop totals, optional XYZ dump.
     Decode(decode::DecodeArgs),
+    /// Simulate a scene (capture, metadata and truth) or a training dataset.
+    Simulate(simulate::SimulateArgs),
 }
 
 /// A command's failure: one line for the user, exit code 1.
@@ -46,6 +49,7 @@ pub fn main() -> ExitCode {
         .init();
     let result = match cli.command {
         Command::Decode(args) => decode::run(args),
+        Command::Simulate(args) => simulate::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

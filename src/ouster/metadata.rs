@@ -304,6 +304,23 @@ impl SensorInfo {
         SensorInfo::from_json(&text, &name)
     }
 
+    /// Fetches the metadata from a live sensor's HTTP API (`/api/v1/sensor/metadata`).
+    pub fn fetch(host: &str, timeout: std::time::Duration) -> Result<SensorInfo, MetadataError> {
+        let path = "/api/v1/sensor/metadata";
+        let name = format!("http://{host}{path}");
+        let resp = super::http::get(host, path, timeout).map_err(|e| MetadataError {
+            source_name: name.clone(),
+            field: "(http)".into(),
+            problem: e.to_string(),
+        })?;
+        let text = String::from_utf8(resp.body).map_err(|_| MetadataError {
+            source_name: name.clone(),
+            field: "(body)".into(),
+            problem: "not UTF-8 text".into(),
+        })?;
+        SensorInfo::from_json(&text, &name)
+    }
+
     /// Parses metadata text; `source_name` names it in errors.
     pub fn from_json(text: &str, source_name: &str) -> Result<SensorInfo, MetadataError> {
         let root: Value = serde_json::from_str(text).map_err(|e| MetadataError {
@@ -691,5 +708,142 @@ impl SensorInfo {
             "ouster-sdk": { "extrinsic": self.extrinsic },
         });
         serde_json::to_string_pretty(&v).unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn captures() -> std::path::PathBuf {
+        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/captures/ouster-sdk")
+    }
+
+    fn minimal_flat() -> serde_json::Value {
+        serde_json::json!({
+            "beam_altitude_angles": [10.0, 0.0, -10.0, -20.0],
+            "beam_azimuth_angles": [3.0, 1.0, -1.0, -3.0],
+            "lidar_mode": "1024x10",
+        })
+    }
+
+    #[test]
+    fn minimal_legacy_metadata_gets_ouster_defaults() {
+        let m = SensorInfo::from_json(&minimal_flat().to_string(), "m.json").unwrap();
+        assert_eq!((m.columns_per_frame, m.pixels_per_column, m.columns_per_packet), (1024, 4, 16));
+        assert_eq!(m.profile, LidarProfile::Legacy);
+        assert_eq!(m.fps, 10);
+        assert_eq!(m.column_window, (0, 1023));
+        assert_eq!(m.lidar_to_sensor_transform, DEFAULT_LIDAR_TO_SENSOR);
+        // No product line: the first-generation beam origin, as Ouster's SDK assumes.
+        assert_eq!(m.lidar_origin_to_beam_origin_mm, 12.163);
+        assert_eq!(m.beam_to_lidar_transform[3], 12.163);
+        assert_eq!(m.pixel_shift_by_row, vec![18, 12, 6, 0]);
+        assert_eq!((m.udp_port_lidar, m.udp_port_imu), (7502, 7503));
+    }
+
+    #[test]
+    fn beam_origin_defaults_by_product_line() {
+        assert_eq!(default_beam_origin_mm("OS-0-128"), 27.67);
+        assert_eq!(default_beam_origin_mm("OS-1-64-U02"), 15.806);
+        assert_eq!(default_beam_origin_mm("OS-2-32"), 13.762);
+        assert_eq!(default_beam_origin_mm("OS-DOME-128"), 12.163);
+    }
+
+    #[test]
+    fn errors_name_the_source_and_the_field() {
+        let mut v = minimal_flat();
+        v["beam_azimuth_angles"] = serde_json::json!([1.0, 2.0]);
+        let e = SensorInfo::from_json(&v.to_string(), "/etc/s.json").unwrap_err();
+        assert_eq!(e.source_name, "/etc/s.json");
+        assert_eq!(e.field, "beam_azimuth_angles");
+        assert!(e.problem.contains("expected 4"), "{e}");
+
+        let mut v = minimal_flat();
+        v["beam_altitude_angles"][2] = serde_json::json!("x");
+        let e = SensorInfo::from_json(&v.to_string(), "s.json").unwrap_err();
+        assert_eq!(e.field, "beam_altitude_angles[2]");
+
+        let mut v = minimal_flat();
+        v["data_format"] = serde_json::json!({"udp_profile_lidar": "RNG99"});
+        let e = SensorInfo::from_json(&v.to_string(), "s.json").unwrap_err();
+        assert_eq!(e.field, "data_format.udp_profile_lidar");
+        assert!(e.problem.contains("RNG19_RFL8_SIG16_NIR16"), "lists the supported ones: {e}");
+
+        let mut v = minimal_flat();
+        v["data_format"] = serde_json::json!({"column_window": [0, 5000]});
+        assert_eq!(SensorInfo::from_json(&v.to_string(), "s").unwrap_err().field, "data_format.column_window");
+
+        let e = SensorInfo::from_json("{\"lidar_mode\": \"1024x10\"}", "s.json").unwrap_err();
+        assert_eq!(e.field, "beam_intrinsics.beam_altitude_angles");
+        assert!(e.problem.contains("missing"));
+
+        let e = SensorInfo::from_json("not json", "s.json").unwrap_err();
+        assert!(e.to_string().starts_with("s.json: (json): not valid JSON"), "{e}");
+        let e = SensorInfo::from_file(std::path::Path::new("/nonexistent/x.json")).unwrap_err();
+        assert!(e.to_string().starts_with("/nonexistent/x.json"), "{e}");
+    }
+
+    #[test]
+    fn both_forms_of_real_metadata_parse() {
+        let dir = captures();
+        if !dir.exists() {
+            eprintln!("skipping: no shared captures");
+            return;
+        }
+        // Flat legacy form (firmware 2.x).
+        let m = SensorInfo::from_file(&dir.join("OS-1-32-G_v2.1.1_1024x10.json")).unwrap();
+        assert_eq!((m.prod_line.as_str(), m.pixels_per_column, m.profile), ("OS-1-32-G", 32, LidarProfile::Legacy));
+        assert_eq!(m.crc_mode(), CrcMode::Absent);
+        // Current nested form, firmware 3.2, standard header: CRC checked.
+        let m = SensorInfo::from_file(&dir.join("crc_test.json")).unwrap();
+        assert_eq!((m.columns_per_frame, m.profile), (512, LidarProfile::RNG15_RFL8_NIR8));
+        assert_eq!(m.firmware_version(), Some((3, 2)));
+        assert_eq!(m.crc_mode(), CrcMode::Checked);
+        assert_eq!(m.prod_sn, 122247000785);
+        // FUSA profile without header_type: the FUSA header is implied.
+        let m = SensorInfo::from_file(&dir.join("OS-1-128_767798045_1024x10_20230712_120049.json")).unwrap();
+        assert_eq!(m.header_type, HeaderType::Fusa);
+        // Wrapping window.
+        let m = SensorInfo::from_file(&dir.join("windowed_frame2_0.json")).unwrap();
+        assert_eq!(m.column_window, (370, 85));
+        assert_eq!(m.window_columns(), 228);
+        assert!(m.in_window(0) && m.in_window(400) && !m.in_window(200));
+        // IMU only: lidar off, a lidar profile we do not decode, 8 IMU samples per packet.
+        let m = SensorInfo::from_file(&dir.join("imu_zm_no_lidar_0.json")).unwrap();
+        assert!(!m.lidar_enabled);
+        assert_eq!((m.imu_profile, m.imu_measurements_per_packet), (ImuProfile::Accel32Gyro32Nmea, 8));
+    }
+
+    #[test]
+    fn written_json_parses_back_to_the_same_sensor() {
+        for p in LidarProfile::ALL {
+            let a = synthetic_sensor("OS-1-128", 128, "2048x10", p).unwrap();
+            let b = SensorInfo::from_json(&a.to_json(), "(synthetic)").unwrap();
+            assert_eq!(a, b, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn fetches_from_a_sensor_http_api() {
+        use std::io::{Read, Write};
+        let info = synthetic_sensor("OS-1-64", 64, "1024x20", LidarProfile::RNG19_RFL8_SIG16_NIR16).unwrap();
+        let body = info.to_json();
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = l.local_addr().unwrap().to_string();
+        let t = std::thread::spawn(move || {
+            let (mut c, _) = l.accept().unwrap();
+            let mut req = [0u8; 2048];
+            let n = c.read(&mut req).unwrap();
+            let req = String::from_utf8_lossy(&req[..n]).to_string();
+            let resp = format!("HTTP/1.1 200 OK\r\nContent-Length: {}\r\n\r\n{}", body.len(), body);
+            c.write_all(resp.as_bytes()).unwrap();
+            req
+        });
+        let got = SensorInfo::fetch(&addr, std::time::Duration::from_secs(2)).unwrap();
+        let req = t.join().unwrap();
+        assert!(req.starts_with("GET /api/v1/sensor/metadata HTTP/1.1"), "{req}");
+        assert_eq!(got.source_name, format!("http://{addr}/api/v1/sensor/metadata"));
+        assert_eq!(SensorInfo { source_name: info.source_name.clone(), ..got }, info);
     }
 }

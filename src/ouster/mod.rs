@@ -4,6 +4,7 @@
 
 pub mod decoder;
 pub mod emit;
+pub mod http;
 pub mod lut;
 pub mod metadata;
 pub mod packet;

@@ -12,7 +12,7 @@
 
 use super::metadata::SensorInfo;
 use super::packet::lidar::LidarPacket;
-use super::packet::{Channel, LidarHeaderRepr, LidarProfile, PacketFormat};
+use super::packet::{Channel, ChannelLayout, LidarHeaderRepr, LidarProfile, PacketFormat};
 
 /// One scan's images, staggered (columns in measurement order), row-major H x W.
 #[derive(Debug, Clone)]
@@ -261,7 +261,9 @@ impl ScanAssembler {
         let w = self.current.w;
         self.current.packets += 1;
         self.current.header = LidarHeaderRepr::parse(p);
-        for c in p.columns() {
+        // Bookkeeping per column first; pixels are then copied row by row (below).
+        let mut valid: heapless::Vec<(usize, usize), MAX_COLUMNS_PER_PACKET> = heapless::Vec::new();
+        for (ci, c) in p.columns().enumerate() {
             let m = c.measurement_id() as usize;
             if m >= w {
                 self.stats.bad_measurement_ids += 1;
@@ -287,40 +289,58 @@ impl ScanAssembler {
             scan.timestamp[m] = c.timestamp();
             scan.measurement_id[m] = m as u16;
             scan.valid_columns += 1;
-            write_pixels(
-                self.format.profile,
-                c.pixels(),
-                self.format.pixel_size,
-                m,
-                w,
-                scan,
-            );
+            // Metadata limits columns_per_packet to MAX_COLUMNS_PER_PACKET, so this fits.
+            let _ = valid.push((ci, m));
         }
+        let f = &self.format;
+        let first_pixel = f.packet_header_size + f.col_header_size;
+        let geometry = BlockGeometry { first_pixel, col_size: f.col_size, w };
+        write_block(f.profile, p.bytes(), &geometry, &valid, &mut self.current);
     }
 }
 
-/// Scatters one column's pixels into the scan's images. Monomorphised per profile so the
-/// per-pixel loop is straight-line loads and masks.
-fn write_pixels(
-    profile: LidarProfile,
-    px: &[u8],
-    size: usize,
-    m: usize,
+/// Most columns a packet may carry (the metadata validation enforces it).
+pub const MAX_COLUMNS_PER_PACKET: usize = 64;
+
+/// Where a packet's pixels sit: column `ci`'s beam `row` starts at
+/// `first_pixel + ci * col_size + row * pixel_size`.
+struct BlockGeometry {
+    first_pixel: usize,
+    col_size: usize,
     w: usize,
+}
+
+/// Copies the pixels of a packet's valid columns into the scan's row-major images, row by
+/// row: all of a packet's columns of one row land in one or two cache lines of each image,
+/// where a column-by-column copy would touch a different page for every beam.
+fn write_block(
+    profile: LidarProfile,
+    bytes: &[u8],
+    g: &BlockGeometry,
+    cols: &[(usize, usize)],
     s: &mut LidarScan,
 ) {
     match profile {
-        LidarProfile::Legacy => scatter::<Legacy>(px, size, m, w, s),
-        LidarProfile::RNG19_RFL8_SIG16_NIR16 => scatter::<Single>(px, size, m, w, s),
-        LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL => scatter::<Dual>(px, size, m, w, s),
-        LidarProfile::RNG15_RFL8_NIR8 => scatter::<LowRate>(px, size, m, w, s),
-        LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL => scatter::<FusaDual>(px, size, m, w, s),
+        LidarProfile::Legacy => rows::<Legacy>(bytes, g, cols, s),
+        LidarProfile::RNG19_RFL8_SIG16_NIR16 => rows::<Single>(bytes, g, cols, s),
+        LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL => rows::<Dual>(bytes, g, cols, s),
+        LidarProfile::RNG15_RFL8_NIR8 => rows::<LowRate>(bytes, g, cols, s),
+        LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL => rows::<FusaDual>(bytes, g, cols, s),
     }
 }
 
-/// A profile's channel layout as compile-time constants.
+/// A profile's channel layout as compile-time constants, so that each channel read in the
+/// per-pixel loop is a load at a fixed offset with a fixed mask.
 trait Layout {
     const P: LidarProfile;
+    const SIZE: usize = Self::P.pixel_size();
+    const RANGE: Option<ChannelLayout> = Self::P.channel(Channel::Range);
+    const RANGE2: Option<ChannelLayout> = Self::P.channel(Channel::Range2);
+    const SIGNAL: Option<ChannelLayout> = Self::P.channel(Channel::Signal);
+    const SIGNAL2: Option<ChannelLayout> = Self::P.channel(Channel::Signal2);
+    const REFL: Option<ChannelLayout> = Self::P.channel(Channel::Reflectivity);
+    const REFL2: Option<ChannelLayout> = Self::P.channel(Channel::Reflectivity2);
+    const NIR: Option<ChannelLayout> = Self::P.channel(Channel::NearIr);
 }
 struct Legacy;
 struct Single;
@@ -344,37 +364,45 @@ impl Layout for FusaDual {
 }
 
 #[inline(always)]
-fn scatter<L: Layout>(px: &[u8], size: usize, m: usize, w: usize, s: &mut LidarScan) {
-    // `channel` is a const-foldable match on constants here, so each read is a fixed load.
-    let range = L::P.channel(Channel::Range);
-    let range2 = L::P.channel(Channel::Range2);
-    let signal = L::P.channel(Channel::Signal);
-    let signal2 = L::P.channel(Channel::Signal2);
-    let refl = L::P.channel(Channel::Reflectivity);
-    let refl2 = L::P.channel(Channel::Reflectivity2);
-    let nir = L::P.channel(Channel::NearIr);
-    for (row, p) in px.chunks_exact(size).enumerate() {
-        let i = row * w + m;
-        if let Some(l) = range {
-            s.range[i] = l.read(p);
+fn rows<L: Layout>(bytes: &[u8], g: &BlockGeometry, cols: &[(usize, usize)], s: &mut LidarScan) {
+    // One pixel iterator per valid column, advanced together row by row.
+    let mut its: heapless::Vec<(core::slice::ChunksExact<'_, u8>, usize), MAX_COLUMNS_PER_PACKET> =
+        heapless::Vec::new();
+    for &(ci, m) in cols {
+        let start = g.first_pixel + ci * g.col_size;
+        if let Some(px) = bytes.get(start..start + s.h * L::SIZE) {
+            let _ = its.push((px.chunks_exact(L::SIZE), m));
         }
-        if let Some(l) = range2 {
-            s.range2[i] = l.read(p);
-        }
-        if let Some(l) = signal {
-            s.signal[i] = l.read(p) as u16;
-        }
-        if let Some(l) = signal2 {
-            s.signal2[i] = l.read(p) as u16;
-        }
-        if let Some(l) = refl {
-            s.reflectivity[i] = l.read(p) as u16;
-        }
-        if let Some(l) = refl2 {
-            s.reflectivity2[i] = l.read(p) as u16;
-        }
-        if let Some(l) = nir {
-            s.near_ir[i] = l.read(p) as u16;
+    }
+    for row in 0..s.h {
+        let base = row * g.w;
+        for (it, m) in its.iter_mut() {
+            let Some(chunk) = it.next() else { continue };
+            let mut p = [0u8; 16];
+            p[..L::SIZE].copy_from_slice(chunk);
+            let p = &p;
+            let i = base + *m;
+            if let Some(l) = L::RANGE {
+                s.range[i] = l.read_padded(p);
+            }
+            if let Some(l) = L::RANGE2 {
+                s.range2[i] = l.read_padded(p);
+            }
+            if let Some(l) = L::SIGNAL {
+                s.signal[i] = l.read_padded(p) as u16;
+            }
+            if let Some(l) = L::SIGNAL2 {
+                s.signal2[i] = l.read_padded(p) as u16;
+            }
+            if let Some(l) = L::REFL {
+                s.reflectivity[i] = l.read_padded(p) as u16;
+            }
+            if let Some(l) = L::REFL2 {
+                s.reflectivity2[i] = l.read_padded(p) as u16;
+            }
+            if let Some(l) = L::NIR {
+                s.near_ir[i] = l.read_padded(p) as u16;
+            }
         }
     }
 }

@@ -29,10 +29,11 @@ class ModelConfig:
     spatial_dim: int = 512  # k3
     spatial_layers: int = 2
     spatial_heads: int = 8
-    ff_mult: int = 2  # transformer feed-forward width = ff_mult * d_model
+    ff_mult: int = 4  # transformer feed-forward width = ff_mult * d_model
     trans_dim: int = 128  # skeleton-aware translation solver (cross-attention width)
     trans_heads: int = 4
     dropout: float = 0.0
+    arch: str = "livehps"  # or "lip": the LIP LiDAR-branch baseline (baselines.py)
     # Ablations of the paper's table (the model is otherwise identical):
     use_cpo: bool = True  # False: "w/o CPO", the tracker joints go straight to the solver
     translation: str = "solver"  # "solver" (skeleton-aware) or "average" (bias = 0)
@@ -48,17 +49,20 @@ class ModelConfig:
 
 PRESETS: dict[str, ModelConfig] = {
     "paper": ModelConfig(),
+    # Widths picked by onnxruntime latency on 1 thread of this (shared) 2-core box, see
+    # training/README.md "edge latency".
     "edge": ModelConfig(
         pointnet=[32, 64, 128],
         gru_hidden=64,
         tracker_mlp=[128, 128],
-        temporal_dim=128,
+        temporal_dim=64,
         temporal_layers=2,
         temporal_heads=4,
-        temporal_out=64,
-        spatial_dim=64,
+        temporal_out=32,
+        spatial_dim=32,
         spatial_layers=2,
         spatial_heads=4,
+        ff_mult=2,
         trans_dim=32,
         trans_heads=2,
     ),

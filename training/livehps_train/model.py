@@ -53,7 +53,8 @@ class STBlock(nn.Module):
         self.t_pos = nn.Parameter(torch.zeros(cfg.T, cfg.temporal_dim))
         self.temporal = Encoder(cfg.temporal_dim, cfg.temporal_heads, cfg.temporal_layers, cfg.ff_mult, cfg.dropout)
         self.t_out = nn.Linear(cfg.temporal_dim, cfg.temporal_out)
-        self.s_in = nn.Linear(cfg.temporal_out + 3 + feat_dim, cfg.spatial_dim)
+        self.s_frame = nn.Linear(cfg.temporal_out + feat_dim, cfg.spatial_dim)
+        self.s_joint = nn.Linear(3, cfg.spatial_dim, bias=False)
         self.s_pos = nn.Parameter(torch.zeros(NUM_JOINTS, cfg.spatial_dim))
         self.spatial = Encoder(cfg.spatial_dim, cfg.spatial_heads, cfg.spatial_layers, cfg.ff_mult, cfg.dropout)
         nn.init.normal_(self.t_pos, std=0.02)
@@ -65,15 +66,11 @@ class STBlock(nn.Module):
         # Windows shorter than the configured T (generalization table) use the first t slots.
         x = self.temporal(x + self.t_pos[:t])
         ft = self.t_out(x)  # F_t [B,T,k2]
-        tok = torch.cat(
-            [
-                ft.unsqueeze(2).expand(b, t, NUM_JOINTS, ft.shape[-1]),
-                joints,
-                feat.unsqueeze(2).expand(b, t, NUM_JOINTS, feat.shape[-1]),
-            ],
-            dim=-1,
-        )
-        tok = self.s_in(tok) + self.s_pos
+        # The joint token is Linear([F_t, joint xyz, F_p]); the frame-wide part [F_t, F_p] is
+        # the same for all 24 tokens of a frame, so it is projected once per frame and
+        # broadcast (identical math, 24x fewer multiply-adds on the widest input).
+        frame = self.s_frame(torch.cat([ft, feat], dim=-1)).unsqueeze(2)
+        tok = frame + self.s_joint(joints) + self.s_pos
         d = tok.shape[-1]
         tok = self.spatial(tok.reshape(b * t, NUM_JOINTS, d))
         return tok.reshape(b, t, NUM_JOINTS, d)

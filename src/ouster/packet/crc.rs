@@ -1,8 +1,9 @@
 //! CRC-64/XZ (ECMA-182 polynomial, reflected, init and xorout all ones), the checksum Ouster
 //! firmware 3.x writes into the last 8 bytes of each lidar packet's footer.
 //!
-//! Slicing-by-8: a 25 KB packet is checked in a few microseconds, which matters at 100x the
-//! sensor's line rate. Tables are built at compile time.
+//! Checking runs at 100x the sensor's line rate, so [`crc64_xz`] uses the carry-less multiply
+//! folding of the `crc64fast` crate (PCLMULQDQ / PMULL, with its own table fallback). The
+//! slicing-by-8 implementation below is the reference it is tested against.
 
 const POLY_REFLECTED: u64 = 0xC96C_5795_D787_0F42;
 
@@ -40,6 +41,13 @@ static TABLES: [[u64; 256]; 8] = make_tables();
 
 /// CRC-64/XZ of `data`.
 pub fn crc64_xz(data: &[u8]) -> u64 {
+    let mut d = crc64fast::Digest::new();
+    d.write(data);
+    d.sum64()
+}
+
+/// CRC-64/XZ by slicing-by-8 tables (the reference for the SIMD path).
+pub fn crc64_xz_tables(data: &[u8]) -> u64 {
     let t = &TABLES;
     let mut crc = !0u64;
     let mut chunks = data.chunks_exact(8);
@@ -74,6 +82,14 @@ mod tests {
     }
 
     #[test]
+    fn simd_and_table_implementations_agree() {
+        let data: Vec<u8> = (0..30_000u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect();
+        for n in [0, 1, 7, 8, 9, 15, 16, 63, 64, 127, 128, 129, 1000, 8448, 24832, 30_000] {
+            assert_eq!(crc64_xz(&data[..n]), crc64_xz_tables(&data[..n]), "length {n}");
+        }
+    }
+
+    #[test]
     fn sliced_and_bytewise_agree_on_every_length() {
         let data: Vec<u8> = (0..100u32).map(|i| (i * 37 + 11) as u8).collect();
         for n in 0..data.len() {
@@ -81,7 +97,7 @@ mod tests {
             for &b in &data[..n] {
                 crc = (crc >> 8) ^ TABLES[0][((crc ^ b as u64) & 0xff) as usize];
             }
-            assert_eq!(crc64_xz(&data[..n]), !crc, "length {n}");
+            assert_eq!(crc64_xz_tables(&data[..n]), !crc, "length {n}");
         }
     }
 }

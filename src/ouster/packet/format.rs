@@ -44,7 +44,7 @@ impl LidarProfile {
     }
 
     /// Whether the profile carries a second return.
-    pub fn is_dual(self) -> bool {
+    pub const fn is_dual(self) -> bool {
         matches!(
             self,
             LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL | LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL
@@ -52,7 +52,7 @@ impl LidarProfile {
     }
 
     /// Bytes per pixel (one beam of one column).
-    pub fn pixel_size(self) -> usize {
+    pub const fn pixel_size(self) -> usize {
         match self {
             LidarProfile::Legacy | LidarProfile::RNG19_RFL8_SIG16_NIR16 => 12,
             LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL => 16,
@@ -62,39 +62,38 @@ impl LidarProfile {
     }
 
     /// Where a channel sits inside a pixel, or None when the profile lacks it.
-    pub fn channel(self, c: Channel) -> Option<ChannelLayout> {
+    pub const fn channel(self, c: Channel) -> Option<ChannelLayout> {
         use Channel::*;
         use LidarProfile::*;
-        let l = ChannelLayout::new;
         Some(match (self, c) {
-            (Legacy, Range) => l(0, 4, 0x000f_ffff, 0),
+            (Legacy, Range) => ChannelLayout::new(0, 4, 0x000f_ffff, 0),
             // Byte 5 is not part of reflectivity (nonzero on firmware 2.0, ignored by Ouster's SDK).
-            (Legacy, Reflectivity) => l(4, 1, 0xff, 0),
-            (Legacy, Signal) => l(6, 2, 0xffff, 0),
-            (Legacy, NearIr) => l(8, 2, 0xffff, 0),
+            (Legacy, Reflectivity) => ChannelLayout::new(4, 1, 0xff, 0),
+            (Legacy, Signal) => ChannelLayout::new(6, 2, 0xffff, 0),
+            (Legacy, NearIr) => ChannelLayout::new(8, 2, 0xffff, 0),
 
-            (RNG19_RFL8_SIG16_NIR16, Range) => l(0, 4, 0x0007_ffff, 0),
-            (RNG19_RFL8_SIG16_NIR16, Reflectivity) => l(4, 1, 0xff, 0),
-            (RNG19_RFL8_SIG16_NIR16, Signal) => l(6, 2, 0xffff, 0),
-            (RNG19_RFL8_SIG16_NIR16, NearIr) => l(8, 2, 0xffff, 0),
+            (RNG19_RFL8_SIG16_NIR16, Range) => ChannelLayout::new(0, 4, 0x0007_ffff, 0),
+            (RNG19_RFL8_SIG16_NIR16, Reflectivity) => ChannelLayout::new(4, 1, 0xff, 0),
+            (RNG19_RFL8_SIG16_NIR16, Signal) => ChannelLayout::new(6, 2, 0xffff, 0),
+            (RNG19_RFL8_SIG16_NIR16, NearIr) => ChannelLayout::new(8, 2, 0xffff, 0),
 
-            (RNG19_RFL8_SIG16_NIR16_DUAL, Range) => l(0, 4, 0x0007_ffff, 0),
-            (RNG19_RFL8_SIG16_NIR16_DUAL, Reflectivity) => l(3, 1, 0xff, 0),
-            (RNG19_RFL8_SIG16_NIR16_DUAL, Range2) => l(4, 4, 0x0007_ffff, 0),
-            (RNG19_RFL8_SIG16_NIR16_DUAL, Reflectivity2) => l(7, 1, 0xff, 0),
-            (RNG19_RFL8_SIG16_NIR16_DUAL, Signal) => l(8, 2, 0xffff, 0),
-            (RNG19_RFL8_SIG16_NIR16_DUAL, Signal2) => l(10, 2, 0xffff, 0),
-            (RNG19_RFL8_SIG16_NIR16_DUAL, NearIr) => l(12, 2, 0xffff, 0),
+            (RNG19_RFL8_SIG16_NIR16_DUAL, Range) => ChannelLayout::new(0, 4, 0x0007_ffff, 0),
+            (RNG19_RFL8_SIG16_NIR16_DUAL, Reflectivity) => ChannelLayout::new(3, 1, 0xff, 0),
+            (RNG19_RFL8_SIG16_NIR16_DUAL, Range2) => ChannelLayout::new(4, 4, 0x0007_ffff, 0),
+            (RNG19_RFL8_SIG16_NIR16_DUAL, Reflectivity2) => ChannelLayout::new(7, 1, 0xff, 0),
+            (RNG19_RFL8_SIG16_NIR16_DUAL, Signal) => ChannelLayout::new(8, 2, 0xffff, 0),
+            (RNG19_RFL8_SIG16_NIR16_DUAL, Signal2) => ChannelLayout::new(10, 2, 0xffff, 0),
+            (RNG19_RFL8_SIG16_NIR16_DUAL, NearIr) => ChannelLayout::new(12, 2, 0xffff, 0),
 
-            (RNG15_RFL8_NIR8, Range) => l(0, 2, 0x7fff, 3),
-            (RNG15_RFL8_NIR8, Reflectivity) => l(2, 1, 0xff, 0),
-            (RNG15_RFL8_NIR8, NearIr) => l(3, 1, 0xff, 4),
+            (RNG15_RFL8_NIR8, Range) => ChannelLayout::new(0, 2, 0x7fff, 3),
+            (RNG15_RFL8_NIR8, Reflectivity) => ChannelLayout::new(2, 1, 0xff, 0),
+            (RNG15_RFL8_NIR8, NearIr) => ChannelLayout::new(3, 1, 0xff, 4),
 
-            (FUSA_RNG15_RFL8_NIR8_DUAL, Range) => l(0, 2, 0x7fff, 3),
-            (FUSA_RNG15_RFL8_NIR8_DUAL, Reflectivity) => l(2, 1, 0xff, 0),
-            (FUSA_RNG15_RFL8_NIR8_DUAL, NearIr) => l(3, 1, 0xff, 4),
-            (FUSA_RNG15_RFL8_NIR8_DUAL, Range2) => l(4, 2, 0x7fff, 3),
-            (FUSA_RNG15_RFL8_NIR8_DUAL, Reflectivity2) => l(6, 1, 0xff, 0),
+            (FUSA_RNG15_RFL8_NIR8_DUAL, Range) => ChannelLayout::new(0, 2, 0x7fff, 3),
+            (FUSA_RNG15_RFL8_NIR8_DUAL, Reflectivity) => ChannelLayout::new(2, 1, 0xff, 0),
+            (FUSA_RNG15_RFL8_NIR8_DUAL, NearIr) => ChannelLayout::new(3, 1, 0xff, 4),
+            (FUSA_RNG15_RFL8_NIR8_DUAL, Range2) => ChannelLayout::new(4, 2, 0x7fff, 3),
+            (FUSA_RNG15_RFL8_NIR8_DUAL, Reflectivity2) => ChannelLayout::new(6, 1, 0xff, 0),
             _ => return None,
         })
     }
@@ -155,6 +154,19 @@ impl ChannelLayout {
     #[inline(always)]
     pub fn read(&self, px: &[u8]) -> u32 {
         let raw = super::le::uint_at(px, self.offset, self.bytes) as u32;
+        (raw & self.mask) << self.shift
+    }
+
+    /// [`read`](Self::read) from a pixel copied into a 16-byte array (every profile's pixel
+    /// fits): with constant layouts the compiler turns this into one load, mask and shift.
+    #[inline(always)]
+    pub fn read_padded(&self, px: &[u8; 16]) -> u32 {
+        let o = self.offset;
+        let raw = match self.bytes {
+            1 => px[o & 15] as u32,
+            2 => u16::from_le_bytes([px[o & 15], px[(o + 1) & 15]]) as u32,
+            _ => u32::from_le_bytes([px[o & 15], px[(o + 1) & 15], px[(o + 2) & 15], px[(o + 3) & 15]]),
+        };
         (raw & self.mask) << self.shift
     }
 

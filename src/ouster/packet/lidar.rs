@@ -454,8 +454,8 @@ mod tests {
                 let mut px = PixelRepr::default();
                 for c in profile.channels() {
                     let l = profile.channel(c).unwrap();
-                    let v =
-                        ((i * 131 + b * 17 + c as usize * 7) as u32 * 2654435761) % l.max_value();
+                    let seed = (i * 131 + b * 17 + c as usize * 7) as u32;
+                    let v = seed.wrapping_mul(2654435761) % l.max_value();
                     *px.slot(c) = (v >> l.shift) << l.shift;
                 }
                 px.emit(profile, cm.pixel_mut(b));

@@ -1,0 +1,372 @@
+//! BVH motion files: the hierarchy (joints, offsets, channels, end sites) and the motion
+//! table, and forward kinematics in the file's own frame and units.
+
+use std::path::{Path, PathBuf};
+
+/// One channel of a joint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Channel {
+    Xposition,
+    Yposition,
+    Zposition,
+    Xrotation,
+    Yrotation,
+    Zrotation,
+}
+
+impl Channel {
+    fn parse(s: &str) -> Option<Channel> {
+        Some(match s.to_ascii_lowercase().as_str() {
+            "xposition" => Channel::Xposition,
+            "yposition" => Channel::Yposition,
+            "zposition" => Channel::Zposition,
+            "xrotation" => Channel::Xrotation,
+            "yrotation" => Channel::Yrotation,
+            "zrotation" => Channel::Zrotation,
+            _ => return None,
+        })
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct BvhJoint {
+    pub name: String,
+    pub parent: Option<usize>,
+    pub offset: [f64; 3],
+    pub channels: Vec<Channel>,
+    /// Index of this joint's first channel in a frame's row.
+    pub first_channel: usize,
+    /// The End Site offset, if the joint has one.
+    pub end_site: Option<[f64; 3]>,
+}
+
+/// A parsed BVH file.
+#[derive(Debug, Clone)]
+pub struct Bvh {
+    pub path: PathBuf,
+    /// Joints in file order; parents come before children.
+    pub joints: Vec<BvhJoint>,
+    pub frame_time: f64,
+    pub num_channels: usize,
+    /// `frames x num_channels`, row-major.
+    pub motion: Vec<f32>,
+}
+
+/// A BVH file that could not be parsed: the file, the line, and what was wrong.
+#[derive(Debug, thiserror::Error)]
+#[error("{}{}: {msg}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+pub struct BvhError {
+    pub path: PathBuf,
+    pub line: Option<usize>,
+    pub msg: String,
+}
+
+type Mat3d = [[f64; 3]; 3];
+
+fn mul(a: &Mat3d, b: &Mat3d) -> Mat3d {
+    std::array::from_fn(|r| std::array::from_fn(|c| a[r][0] * b[0][c] + a[r][1] * b[1][c] + a[r][2] * b[2][c]))
+}
+
+fn apply(m: &Mat3d, v: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
+}
+
+fn axis_rot(ch: Channel, deg: f64) -> Mat3d {
+    let (s, c) = deg.to_radians().sin_cos();
+    match ch {
+        Channel::Xrotation => [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]],
+        Channel::Yrotation => [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]],
+        _ => [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+    }
+}
+
+const I3: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+/// Global joint positions and rotations of one frame, in the file's units and axes.
+#[derive(Debug, Clone, Default)]
+pub struct BvhPose {
+    pub positions: Vec<[f64; 3]>,
+    pub rotations: Vec<Mat3d>,
+}
+
+/// Tokens with their line numbers.
+struct Lexer<'a> {
+    toks: Vec<(usize, &'a str)>,
+    pos: usize,
+}
+
+impl<'a> Lexer<'a> {
+    fn peek(&self) -> Option<&'a str> {
+        self.toks.get(self.pos).map(|t| t.1)
+    }
+    fn line(&self) -> usize {
+        self.toks.get(self.pos).or(self.toks.last()).map(|t| t.0).unwrap_or(1)
+    }
+    fn next(&mut self) -> Option<&'a str> {
+        let t = self.peek();
+        self.pos += 1;
+        t
+    }
+}
+
+impl Bvh {
+    pub fn load(path: impl AsRef<Path>) -> Result<Bvh, BvhError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| BvhError { path: path.into(), line: None, msg: format!("cannot read: {e}") })?;
+        Bvh::parse(&text, path)
+    }
+
+    /// Parses BVH text; `path` only names the source in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Bvh, BvhError> {
+        let err = |line: usize, msg: String| BvhError { path: path.into(), line: Some(line), msg };
+        let motion_at = text.find("MOTION").ok_or_else(|| err(1, "no MOTION section".into()))?;
+        let (head, motion_txt) = text.split_at(motion_at);
+        let toks: Vec<(usize, &str)> = head
+            .lines()
+            .enumerate()
+            .flat_map(|(i, l)| l.split_whitespace().map(move |t| (i + 1, t)))
+            .collect();
+        let mut lx = Lexer { toks, pos: 0 };
+        if lx.next() != Some("HIERARCHY") {
+            return Err(err(lx.line(), "file does not start with HIERARCHY".into()));
+        }
+        let mut joints: Vec<BvhJoint> = Vec::new();
+        let mut stack: Vec<usize> = Vec::new();
+        let mut num_channels = 0;
+        let number = |lx: &mut Lexer, what: &str| -> Result<f64, BvhError> {
+            let line = lx.line();
+            let t = lx.next().ok_or_else(|| err(line, format!("file ends inside {what}")))?;
+            t.parse::<f64>().map_err(|_| err(line, format!("{what}: `{t}` is not a number")))
+        };
+        while let Some(t) = lx.peek() {
+            let line = lx.line();
+            match t {
+                "ROOT" | "JOINT" => {
+                    lx.next();
+                    if t == "ROOT" && !joints.is_empty() {
+                        return Err(err(line, "only one ROOT is supported".into()));
+                    }
+                    if t == "JOINT" && stack.is_empty() {
+                        return Err(err(line, "JOINT outside of a parent's braces".into()));
+                    }
+                    let name = lx.next().ok_or_else(|| err(line, "joint without a name".into()))?.to_string();
+                    if lx.next() != Some("{") {
+                        return Err(err(line, format!("expected `{{` after joint {name}")));
+                    }
+                    if lx.next() != Some("OFFSET") {
+                        return Err(err(lx.line(), format!("joint {name}: expected OFFSET")));
+                    }
+                    let offset = [number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?];
+                    let cl = lx.line();
+                    if lx.next() != Some("CHANNELS") {
+                        return Err(err(cl, format!("joint {name}: expected CHANNELS")));
+                    }
+                    let n = number(&mut lx, "CHANNELS")?;
+                    if !(0.0..=6.0).contains(&n) || n.fract() != 0.0 {
+                        return Err(err(cl, format!("joint {name}: {n} channels (0 to 6 allowed)")));
+                    }
+                    let mut channels = Vec::new();
+                    for _ in 0..n as usize {
+                        let c = lx.next().unwrap_or("");
+                        channels.push(
+                            Channel::parse(c).ok_or_else(|| err(cl, format!("joint {name}: unknown channel `{c}`")))?,
+                        );
+                    }
+                    if joints.iter().any(|j| j.name == name) {
+                        return Err(err(line, format!("joint name {name} appears twice")));
+                    }
+                    joints.push(BvhJoint {
+                        name,
+                        parent: stack.last().copied(),
+                        offset,
+                        first_channel: num_channels,
+                        channels,
+                        end_site: None,
+                    });
+                    num_channels += n as usize;
+                    stack.push(joints.len() - 1);
+                }
+                "End" => {
+                    lx.next();
+                    let parent = *stack.last().ok_or_else(|| err(line, "End Site outside a joint".into()))?;
+                    if lx.next() != Some("Site") || lx.next() != Some("{") || lx.next() != Some("OFFSET") {
+                        return Err(err(line, "expected `End Site { OFFSET x y z }`".into()));
+                    }
+                    let o = [number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?];
+                    if lx.next() != Some("}") {
+                        return Err(err(lx.line(), "expected `}` closing End Site".into()));
+                    }
+                    joints[parent].end_site = Some(o);
+                }
+                "}" => {
+                    lx.next();
+                    if stack.pop().is_none() {
+                        return Err(err(line, "unbalanced `}`".into()));
+                    }
+                }
+                other => return Err(err(line, format!("unexpected `{other}` in HIERARCHY"))),
+            }
+        }
+        if joints.is_empty() {
+            return Err(err(lx.line(), "no ROOT joint".into()));
+        }
+        if !stack.is_empty() {
+            return Err(err(lx.line(), "HIERARCHY ends with unclosed `{`".into()));
+        }
+
+        // MOTION: "Frames: N", "Frame Time: t", then N rows of num_channels numbers.
+        let first_line = head.lines().count() + 1;
+        let mut lines = motion_txt.lines().enumerate().map(|(i, l)| (i + first_line, l));
+        lines.next();
+        let mut header = |key: &str| -> Result<f64, BvhError> {
+            let (ln, l) = lines.next().ok_or_else(|| err(first_line, format!("MOTION without `{key}`")))?;
+            let v = l
+                .trim()
+                .strip_prefix(key)
+                .ok_or_else(|| err(ln, format!("expected `{key}`")))?
+                .trim();
+            v.parse::<f64>().map_err(|_| err(ln, format!("{key} `{v}` is not a number")))
+        };
+        let frames = header("Frames:")?;
+        let frame_time = header("Frame Time:")?;
+        if frames < 0.0 || frames.fract() != 0.0 {
+            return Err(err(first_line + 1, format!("Frames: {frames} is not a count")));
+        }
+        if !(frame_time > 0.0 && frame_time.is_finite()) {
+            return Err(err(first_line + 2, format!("Frame Time {frame_time} must be positive")));
+        }
+        let frames = frames as usize;
+        let mut motion = Vec::with_capacity(frames.min(1 << 20) * num_channels);
+        let mut rows = 0;
+        for (ln, l) in lines {
+            if l.trim().is_empty() {
+                continue;
+            }
+            let before = motion.len();
+            for t in l.split_whitespace() {
+                let v: f32 = t.parse().map_err(|_| err(ln, format!("`{t}` is not a number")))?;
+                if !v.is_finite() {
+                    return Err(err(ln, format!("`{t}` is not finite")));
+                }
+                motion.push(v);
+            }
+            let got = motion.len() - before;
+            if got != num_channels {
+                return Err(err(ln, format!("frame {rows} has {got} values, the hierarchy has {num_channels} channels")));
+            }
+            rows += 1;
+        }
+        if rows != frames {
+            return Err(err(first_line + 1, format!("Frames: {frames}, but the file holds {rows} frames")));
+        }
+        Ok(Bvh { path: path.into(), joints, frame_time, num_channels, motion })
+    }
+
+    pub fn num_frames(&self) -> usize {
+        self.motion.len().checked_div(self.num_channels).unwrap_or(0)
+    }
+
+    pub fn joint(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// Forward kinematics of frame `f`: global positions and rotations. Rotation channels
+    /// compose in the order listed (`Zrotation Yrotation Xrotation` is `Rz Ry Rx`). The
+    /// root's position channels are taken as absolute (both the CMU conversion, whose ROOT
+    /// OFFSET is zero, and ACCAD, whose ROOT OFFSET repeats frame 0, mean it so); a root
+    /// without position channels sits at its OFFSET. `frame = None` is the rest pose (all
+    /// channels zero).
+    pub fn pose(&self, frame: Option<usize>, out: &mut BvhPose) {
+        out.positions.resize(self.joints.len(), [0.0; 3]);
+        out.rotations.resize(self.joints.len(), I3);
+        let row = frame.map(|f| &self.motion[f * self.num_channels..(f + 1) * self.num_channels]);
+        for (i, j) in self.joints.iter().enumerate() {
+            let mut local = I3;
+            let mut pos = j.offset;
+            let mut has_pos = false;
+            for (k, &ch) in j.channels.iter().enumerate() {
+                let v = row.map_or(0.0, |r| r[j.first_channel + k] as f64);
+                match ch {
+                    Channel::Xposition | Channel::Yposition | Channel::Zposition => {
+                        if !has_pos && j.parent.is_none() {
+                            pos = [0.0; 3];
+                        }
+                        has_pos = true;
+                        let axis = match ch {
+                            Channel::Xposition => 0,
+                            Channel::Yposition => 1,
+                            _ => 2,
+                        };
+                        // Rest pose of a root with position channels: its OFFSET.
+                        pos[axis] += if row.is_some() || j.parent.is_some() { v } else { j.offset[axis] };
+                    }
+                    _ => local = mul(&local, &axis_rot(ch, v)),
+                }
+            }
+            match j.parent {
+                None => {
+                    out.positions[i] = pos;
+                    out.rotations[i] = local;
+                }
+                Some(p) => {
+                    let off = apply(&out.rotations[p], pos);
+                    let pp = out.positions[p];
+                    out.positions[i] = [pp[0] + off[0], pp[1] + off[1], pp[2] + off[2]];
+                    out.rotations[i] = mul(&out.rotations[p], &local);
+                }
+            }
+        }
+    }
+
+    /// Global position of joint `j`'s End Site in `pose` (the joint itself if it has none).
+    pub fn end_site(&self, j: usize, pose: &BvhPose) -> [f64; 3] {
+        let o = self.joints[j].end_site.unwrap_or([0.0; 3]);
+        let off = apply(&pose.rotations[j], o);
+        let p = pose.positions[j];
+        [p[0] + off[0], p[1] + off[1], p[2] + off[2]]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TINY: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT Leg\n {\n  OFFSET 0 -10 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  End Site\n  {\n   OFFSET 0 -5 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3 0 0 0 0 0 0\n0 0 0 90 0 0 0 0 90\n";
+
+    #[test]
+    fn parses_and_poses_a_tiny_file() {
+        let b = Bvh::parse(TINY, Path::new("tiny.bvh")).unwrap();
+        assert_eq!(b.joints.len(), 2);
+        assert_eq!(b.num_frames(), 2);
+        assert_eq!(b.joints[1].parent, Some(0));
+        let mut p = BvhPose::default();
+        b.pose(Some(0), &mut p);
+        assert_eq!(p.positions[1], [1.0, -8.0, 3.0]);
+        b.pose(Some(1), &mut p);
+        // Hips Rz(90) takes the leg's (0,-10,0) to (10,0,0).
+        assert!((p.positions[1][0] - 10.0).abs() < 1e-9 && p.positions[1][1].abs() < 1e-9);
+        // Leg Rx(90) after Hips Rz(90): end (0,-5,0) -> Rx -> (0,0,-5) -> Rz -> (0,0,-5).
+        let e = b.end_site(1, &p);
+        assert!((e[0] - 10.0).abs() < 1e-9 && (e[2] + 5.0).abs() < 1e-9, "{e:?}");
+    }
+
+    #[test]
+    fn malformed_files_name_file_line_and_problem() {
+        let cases = [
+            (TINY.replace("MOTION", "MOTON"), "no MOTION section"),
+            (TINY.replace("Frames: 2", "Frames: 3"), "holds 2 frames"),
+            (TINY.replace("0 0 0 90 0 0 0 0 90", "0 0 0 90 0 0 0 0"), "has 8 values"),
+            (TINY.replace("OFFSET 0 -10 0", "OFFSET 0 x 0"), "`x` is not a number"),
+            (TINY.replace("Zrotation Yrotation Xrotation\n  End", "Zrotation Yrotation Wrotation\n  End"), "unknown channel"),
+            (TINY.replace(" }\n}\nMOTION", " }\nMOTION"), "unclosed"),
+            (TINY.replace("1 2 3", "1 nan 3"), "not finite"),
+        ];
+        for (text, want) in cases {
+            let e = Bvh::parse(&text, Path::new("bad.bvh")).unwrap_err().to_string();
+            assert!(e.starts_with("bad.bvh:") && e.contains(want), "{e} (wanted {want})");
+        }
+        let e = Bvh::load("/nonexistent/x.bvh").unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/x.bvh") && e.contains("cannot read"), "{e}");
+    }
+}

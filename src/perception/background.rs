@@ -1,0 +1,208 @@
+//! Per-pixel background range model on the range image.
+//!
+//! Each pixel keeps the range of the static world behind it. A return is foreground when it
+//! is nearer than that by a margin that grows with range. The model is asymmetric on
+//! purpose: it moves *farther* after a few consecutive scans (whatever stood there has left,
+//! revealing what is behind), but *nearer* only after a long streak, counted separately for
+//! pixels covered by a tracked person (minutes) and for uncovered ones (seconds), so a person
+//! standing still is never absorbed while a parked box eventually is. Missing returns carry
+//! no information and change nothing; a pixel that has never returned has an infinite
+//! background, so anything appearing there (a head against the sky) is foreground.
+
+use super::config::PerceptionConfig;
+
+/// Per pixel, image order (see `geometry`).
+pub struct BackgroundModel {
+    /// Background range (m); infinite until a return is seen.
+    range: Vec<f32>,
+    /// Consecutive scans reading farther than the background.
+    farther: Vec<u16>,
+    /// Consecutive scans reading nearer, while not covered by a track.
+    nearer: Vec<u16>,
+    /// Consecutive scans reading nearer while covered by a track.
+    nearer_tracked: Vec<u16>,
+    /// Agreeing observations (saturating): the pixel's confidence. A pixel seen only once
+    /// or twice gets a wider margin.
+    hits: Vec<u16>,
+    scans: u32,
+    learn_scans: u32,
+    margin: f32,
+    margin_per_m: f32,
+    farther_scans: u16,
+    absorb_untracked: u16,
+    absorb_tracked: u16,
+    alpha: f32,
+}
+
+/// Hits under which a pixel's margin is doubled.
+const LOW_CONFIDENCE_HITS: u16 = 3;
+
+impl BackgroundModel {
+    pub fn new(pixels: usize, cfg: &PerceptionConfig) -> BackgroundModel {
+        BackgroundModel {
+            range: vec![f32::INFINITY; pixels],
+            farther: vec![0; pixels],
+            nearer: vec![0; pixels],
+            nearer_tracked: vec![0; pixels],
+            hits: vec![0; pixels],
+            scans: 0,
+            learn_scans: cfg.bg_learn_scans,
+            margin: cfg.bg_margin_m,
+            margin_per_m: cfg.bg_margin_per_m,
+            farther_scans: cfg.bg_farther_scans.max(1),
+            absorb_untracked: cfg.bg_absorb_untracked_scans.max(1),
+            absorb_tracked: cfg.bg_absorb_tracked_scans.max(1),
+            alpha: cfg.bg_alpha,
+        }
+    }
+
+    /// Still in the initial learning period (no foreground is reported).
+    pub fn learning(&self) -> bool {
+        self.scans < self.learn_scans
+    }
+
+    /// The background range of a pixel (infinite where none has been seen).
+    pub fn range(&self, i: usize) -> f32 {
+        self.range[i]
+    }
+
+    /// Marks foreground pixels of `range` (m, 0 = no return) into `fg`. Nothing is foreground
+    /// while learning.
+    pub fn foreground(&self, range: &[f32], fg: &mut [bool]) {
+        if self.learning() {
+            fg.fill(false);
+            return;
+        }
+        for (i, (f, &r)) in fg.iter_mut().zip(range).enumerate() {
+            *f = r > 0.0 && r < self.range[i] - self.margin_at(i, self.range[i]);
+        }
+    }
+
+    fn margin_at(&self, i: usize, bg: f32) -> f32 {
+        // An infinite background gets the zero-range margin: any return is nearer.
+        let m = self.margin + if bg.is_finite() { self.margin_per_m * bg } else { 0.0 };
+        if self.hits[i] < LOW_CONFIDENCE_HITS { 2.0 * m } else { m }
+    }
+
+    /// Learns from one scan. `tracked[i]` says the pixel belongs to a live person track this
+    /// scan; such pixels are absorbed only after `bg_absorb_tracked_scans`.
+    pub fn update(&mut self, range: &[f32], tracked: &[bool]) {
+        let learning = self.learning();
+        for i in 0..self.range.len().min(range.len()).min(tracked.len()) {
+            let r = range[i];
+            if r <= 0.0 {
+                continue;
+            }
+            let bg = self.range[i];
+            if !bg.is_finite() && learning {
+                self.range[i] = r;
+                self.hits[i] = 1;
+                continue;
+            }
+            let m = self.margin_at(i, bg.min(r));
+            if r > bg + m {
+                self.nearer[i] = 0;
+                self.nearer_tracked[i] = 0;
+                self.farther[i] = self.farther[i].saturating_add(1);
+                if self.farther[i] >= self.farther_scans {
+                    self.adopt(i, r);
+                }
+            } else if r < bg - m {
+                self.farther[i] = 0;
+                let absorb = if tracked[i] {
+                    self.nearer_tracked[i] = self.nearer_tracked[i].saturating_add(1);
+                    self.nearer_tracked[i] >= self.absorb_tracked
+                } else {
+                    self.nearer[i] = self.nearer[i].saturating_add(1);
+                    self.nearer[i] >= self.absorb_untracked
+                };
+                if absorb {
+                    self.adopt(i, r);
+                }
+            } else {
+                self.farther[i] = 0;
+                self.nearer[i] = 0;
+                self.nearer_tracked[i] = 0;
+                self.range[i] = bg + self.alpha * (r - bg);
+                self.hits[i] = self.hits[i].saturating_add(1);
+            }
+        }
+        self.scans = self.scans.saturating_add(1);
+    }
+
+    fn adopt(&mut self, i: usize, r: f32) {
+        self.range[i] = r;
+        self.hits[i] = 1;
+        self.farther[i] = 0;
+        self.nearer[i] = 0;
+        self.nearer_tracked[i] = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model(learn: u32) -> BackgroundModel {
+        let cfg = PerceptionConfig { bg_learn_scans: learn, ..Default::default() };
+        BackgroundModel::new(4, &cfg)
+    }
+
+    fn fg(m: &BackgroundModel, r: &[f32]) -> Vec<bool> {
+        let mut f = vec![false; r.len()];
+        m.foreground(r, &mut f);
+        f
+    }
+
+    #[test]
+    fn person_nearer_than_wall_is_foreground_with_range_margin() {
+        let mut m = model(5);
+        let wall = [10.0, 10.0, 30.0, 0.0];
+        for _ in 0..5 {
+            m.update(&wall, &[false; 4]);
+        }
+        // 10 m wall: margin 0.2 + 0.1 = 0.3 m; 30 m: 0.5 m. Pixel 3 never returned.
+        let f = fg(&m, &[9.6, 9.8, 29.6, 5.0]);
+        assert_eq!(f, vec![true, false, false, true]);
+        // A missing return is never foreground.
+        assert_eq!(fg(&m, &[0.0; 4]), vec![false; 4]);
+    }
+
+    #[test]
+    fn learning_sees_past_a_person_walking_through() {
+        let mut m = model(10);
+        // A person covers pixel 0 for the first 3 scans, then the wall at 10 m shows.
+        for k in 0..10 {
+            let r = if k < 3 { 4.0 } else { 10.0 };
+            m.update(&[r, 10.0, 10.0, 10.0], &[false; 4]);
+        }
+        assert!((m.range(0) - 10.0).abs() < 0.05, "{}", m.range(0));
+    }
+
+    #[test]
+    fn tracked_person_standing_a_minute_is_not_absorbed_but_a_box_is() {
+        let mut m = model(2);
+        for _ in 0..2 {
+            m.update(&[10.0; 4], &[false; 4]);
+        }
+        // 60 s at 10 Hz: pixel 0 a tracked person, pixel 1 an untracked box.
+        for _ in 0..600 {
+            m.update(&[5.0, 5.0, 10.0, 10.0], &[true, false, false, false]);
+        }
+        assert_eq!(fg(&m, &[5.0, 5.0, 10.0, 10.0]), vec![true, false, false, false]);
+        // The person leaves: the wall reappears and is background again at once.
+        m.update(&[10.0; 4], &[false; 4]);
+        assert_eq!(fg(&m, &[10.0; 4]), vec![false; 4]);
+    }
+
+    #[test]
+    fn a_single_far_outlier_does_not_move_the_background() {
+        let mut m = model(2);
+        for _ in 0..2 {
+            m.update(&[10.0; 4], &[false; 4]);
+        }
+        m.update(&[50.0, 10.0, 10.0, 10.0], &[false; 4]);
+        m.update(&[10.0; 4], &[false; 4]);
+        assert!((m.range(0) - 10.0).abs() < 0.01);
+    }
+}

@@ -1,0 +1,172 @@
+//! Connected components of foreground pixels on the range image, joined by a 3D distance
+//! test. Neighbours in the image are near in angle; the distance test separates what is
+//! near in angle but far in depth (a person in front of another). The threshold grows with
+//! range because neighbouring beams spread apart. One flood fill per component with a
+//! preallocated stack: every pixel is visited a bounded number of times, so 2048 x 128 costs
+//! a few milliseconds at most.
+
+use super::config::PerceptionConfig;
+use super::geometry::ScanGeometry;
+
+/// One component: its pixels are `members[start..start + len]` (image-order indices).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Cluster {
+    pub start: u32,
+    pub len: u32,
+    pub min_z: f32,
+    pub max_z: f32,
+}
+
+pub struct Clusterer {
+    labels: Vec<u32>,
+    stack: Vec<u32>,
+    /// Pixels of every kept cluster, grouped by cluster.
+    pub members: Vec<u32>,
+    pub clusters: Vec<Cluster>,
+    dist: f32,
+    dist_per_m: f32,
+    reach: usize,
+    min_points: u32,
+    max_clusters: usize,
+    /// Components found this scan that did not fit in `max_clusters` (reported in stats).
+    pub dropped: u32,
+}
+
+impl Clusterer {
+    pub fn new(pixels: usize, cfg: &PerceptionConfig) -> Clusterer {
+        Clusterer {
+            labels: vec![0; pixels],
+            stack: Vec::with_capacity(pixels),
+            members: Vec::with_capacity(pixels),
+            clusters: Vec::with_capacity(cfg.max_clusters),
+            dist: cfg.cluster_dist_m,
+            dist_per_m: cfg.cluster_dist_per_m,
+            reach: cfg.cluster_col_reach.max(1),
+            min_points: cfg.cluster_min_points,
+            max_clusters: cfg.max_clusters,
+            dropped: 0,
+        }
+    }
+
+    /// Clusters the pixels with `fg[i]` set.
+    pub fn run(&mut self, g: &ScanGeometry, fg: &[bool]) {
+        let (w, h) = (g.w, g.h);
+        let n = w * h;
+        self.labels.fill(0);
+        self.members.clear();
+        self.clusters.clear();
+        self.dropped = 0;
+        if fg.len() < n {
+            return;
+        }
+        let mut next_label = 1u32;
+        for seed in 0..n {
+            if !fg[seed] || self.labels[seed] != 0 {
+                continue;
+            }
+            let label = next_label;
+            next_label = next_label.wrapping_add(1).max(1);
+            let start = self.members.len();
+            self.labels[seed] = label;
+            self.stack.clear();
+            self.stack.push(seed as u32);
+            let (mut min_z, mut max_z) = (f32::INFINITY, f32::NEG_INFINITY);
+            while let Some(i) = self.stack.pop() {
+                let i = i as usize;
+                self.members.push(i as u32);
+                let p = g.points[i];
+                min_z = min_z.min(p[2]);
+                max_z = max_z.max(p[2]);
+                let thr = self.dist + self.dist_per_m * g.range[i];
+                let thr2 = thr * thr;
+                let (r, c) = (i / w, i % w);
+                // Same row, up to `reach` columns either side (wrapping: the scan is a
+                // full circle); rows above and below, one column either side; two rows
+                // away in the same column (bridges a beam with no return).
+                for dc in 1..=self.reach {
+                    self.visit(g, fg, label, r * w + (c + dc) % w, p, thr2);
+                    self.visit(g, fg, label, r * w + (c + w - dc) % w, p, thr2);
+                }
+                for dr in [-2isize, -1, 1, 2] {
+                    let rr = r as isize + dr;
+                    if rr < 0 || rr >= h as isize {
+                        continue;
+                    }
+                    let base = rr as usize * w;
+                    self.visit(g, fg, label, base + c, p, thr2);
+                    if dr.abs() == 1 {
+                        self.visit(g, fg, label, base + (c + 1) % w, p, thr2);
+                        self.visit(g, fg, label, base + (c + w - 1) % w, p, thr2);
+                    }
+                }
+            }
+            let len = self.members.len() - start;
+            if (len as u32) < self.min_points {
+                self.members.truncate(start);
+            } else if self.clusters.len() >= self.max_clusters {
+                self.members.truncate(start);
+                self.dropped += 1;
+            } else {
+                self.clusters.push(Cluster { start: start as u32, len: len as u32, min_z, max_z });
+            }
+        }
+    }
+
+    #[inline]
+    fn visit(&mut self, g: &ScanGeometry, fg: &[bool], label: u32, j: usize, p: [f32; 3], thr2: f32) {
+        if !fg[j] || self.labels[j] != 0 {
+            return;
+        }
+        let q = g.points[j];
+        let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+        if d2 <= thr2 {
+            self.labels[j] = label;
+            self.stack.push(j as u32);
+        }
+    }
+
+    /// The pixels of a cluster.
+    pub fn pixels(&self, c: &Cluster) -> &[u32] {
+        &self.members[c.start as usize..(c.start + c.len) as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ouster::metadata::synthetic_sensor;
+    use crate::ouster::packet::LidarProfile;
+
+    /// Two objects at the same azimuth but 2 m apart in depth, and one across the 0/360
+    /// seam: three clusters.
+    #[test]
+    fn depth_separates_and_the_seam_wraps() {
+        let info = synthetic_sensor("OS-1-32", 32, "512x10", LidarProfile::Legacy).unwrap();
+        let mut g = ScanGeometry::new(&info);
+        let (w, h) = (g.w, g.h);
+        let mut range = vec![0u32; w * h];
+        let mut fg = vec![false; w * h];
+        let set = |g: &ScanGeometry, r: usize, c: usize, mm: u32, range: &mut Vec<u32>, fg: &mut Vec<bool>| {
+            let i = r * w + c;
+            range[g.staggered[i] as usize] = mm;
+            fg[i] = true;
+        };
+        for r in 10..20 {
+            for c in 100..106 {
+                set(&g, r, c, 5000, &mut range, &mut fg);
+            }
+            for c in 106..112 {
+                set(&g, r, c, 7000, &mut range, &mut fg);
+            }
+            for c in (0..3).chain(w - 3..w) {
+                set(&g, r, c, 6000, &mut range, &mut fg);
+            }
+        }
+        g.project(&range);
+        let mut cl = Clusterer::new(w * h, &PerceptionConfig::default());
+        cl.run(&g, &fg);
+        let mut sizes: Vec<u32> = cl.clusters.iter().map(|c| c.len).collect();
+        sizes.sort();
+        assert_eq!(sizes, vec![60, 60, 60]);
+    }
+}

@@ -1,0 +1,237 @@
+//! Every tunable of the perception stage, with its default. Deserializes with defaults for
+//! missing fields so that the daemon's TOML can embed a `[perception]` table that names only
+//! what it changes.
+
+use serde::{Deserialize, Serialize};
+
+/// Tunables of segmentation, tracking and track windows. Distances in metres, times in
+/// seconds unless named otherwise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PerceptionConfig {
+    // ---- background model (per pixel of the range image) ----
+    /// Scans from the start that only learn the background (no detections). 2 s at 10 Hz:
+    /// long enough to see past a person walking through, short enough to start quickly.
+    pub bg_learn_scans: u32,
+    /// Foreground margin at zero range: a return must be this much nearer than the
+    /// background. Covers range noise (a few cm on an OS1) plus mixed pixels at edges.
+    pub bg_margin_m: f32,
+    /// Extra margin per metre of range (noise and beam footprint grow with range).
+    pub bg_margin_per_m: f32,
+    /// Consecutive scans a pixel must read farther than its background before the
+    /// background moves out to it (a person who stood there during learning has left). More
+    /// than one so that a single spurious far return does not punch a hole.
+    pub bg_farther_scans: u16,
+    /// Consecutive scans a nearer return, not covered by any track, must persist before it
+    /// becomes background (a parked box, a moved chair). Pixels of tracked people never
+    /// count, so a person standing still is never absorbed.
+    pub bg_absorb_untracked_scans: u16,
+    /// The same for pixels covered by a live track: 10 minutes at 10 Hz, far beyond the
+    /// "stands still for a minute" requirement; only a track that never moves for this long
+    /// (a mannequin) fades into the background.
+    pub bg_absorb_tracked_scans: u16,
+    /// Weight of a new agreeing observation in the background's running mean.
+    pub bg_alpha: f32,
+
+    // ---- ground ----
+    /// Largest slope between consecutive beams of a column still called ground (degrees).
+    /// Ramps and uneven ground stay under it; walls, bodies and poles are far over it.
+    pub ground_max_slope_deg: f32,
+    /// A point at most this far above the local ground map counts as ground even when the
+    /// slope test is inconclusive (isolated points, curbs).
+    pub ground_clearance_m: f32,
+    /// Polar ground-map cells: azimuth sectors around the sensor.
+    pub ground_sectors: usize,
+    /// Polar ground-map cells: radial bin size.
+    pub ground_bin_m: f32,
+    /// Farthest range the ground map covers.
+    pub ground_max_range_m: f32,
+
+    // ---- clustering ----
+    /// Two neighbouring pixels join a cluster when their points are closer than this plus
+    /// `cluster_dist_per_m` times their range (beam spacing grows with range).
+    pub cluster_dist_m: f32,
+    pub cluster_dist_per_m: f32,
+    /// Columns to look across on each side when joining (bridges single missing returns).
+    pub cluster_col_reach: usize,
+    /// Clusters with fewer points are dropped before classification (noise, leaves).
+    pub cluster_min_points: u32,
+    /// Upper bound on clusters per scan (preallocated); smaller ones beyond it are dropped.
+    pub max_clusters: usize,
+
+    // ---- person test ----
+    /// Height of the cluster's top above the local ground.
+    pub person_min_height_m: f32,
+    pub person_max_height_m: f32,
+    /// The cluster's bottom must be at most this far above the local ground (people stand;
+    /// leaves and signs float).
+    pub person_max_bottom_m: f32,
+    /// Footprint: the long side of the cluster on the ground plane, after splitting.
+    pub person_max_length_m: f32,
+    /// Footprint: the short side.
+    pub person_max_width_m: f32,
+    /// Clusters whose footprint is longer than this are split into several people.
+    pub split_length_m: f32,
+    /// The footprint width of one person, used to guess how many a long cluster holds.
+    pub person_width_m: f32,
+    /// Visible body area (m^2) used for the expected point count at a range.
+    pub person_area_m2: f32,
+    /// A person cluster needs at least this fraction of the expected point count (people
+    /// are partly occluded; the tracker bridges the rest).
+    pub person_min_point_fraction: f32,
+    /// And at least this many points, whatever the range.
+    pub person_min_points: u32,
+
+    // ---- tracker ----
+    /// Most tracks alive at once (preallocated).
+    pub max_tracks: usize,
+    /// Most person detections per scan fed to the assignment (preallocated).
+    pub max_detections: usize,
+    /// Hits before a tentative track is confirmed (reported).
+    pub birth_hits: u16,
+    /// Misses before a tentative track is dropped.
+    pub tentative_max_misses: u16,
+    /// Misses before a confirmed track is dropped: long enough to bridge an occlusion of a
+    /// few seconds and re-identify the person when they reappear.
+    pub max_misses: u16,
+    /// Association gate on the ground plane around the predicted position.
+    pub gate_m: f32,
+    /// The gate grows by this much per second of missed detections (the person may have
+    /// turned or stopped while hidden), up to `gate_max_m`.
+    pub gate_growth_m_per_s: f32,
+    pub gate_max_m: f32,
+    /// Kalman process noise: white acceleration (m/s^2, standard deviation).
+    pub kf_accel_sigma: f32,
+    /// Kalman measurement noise of a cluster centroid (m, standard deviation).
+    pub kf_meas_sigma: f32,
+    /// Velocity is multiplied by this per missed scan, so a hidden track slows down rather
+    /// than running off.
+    pub coast_velocity_decay: f32,
+    /// Scan period used when timestamps are missing or not increasing.
+    pub default_dt_s: f32,
+
+    // ---- track windows (what the network reads) ----
+    /// Frames per window (the network's T).
+    pub window_frames: usize,
+    /// Most points kept per frame; more are downsampled evenly.
+    pub window_points: usize,
+    /// A frame with fewer points is flagged `too_few`.
+    pub window_min_points: usize,
+}
+
+impl Default for PerceptionConfig {
+    fn default() -> Self {
+        PerceptionConfig {
+            bg_learn_scans: 20,
+            bg_margin_m: 0.2,
+            bg_margin_per_m: 0.01,
+            bg_farther_scans: 3,
+            bg_absorb_untracked_scans: 100,
+            bg_absorb_tracked_scans: 6000,
+            bg_alpha: 0.1,
+            ground_max_slope_deg: 20.0,
+            ground_clearance_m: 0.05,
+            ground_sectors: 360,
+            ground_bin_m: 0.5,
+            ground_max_range_m: 80.0,
+            cluster_dist_m: 0.2,
+            cluster_dist_per_m: 0.012,
+            cluster_col_reach: 2,
+            cluster_min_points: 4,
+            max_clusters: 2048,
+            person_min_height_m: 0.9,
+            person_max_height_m: 2.3,
+            person_max_bottom_m: 0.6,
+            person_max_length_m: 1.3,
+            person_max_width_m: 1.0,
+            split_length_m: 1.1,
+            person_width_m: 0.55,
+            person_area_m2: 0.5,
+            person_min_point_fraction: 0.1,
+            person_min_points: 8,
+            max_tracks: 64,
+            max_detections: 64,
+            birth_hits: 3,
+            tentative_max_misses: 2,
+            max_misses: 30,
+            gate_m: 1.0,
+            gate_growth_m_per_s: 0.5,
+            gate_max_m: 2.0,
+            kf_accel_sigma: 2.0,
+            kf_meas_sigma: 0.1,
+            coast_velocity_decay: 0.9,
+            default_dt_s: 0.1,
+            window_frames: 32,
+            window_points: 512,
+            window_min_points: 16,
+        }
+    }
+}
+
+/// A config value that cannot work, named.
+#[derive(Debug, thiserror::Error, PartialEq)]
+#[error("perception config: {field}: {problem}")]
+pub struct ConfigError {
+    pub field: &'static str,
+    pub problem: String,
+}
+
+impl PerceptionConfig {
+    /// Rejects values the stage cannot run with (zero capacities, inverted ranges).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field: &'static str, problem: &str| Err(ConfigError { field, problem: problem.into() });
+        if self.window_frames == 0 {
+            return bad("window_frames", "must be at least 1");
+        }
+        if self.window_points == 0 {
+            return bad("window_points", "must be at least 1");
+        }
+        if self.max_tracks == 0 || self.max_detections == 0 || self.max_clusters == 0 {
+            return bad("max_tracks/max_detections/max_clusters", "must be at least 1");
+        }
+        if self.ground_sectors == 0 || self.ground_bin_m <= 0.0 || self.ground_max_range_m <= 0.0 {
+            return bad("ground_sectors/ground_bin_m/ground_max_range_m", "must be positive");
+        }
+        if self.person_min_height_m >= self.person_max_height_m {
+            return bad("person_min_height_m", "must be below person_max_height_m");
+        }
+        if self.person_width_m <= 0.0 || self.split_length_m <= 0.0 {
+            return bad("person_width_m/split_length_m", "must be positive");
+        }
+        if !(0.0..=1.0).contains(&self.bg_alpha) || !(0.0..=1.0).contains(&self.coast_velocity_decay) {
+            return bad("bg_alpha/coast_velocity_decay", "must be within 0..=1");
+        }
+        if self.birth_hits == 0 {
+            return bad("birth_hits", "must be at least 1");
+        }
+        if self.default_dt_s <= 0.0 {
+            return bad("default_dt_s", "must be positive");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_toml_like_json_keeps_other_defaults() {
+        let c: PerceptionConfig = serde_json::from_str(r#"{"window_frames": 16, "gate_m": 1.5}"#).unwrap();
+        assert_eq!(c.window_frames, 16);
+        assert_eq!(c.gate_m, 1.5);
+        assert_eq!(c.birth_hits, PerceptionConfig::default().birth_hits);
+        assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn unknown_field_is_an_error() {
+        assert!(serde_json::from_str::<PerceptionConfig>(r#"{"window_frame": 16}"#).is_err());
+    }
+
+    #[test]
+    fn zero_window_is_rejected() {
+        let c = PerceptionConfig { window_frames: 0, ..Default::default() };
+        assert_eq!(c.validate().unwrap_err().field, "window_frames");
+    }
+}

@@ -1,0 +1,305 @@
+//! Which clusters are people, and splitting clusters that hold several.
+//!
+//! A person stands on the ground (bottom near the local ground), is 0.9-2.3 m tall, has a
+//! footprint of at most about a metre, and returns at least a fraction of the points a body
+//! gives at that range. Walls fail the footprint, leaves and signs the bottom, small animals
+//! and bags the height, far clutter the point count. People touching each other form one
+//! cluster: when the tracker predicts two or more people inside a cluster, or the cluster is
+//! longer than one person on the ground plane, it is split by k-means on the ground plane
+//! (seeded at the predicted positions, or evenly along its long axis), and the split is kept
+//! when at least two of the parts pass the person test.
+
+use super::cluster::{Cluster, Clusterer};
+use super::config::PerceptionConfig;
+use super::geometry::ScanGeometry;
+use super::ground::GroundModel;
+
+/// Most parts one cluster is split into.
+pub const MAX_SPLIT: usize = 8;
+const KMEANS_ITERS: usize = 8;
+/// A predicted track position this close to a cluster's footprint counts as inside it.
+const SEED_MARGIN_M: f32 = 0.3;
+
+/// One person candidate: its pixels are `members[start..start + len]` (image order).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Detection {
+    pub start: u32,
+    pub len: u32,
+    /// Mean of the points (m, sensor frame).
+    pub centroid: [f32; 3],
+    /// Ground height under it, and its top above that ground.
+    pub ground_z: f32,
+    pub height: f32,
+}
+
+/// Shape of a set of points on the ground plane.
+#[derive(Debug, Clone, Copy)]
+struct Shape {
+    n: u32,
+    mean: [f32; 3],
+    min_z: f32,
+    max_z: f32,
+    length: f32,
+    width: f32,
+    axis: [f32; 2],
+    min_proj: f32,
+}
+
+fn shape(points: &[[f32; 3]], pixels: impl Iterator<Item = u32> + Clone) -> Shape {
+    let (mut n, mut s) = (0u32, [0.0f64; 3]);
+    let (mut min_z, mut max_z) = (f32::INFINITY, f32::NEG_INFINITY);
+    for i in pixels.clone() {
+        let p = points[i as usize];
+        n += 1;
+        for k in 0..3 {
+            s[k] += p[k] as f64;
+        }
+        min_z = min_z.min(p[2]);
+        max_z = max_z.max(p[2]);
+    }
+    let nn = n.max(1) as f64;
+    let mean = [(s[0] / nn) as f32, (s[1] / nn) as f32, (s[2] / nn) as f32];
+    let (mut sxx, mut sxy, mut syy) = (0.0f32, 0.0f32, 0.0f32);
+    for i in pixels.clone() {
+        let p = points[i as usize];
+        let (dx, dy) = (p[0] - mean[0], p[1] - mean[1]);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    // Principal axis of the 2x2 covariance.
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let axis = [theta.cos(), theta.sin()];
+    let (mut a0, mut a1, mut b0, mut b1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+    for i in pixels {
+        let p = points[i as usize];
+        let a = p[0] * axis[0] + p[1] * axis[1];
+        let b = -p[0] * axis[1] + p[1] * axis[0];
+        a0 = a0.min(a);
+        a1 = a1.max(a);
+        b0 = b0.min(b);
+        b1 = b1.max(b);
+    }
+    Shape { n, mean, min_z, max_z, length: (a1 - a0).max(0.0), width: (b1 - b0).max(0.0), axis, min_proj: a0 }
+}
+
+pub struct PersonDetector {
+    pub detections: Vec<Detection>,
+    /// Pixels of every detection, grouped by detection.
+    pub members: Vec<u32>,
+    /// Per pixel of the cluster being split: its part.
+    part: Vec<u8>,
+    max_detections: usize,
+    /// Candidates rejected this scan, and detections that did not fit (stats).
+    pub rejected: u32,
+    pub overflow: u32,
+}
+
+struct Test<'a> {
+    cfg: &'a PerceptionConfig,
+    /// Solid angle of one pixel (sr).
+    pixel_sr: f32,
+}
+
+impl Test<'_> {
+    /// Whether a shape looks like a person; returns (ground z, height) when it does.
+    fn person(&self, s: &Shape, ground: &GroundModel) -> Option<(f32, f32)> {
+        let c = self.cfg;
+        let gz = ground.height_at(s.mean[0], s.mean[1]).unwrap_or(s.min_z);
+        let height = s.max_z - gz;
+        let bottom = s.min_z - gz;
+        let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
+        let expected = c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
+        let min_points = (c.person_min_point_fraction * expected).max(c.person_min_points as f32);
+        let ok = (s.n as f32) >= min_points
+            && height >= c.person_min_height_m
+            && height <= c.person_max_height_m
+            && bottom <= c.person_max_bottom_m
+            && s.length <= c.person_max_length_m
+            && s.width <= c.person_max_width_m;
+        ok.then_some((gz, height))
+    }
+}
+
+impl PersonDetector {
+    pub fn new(pixels: usize, cfg: &PerceptionConfig) -> PersonDetector {
+        PersonDetector {
+            detections: Vec::with_capacity(cfg.max_detections),
+            members: Vec::with_capacity(pixels),
+            part: Vec::with_capacity(pixels),
+            max_detections: cfg.max_detections,
+            rejected: 0,
+            overflow: 0,
+        }
+    }
+
+    /// Finds the people among `clusters`. `predicted` holds the ground-plane positions the
+    /// tracker expects its confirmed tracks at this scan.
+    pub fn run(
+        &mut self,
+        g: &ScanGeometry,
+        clusters: &Clusterer,
+        ground: &GroundModel,
+        predicted: &[[f32; 2]],
+        cfg: &PerceptionConfig,
+    ) {
+        self.detections.clear();
+        self.members.clear();
+        self.rejected = 0;
+        self.overflow = 0;
+        let test = Test { cfg, pixel_sr: g.beam_step_rad * g.col_step_rad };
+        for c in &clusters.clusters {
+            // A person's top is at least min_height above the ground and the bottom at most
+            // max_bottom: a cluster (or any part of it) shorter than the difference cannot
+            // pass, so skip the shape work (most clusters of a scene are clutter).
+            if c.max_z - c.min_z < cfg.person_min_height_m - cfg.person_max_bottom_m {
+                self.rejected += 1;
+                continue;
+            }
+            self.one_cluster(g, clusters, c, ground, predicted, &test);
+        }
+    }
+
+    fn one_cluster(
+        &mut self,
+        g: &ScanGeometry,
+        clusters: &Clusterer,
+        c: &Cluster,
+        ground: &GroundModel,
+        predicted: &[[f32; 2]],
+        test: &Test<'_>,
+    ) {
+        let px = clusters.pixels(c);
+        let whole = shape(&g.points, px.iter().copied());
+        let mut seeds = [[0.0f32; 2]; MAX_SPLIT];
+        let mut k = 0;
+        // Tracks predicted within the cluster's footprint (an oriented box).
+        for p in predicted {
+            let a = p[0] * whole.axis[0] + p[1] * whole.axis[1] - whole.min_proj;
+            let b = -p[0] * whole.axis[1] + p[1] * whole.axis[0]
+                - (-whole.mean[0] * whole.axis[1] + whole.mean[1] * whole.axis[0]);
+            if k < MAX_SPLIT
+                && a >= -SEED_MARGIN_M
+                && a <= whole.length + SEED_MARGIN_M
+                && b.abs() <= 0.5 * whole.width + SEED_MARGIN_M
+            {
+                seeds[k] = *p;
+                k += 1;
+            }
+        }
+        if k < 2 && whole.length > test.cfg.split_length_m {
+            k = ((whole.length / test.cfg.person_width_m).round() as usize).clamp(2, MAX_SPLIT);
+            for (j, s) in seeds.iter_mut().enumerate().take(k) {
+                let a = whole.min_proj + (j as f32 + 0.5) * whole.length / k as f32;
+                let b = -whole.mean[0] * whole.axis[1] + whole.mean[1] * whole.axis[0];
+                *s = [a * whole.axis[0] - b * whole.axis[1], a * whole.axis[1] + b * whole.axis[0]];
+            }
+        }
+        if k >= 2 && self.split(g, px, &mut seeds[..k], ground, test) {
+            return;
+        }
+        match test.person(&whole, ground) {
+            Some((gz, h)) => self.push(px.iter().copied(), &whole, gz, h),
+            None => self.rejected += 1,
+        }
+    }
+
+    /// k-means on the ground plane; keeps the split when two or more parts are people, the
+    /// other parts' points going to the nearest person part.
+    fn split(
+        &mut self,
+        g: &ScanGeometry,
+        px: &[u32],
+        seeds: &mut [[f32; 2]],
+        ground: &GroundModel,
+        test: &Test<'_>,
+    ) -> bool {
+        let k = seeds.len();
+        self.part.clear();
+        self.part.resize(px.len(), 0);
+        for _ in 0..KMEANS_ITERS {
+            let mut sum = [[0.0f32; 3]; MAX_SPLIT];
+            for (j, &i) in px.iter().enumerate() {
+                let p = g.points[i as usize];
+                let best = nearest(seeds, [p[0], p[1]]);
+                self.part[j] = best as u8;
+                sum[best][0] += p[0];
+                sum[best][1] += p[1];
+                sum[best][2] += 1.0;
+            }
+            for (s, a) in seeds.iter_mut().zip(&sum) {
+                if a[2] > 0.0 {
+                    *s = [a[0] / a[2], a[1] / a[2]];
+                }
+            }
+        }
+        let mut ok = [None; MAX_SPLIT];
+        let mut shapes = [None; MAX_SPLIT];
+        for q in 0..k {
+            let part = &self.part;
+            let s = shape(&g.points, px.iter().zip(part).filter(|(_, p)| **p as usize == q).map(|(i, _)| *i));
+            if s.n > 0 {
+                ok[q] = test.person(&s, ground);
+                shapes[q] = Some(s);
+            }
+        }
+        let people = ok.iter().filter(|o| o.is_some()).count();
+        if people < 2 {
+            return false;
+        }
+        // Non-person parts join the nearest person part.
+        for j in 0..px.len() {
+            let q = self.part[j] as usize;
+            if ok[q].is_none() {
+                let p = g.points[px[j] as usize];
+                let mut best = (f32::INFINITY, q);
+                for (r, s) in shapes.iter().enumerate() {
+                    if let (Some(s), Some(_)) = (s, ok[r]) {
+                        let d = (s.mean[0] - p[0]).powi(2) + (s.mean[1] - p[1]).powi(2);
+                        if d < best.0 {
+                            best = (d, r);
+                        }
+                    }
+                }
+                self.part[j] = best.1 as u8;
+            }
+        }
+        for q in 0..k {
+            if let (Some((gz, h)), Some(_)) = (ok[q], shapes[q]) {
+                let part = std::mem::take(&mut self.part);
+                let it = px.iter().zip(&part).filter(|(_, p)| **p as usize == q).map(|(i, _)| *i);
+                let s = shape(&g.points, it.clone());
+                self.push(it, &s, gz, h);
+                self.part = part;
+            }
+        }
+        true
+    }
+
+    fn push(&mut self, px: impl Iterator<Item = u32>, s: &Shape, ground_z: f32, height: f32) {
+        if self.detections.len() >= self.max_detections {
+            self.overflow += 1;
+            return;
+        }
+        let start = self.members.len();
+        self.members.extend(px);
+        let len = self.members.len() - start;
+        self.detections.push(Detection { start: start as u32, len: len as u32, centroid: s.mean, ground_z, height });
+    }
+
+    /// The pixels of a detection.
+    pub fn pixels(&self, d: &Detection) -> &[u32] {
+        &self.members[d.start as usize..(d.start + d.len) as usize]
+    }
+}
+
+fn nearest(seeds: &[[f32; 2]], p: [f32; 2]) -> usize {
+    let mut best = (f32::INFINITY, 0);
+    for (j, s) in seeds.iter().enumerate() {
+        let d = (s[0] - p[0]).powi(2) + (s[1] - p[1]).powi(2);
+        if d < best.0 {
+            best = (d, j);
+        }
+    }
+    best.1
+}

@@ -1,0 +1,214 @@
+//! Perception: scans in, people with stable ids and their recent points out.
+//!
+//! Per scan (all buffers allocated in [`Perception::new`]; steady state allocates nothing):
+//! 1. project the range image into image-order points ([`geometry`]);
+//! 2. foreground = nearer than the per-pixel background ([`background`]);
+//! 3. drop ground pixels found by a slope walk up each column ([`ground`]);
+//! 4. connected components with a 3D distance test ([`cluster`]);
+//! 5. person test, splitting merged people ([`detect`]);
+//! 6. Kalman + Hungarian tracking ([`tracker`]) and per-track point windows ([`window`]);
+//! 7. background update, with tracked pixels protected from absorption.
+
+pub mod background;
+pub mod cluster;
+pub mod config;
+pub mod detect;
+pub mod geometry;
+pub mod ground;
+pub mod hungarian;
+pub mod kalman;
+pub mod metrics;
+pub mod synth;
+pub mod tracker;
+pub mod window;
+
+pub use config::{ConfigError, PerceptionConfig};
+pub use tracker::{Track, TrackState};
+pub use window::{TrackWindow, WindowFrame};
+
+use crate::ouster::metadata::SensorInfo;
+use crate::ouster::scan::LidarScan;
+use background::BackgroundModel;
+use cluster::Clusterer;
+use detect::PersonDetector;
+use geometry::ScanGeometry;
+use ground::GroundModel;
+use tracker::Tracker;
+use window::WindowPool;
+
+/// Counts of what one scan went through (for logs and the stats service).
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct ScanStats {
+    pub frame_id: u32,
+    pub timestamp_ns: u64,
+    /// Still learning the background (nothing is detected).
+    pub learning: bool,
+    pub returns: u32,
+    pub foreground: u32,
+    pub ground_removed: u32,
+    pub clusters: u32,
+    pub clusters_dropped: u32,
+    pub detections: u32,
+    pub rejected: u32,
+    pub confirmed_tracks: u32,
+}
+
+pub struct Perception {
+    cfg: PerceptionConfig,
+    geom: ScanGeometry,
+    background: BackgroundModel,
+    ground: GroundModel,
+    clusterer: Clusterer,
+    detector: PersonDetector,
+    tracker: Tracker,
+    windows: WindowPool,
+    fg: Vec<bool>,
+    is_ground: Vec<bool>,
+    tracked: Vec<bool>,
+    predicted: Vec<[f32; 2]>,
+    stats: ScanStats,
+}
+
+impl Perception {
+    pub fn new(info: &SensorInfo, cfg: PerceptionConfig) -> Result<Perception, ConfigError> {
+        cfg.validate()?;
+        let geom = ScanGeometry::new(info);
+        let n = geom.w * geom.h;
+        // A column's azimuth from its middle beam's ray.
+        let mid = geom.h / 2;
+        let ground = GroundModel::new(
+            geom.w,
+            |c| {
+                let d = geom.direction(mid * geom.w + c);
+                d[1].atan2(d[0])
+            },
+            &cfg,
+        );
+        Ok(Perception {
+            background: BackgroundModel::new(n, &cfg),
+            ground,
+            clusterer: Clusterer::new(n, &cfg),
+            detector: PersonDetector::new(n, &cfg),
+            tracker: Tracker::new(&cfg),
+            windows: WindowPool::new(cfg.max_tracks, cfg.window_frames, cfg.window_points, cfg.window_min_points),
+            fg: vec![false; n],
+            is_ground: vec![false; n],
+            tracked: vec![false; n],
+            predicted: Vec::with_capacity(cfg.max_tracks),
+            stats: ScanStats::default(),
+            geom,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &PerceptionConfig {
+        &self.cfg
+    }
+
+    pub fn geometry(&self) -> &ScanGeometry {
+        &self.geom
+    }
+
+    /// Runs one scan through the stage; returns the live tracks (tentative ones included:
+    /// filter on `state` for people).
+    pub fn process(&mut self, scan: &LidarScan) -> &[Track] {
+        let time_ns = scan_time(scan, self.stats.timestamp_ns, self.cfg.default_dt_s);
+        self.geom.project(&scan.range);
+        let learning = self.background.learning();
+        self.background.foreground(&self.geom.range, &mut self.fg);
+        self.ground.label(self.geom.w, self.geom.h, &self.geom.points, &mut self.is_ground);
+        let mut ground_removed = 0u32;
+        for (f, g) in self.fg.iter_mut().zip(&self.is_ground) {
+            if *f && *g {
+                *f = false;
+                ground_removed += 1;
+            }
+        }
+        self.clusterer.run(&self.geom, &self.fg);
+        self.tracker.predict(time_ns, &self.cfg);
+        self.tracker.predicted_confirmed(&mut self.predicted);
+        self.detector.run(&self.geom, &self.clusterer, &self.ground, &self.predicted, &self.cfg);
+        let (detector, geom, windows) = (&self.detector, &self.geom, &mut self.windows);
+        self.tracker.update(&detector.detections, &self.cfg, |slot| windows.reset(slot));
+        // Windows, and the pixels the background must not absorb quickly.
+        self.tracked.fill(false);
+        for t in &self.tracker.tracks {
+            let px: &[u32] = match t.detection {
+                Some(d) => detector.pixels(&detector.detections[d as usize]),
+                None => &[],
+            };
+            for &i in px {
+                self.tracked[i as usize] = true;
+            }
+            windows.push(t.slot as usize, scan.frame_id, time_ns, px.len(), |k| geom.points[px[k] as usize]);
+        }
+        self.background.update(&self.geom.range, &self.tracked);
+        self.stats = ScanStats {
+            frame_id: scan.frame_id,
+            timestamp_ns: time_ns,
+            learning,
+            returns: self.geom.range.iter().filter(|r| **r > 0.0).count() as u32,
+            foreground: self.fg.iter().filter(|f| **f).count() as u32,
+            ground_removed,
+            clusters: self.clusterer.clusters.len() as u32,
+            clusters_dropped: self.clusterer.dropped,
+            detections: self.detector.detections.len() as u32,
+            rejected: self.detector.rejected,
+            confirmed_tracks: self.tracker.tracks.iter().filter(|t| t.state == TrackState::Confirmed).count() as u32,
+        };
+        &self.tracker.tracks
+    }
+
+    /// The live tracks after the last scan.
+    pub fn tracks(&self) -> &[Track] {
+        &self.tracker.tracks
+    }
+
+    /// Confirmed tracks: the people.
+    pub fn people(&self) -> impl Iterator<Item = &Track> {
+        self.tracker.tracks.iter().filter(|t| t.state == TrackState::Confirmed)
+    }
+
+    pub fn stats(&self) -> &ScanStats {
+        &self.stats
+    }
+
+    /// A track's pixels this scan as indices into the scan's (staggered) images,
+    /// `row * w + measurement column`: the indexing of `LidarScan::range`.
+    pub fn track_pixels<'a>(&'a self, t: &Track) -> impl Iterator<Item = u32> + 'a {
+        self.image_pixels(t).iter().map(|&i| self.geom.staggered[i as usize])
+    }
+
+    /// A track's points this scan (metres, sensor frame).
+    pub fn track_points<'a>(&'a self, t: &Track) -> impl Iterator<Item = [f32; 3]> + 'a {
+        self.image_pixels(t).iter().map(|&i| self.geom.points[i as usize])
+    }
+
+    fn image_pixels(&self, t: &Track) -> &[u32] {
+        match t.detection {
+            Some(d) => self.detector.pixels(&self.detector.detections[d as usize]),
+            None => &[],
+        }
+    }
+
+    /// The window of a track (what the network reads).
+    pub fn window(&self, t: &Track) -> TrackWindow<'_> {
+        self.windows.view(t.slot as usize, t.id)
+    }
+
+    /// Windows of all confirmed tracks.
+    pub fn windows(&self) -> impl Iterator<Item = TrackWindow<'_>> {
+        self.people().map(|t| self.window(t))
+    }
+}
+
+/// The scan's time: its first received column's timestamp, or, without one, the previous
+/// scan's time plus the nominal period.
+fn scan_time(scan: &LidarScan, prev_ns: u64, dt_s: f32) -> u64 {
+    scan.timestamp
+        .iter()
+        .zip(&scan.received)
+        .find(|(t, r)| **r && **t != 0)
+        .map(|(t, _)| *t)
+        .unwrap_or(prev_ns + (dt_s as f64 * 1e9) as u64)
+}

@@ -1,0 +1,286 @@
+//! Multi-person tracker: a constant-velocity Kalman filter per person on the ground plane,
+//! gated Hungarian assignment of detections (confirmed tracks first, so a fresh tentative
+//! track never steals a known person's detection), birth after `birth_hits`, death after
+//! `max_misses`. A hidden person's track coasts with a widening gate and slowing velocity,
+//! and takes the person back under the same id when they reappear near the prediction.
+
+use super::config::PerceptionConfig;
+use super::detect::Detection;
+use super::hungarian::{FORBIDDEN, Hungarian};
+use super::kalman::Kalman;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackState {
+    /// Seen fewer than `birth_hits` times; not reported as a person yet.
+    Tentative,
+    /// A person.
+    Confirmed,
+}
+
+/// A live track after this scan.
+#[derive(Debug, Clone, Copy)]
+pub struct Track {
+    /// Stable id, given at confirmation (0 while tentative).
+    pub id: u32,
+    pub state: TrackState,
+    /// Index of this scan's detection (into the detector's list), or None when missed.
+    pub detection: Option<u32>,
+    pub kf: Kalman,
+    /// Points this scan (0 when missed).
+    pub num_points: u32,
+    /// Mean of this scan's points, or the last one seen when missed.
+    pub centroid: [f32; 3],
+    pub height: f32,
+    pub hits: u32,
+    /// Consecutive scans without a detection.
+    pub misses: u16,
+    /// Scans since birth.
+    pub age: u32,
+    /// Window slot in the pool.
+    pub slot: u16,
+}
+
+pub struct Tracker {
+    pub tracks: Vec<Track>,
+    free_slots: Vec<u16>,
+    hungarian: Hungarian,
+    /// Scratch: detection taken this scan.
+    taken: Vec<bool>,
+    /// Scratch: indices of the tracks in one assignment round.
+    round: Vec<usize>,
+    next_id: u32,
+    last_time_ns: Option<u64>,
+    /// Seconds since the previous scan (as used by the last `predict`).
+    pub dt: f32,
+}
+
+impl Tracker {
+    pub fn new(cfg: &PerceptionConfig) -> Tracker {
+        let n = cfg.max_tracks.min(u16::MAX as usize);
+        Tracker {
+            tracks: Vec::with_capacity(n),
+            free_slots: (0..n as u16).rev().collect(),
+            hungarian: Hungarian::new(n.max(cfg.max_detections)),
+            taken: Vec::with_capacity(cfg.max_detections),
+            round: Vec::with_capacity(n),
+            next_id: 1,
+            last_time_ns: None,
+            dt: cfg.default_dt_s,
+        }
+    }
+
+    /// Moves every track to the scan time. Timestamps that go backwards, jump by more
+    /// than a second or are missing fall back to the nominal scan period.
+    pub fn predict(&mut self, time_ns: u64, cfg: &PerceptionConfig) {
+        let dt = match self.last_time_ns {
+            Some(t) if time_ns > t && time_ns - t < 1_000_000_000 => (time_ns - t) as f32 * 1e-9,
+            _ => cfg.default_dt_s,
+        };
+        self.last_time_ns = Some(time_ns);
+        self.dt = dt;
+        for t in &mut self.tracks {
+            t.kf.predict(dt, cfg.kf_accel_sigma);
+        }
+    }
+
+    /// Predicted ground-plane positions of confirmed tracks (for splitting merged people).
+    pub fn predicted_confirmed(&self, out: &mut Vec<[f32; 2]>) {
+        out.clear();
+        out.extend(self.tracks.iter().filter(|t| t.state == TrackState::Confirmed).map(|t| t.kf.pos));
+    }
+
+    /// Associates this scan's detections, updates, confirms, ages and deletes tracks, and
+    /// starts tentative tracks from what is left. Calls `on_slot_reset` for each window slot
+    /// handed to a new track.
+    pub fn update(&mut self, dets: &[Detection], cfg: &PerceptionConfig, mut on_slot_reset: impl FnMut(usize)) {
+        self.taken.clear();
+        self.taken.resize(dets.len(), false);
+        for t in &mut self.tracks {
+            t.detection = None;
+        }
+        for confirmed in [true, false] {
+            self.round.clear();
+            for (k, t) in self.tracks.iter().enumerate() {
+                if (t.state == TrackState::Confirmed) == confirmed {
+                    self.round.push(k);
+                }
+            }
+            if self.round.is_empty() || dets.is_empty() {
+                continue;
+            }
+            let (tracks, taken, round, dt) = (&self.tracks, &self.taken, &self.round, self.dt);
+            let assignment = self.hungarian.solve(round.len(), dets.len(), |r, c| {
+                let t = &tracks[round[r]];
+                if taken[c] {
+                    return FORBIDDEN;
+                }
+                let d = dets[c].centroid;
+                let dist = ((d[0] - t.kf.pos[0]).powi(2) + (d[1] - t.kf.pos[1]).powi(2)).sqrt();
+                if dist <= gate(t, dt, cfg) { dist } else { FORBIDDEN }
+            });
+            for (r, &c) in assignment.iter().enumerate() {
+                if c != usize::MAX {
+                    let k = round[r];
+                    self.tracks[k].detection = Some(c as u32);
+                    self.taken[c] = true;
+                }
+            }
+        }
+        // Update or age every track.
+        for t in &mut self.tracks {
+            t.age += 1;
+            match t.detection {
+                Some(c) => {
+                    let d = &dets[c as usize];
+                    t.kf.update([d.centroid[0], d.centroid[1]], cfg.kf_meas_sigma);
+                    t.num_points = d.len;
+                    t.centroid = d.centroid;
+                    t.height = d.height;
+                    t.hits += 1;
+                    t.misses = 0;
+                    if t.state == TrackState::Tentative && t.hits >= cfg.birth_hits as u32 {
+                        t.state = TrackState::Confirmed;
+                        t.id = self.next_id;
+                        self.next_id = self.next_id.wrapping_add(1).max(1);
+                    }
+                }
+                None => {
+                    t.num_points = 0;
+                    t.misses = t.misses.saturating_add(1);
+                    for v in &mut t.kf.vel {
+                        *v *= cfg.coast_velocity_decay;
+                    }
+                }
+            }
+        }
+        let free = &mut self.free_slots;
+        self.tracks.retain(|t| {
+            let keep = match t.state {
+                TrackState::Tentative => t.misses <= cfg.tentative_max_misses,
+                TrackState::Confirmed => t.misses <= cfg.max_misses,
+            };
+            if !keep {
+                free.push(t.slot);
+            }
+            keep
+        });
+        for (c, d) in dets.iter().enumerate() {
+            if self.taken[c] {
+                continue;
+            }
+            let Some(slot) = self.free_slots.pop() else { break };
+            on_slot_reset(slot as usize);
+            self.tracks.push(Track {
+                id: 0,
+                state: if cfg.birth_hits <= 1 { TrackState::Confirmed } else { TrackState::Tentative },
+                detection: Some(c as u32),
+                kf: Kalman::new([d.centroid[0], d.centroid[1]], cfg.kf_meas_sigma),
+                num_points: d.len,
+                centroid: d.centroid,
+                height: d.height,
+                hits: 1,
+                misses: 0,
+                age: 0,
+                slot,
+            });
+            if cfg.birth_hits <= 1 {
+                if let Some(t) = self.tracks.last_mut() {
+                    t.id = self.next_id;
+                    self.next_id = self.next_id.wrapping_add(1).max(1);
+                }
+            }
+        }
+    }
+}
+
+/// The association radius of a track: wider the longer it has been hidden.
+fn gate(t: &Track, dt: f32, cfg: &PerceptionConfig) -> f32 {
+    let hidden_s = t.misses as f32 * dt;
+    (cfg.gate_m + cfg.gate_growth_m_per_s * hidden_s).min(cfg.gate_max_m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(x: f32, y: f32) -> Detection {
+        Detection { start: 0, len: 100, centroid: [x, y, 0.0], ground_z: -1.5, height: 1.7 }
+    }
+
+    fn step(tr: &mut Tracker, k: u64, dets: &[Detection], cfg: &PerceptionConfig) {
+        tr.predict(k * 100_000_000, cfg);
+        tr.update(dets, cfg, |_| {});
+    }
+
+    fn confirmed(tr: &Tracker) -> Vec<(u32, f32)> {
+        let mut v: Vec<(u32, f32)> = tr
+            .tracks
+            .iter()
+            .filter(|t| t.state == TrackState::Confirmed)
+            .map(|t| (t.id, t.kf.pos[1]))
+            .collect();
+        v.sort_by_key(|a| a.0);
+        v
+    }
+
+    #[test]
+    fn two_people_crossing_keep_their_ids() {
+        let cfg = PerceptionConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        // Person A walks +x along y = 0.4 -> -0.4 diagonal, B the mirror; they cross at x = 5.
+        for k in 0..60u64 {
+            let x = k as f32 * 0.15;
+            let ya = 0.8 - 1.6 * (k as f32 / 60.0);
+            let mut dets = vec![det(x, ya), det(10.0 - x, -ya)];
+            // At the crossing they merge into one cluster in between for 3 scans.
+            if (29..32).contains(&k) {
+                dets = vec![det(5.0, 0.0)];
+            }
+            step(&mut tr, k, &dets, &cfg);
+        }
+        let c = confirmed(&tr);
+        assert_eq!(c.len(), 2, "{c:?}");
+        // Track 1 was born on A (the first detection) and A ends at y < 0.
+        let a = c.iter().find(|t| t.0 == 1).unwrap();
+        assert!(a.1 < 0.0, "track 1 ended on the wrong person: {c:?}");
+    }
+
+    #[test]
+    fn occlusion_gap_keeps_the_id_and_birth_needs_hits() {
+        let cfg = PerceptionConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        step(&mut tr, 0, &[det(5.0, 0.0)], &cfg);
+        step(&mut tr, 1, &[det(5.1, 0.0)], &cfg);
+        assert!(confirmed(&tr).is_empty(), "confirmed before birth_hits");
+        for k in 2..10 {
+            step(&mut tr, k, &[det(5.0 + 0.1 * k as f32, 0.0)], &cfg);
+        }
+        assert_eq!(confirmed(&tr).len(), 1);
+        // Hidden for 20 scans (2 s), reappears where walking would take them.
+        for k in 10..30 {
+            step(&mut tr, k, &[], &cfg);
+        }
+        step(&mut tr, 30, &[det(6.8, 0.0)], &cfg);
+        let c = confirmed(&tr);
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].0, 1);
+        assert!(tr.tracks.iter().all(|t| t.detection.is_some()));
+        // Gone for good: dropped after max_misses.
+        for k in 31..31 + cfg.max_misses as u64 + 2 {
+            step(&mut tr, k, &[], &cfg);
+        }
+        assert!(tr.tracks.is_empty());
+    }
+
+    #[test]
+    fn a_one_scan_blip_never_becomes_a_person() {
+        let cfg = PerceptionConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        step(&mut tr, 0, &[det(3.0, 3.0)], &cfg);
+        for k in 1..10 {
+            step(&mut tr, k, &[], &cfg);
+        }
+        assert!(tr.tracks.is_empty());
+    }
+}

@@ -1,0 +1,128 @@
+"""python -m livehps_train {train,evaluate,export,fixture,compare} ... (see training/README.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m livehps_train")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    t = sub.add_parser("train", help="train a preset on a livehps-seq-v1 dataset")
+    t.add_argument("--data", required=True)
+    t.add_argument("--out", required=True)
+    t.add_argument("--preset", default="edge", choices=["paper", "edge", "tiny"])
+    t.add_argument("--variant", default="livehps", help="livehps, no-vad, no-cpo, average, lip")
+    t.add_argument("--epochs", type=int, default=30)
+    t.add_argument("--vad-epochs", type=int, default=3)
+    t.add_argument("--batch", type=int, default=16)
+    t.add_argument("--lr", type=float, default=1e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--max-minutes", type=float, default=0.0)
+    t.add_argument("--limit", type=int, default=0, help="first N training sequences only")
+    t.add_argument("--T", type=int, default=0, help="window length (0: the preset's)")
+    t.add_argument("--no-augment", action="store_true")
+    t.add_argument("--no-eval", action="store_true", help="skip the final test-subject tables")
+    t.add_argument("--resume", action="store_true")
+
+    e = sub.add_parser("evaluate", help="the paper's tables for a run on the test subjects")
+    e.add_argument("run")
+    e.add_argument("--data", required=True)
+    e.add_argument("--split", default="test")
+    e.add_argument("--limit", type=int, default=0)
+    e.add_argument("--onnx", help="evaluate this .onnx (f32 or int8) instead of the torch weights")
+
+    c = sub.add_parser("compare", help="one table over several runs (ablations, baselines)")
+    c.add_argument("runs", nargs="+", help="NAME=RUN_DIR or RUN_DIR (each with final.json)")
+
+    x = sub.add_parser("export", help="ONNX f32 (+ int8 with --int8)")
+    x.add_argument("run")
+    x.add_argument("--out", required=True, help="f32 .onnx path")
+    x.add_argument("--int8", help="also write a static-int8 (QDQ) model here")
+    x.add_argument("--data", help="calibration data (train split) for --int8")
+    x.add_argument("--calib", type=int, default=64, help="calibration windows")
+
+    f = sub.add_parser("fixture", help="write a tiny dataset in the simulator's format")
+    f.add_argument("--out", required=True)
+    f.add_argument("--T", type=int, default=16)
+    f.add_argument("--train", type=int, default=8)
+    f.add_argument("--seed", type=int, default=0)
+
+    a = ap.parse_args(argv)
+    import torch
+
+    from .data import DatasetError
+
+    try:
+        if a.cmd == "train":
+            from .evaluate import evaluate_run, write_report
+            from .smpl import load_body
+            from .train import TrainConfig, load_model, train
+
+            tc = TrainConfig(data=a.data, out=a.out, preset=a.preset, variant=a.variant, epochs=a.epochs,
+                             vad_epochs=a.vad_epochs, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
+                             max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T)
+            out = train(tc, resume=a.resume)
+            if not a.no_eval:
+                res = evaluate_run(load_model(out), load_body(), a.data)
+                print(write_report(res, out, f"{a.preset}/{a.variant}"))
+        elif a.cmd == "evaluate":
+            from .evaluate import evaluate_run, write_report
+            from .smpl import load_body
+            from .train import load_model
+
+            torch.set_num_threads(2)
+            model = load_model(a.run)
+            name = Path(a.run).name
+            if a.onnx:
+                from .onnx_model import OnnxModel
+
+                model, name = OnnxModel(a.onnx, model.cfg), Path(a.onnx).name
+            res = evaluate_run(model, load_body(), a.data, a.split, limit=a.limit or None)
+            dest = Path(a.run) if Path(a.run).is_dir() and not a.onnx else Path(a.onnx or a.run).parent
+            if a.onnx:
+                dest = dest / (Path(a.onnx).stem + "-eval")
+                dest.mkdir(exist_ok=True)
+            print(write_report(res, dest, name))
+        elif a.cmd == "compare":
+            from .evaluate import markdown_table
+
+            rows = {}
+            for r in a.runs:
+                name, _, path = r.rpartition("=")
+                path = Path(path)
+                res = json.loads(((path / "final.json") if path.is_dir() else path).read_text())
+                rows[name or path.name] = res["main"]
+            print(markdown_table(rows))
+        elif a.cmd == "export":
+            from .export import export_onnx, quantize_int8
+            from .train import load_model
+
+            model = load_model(a.run)
+            p = export_onnx(model, a.out)
+            print(f"wrote {p} ({p.stat().st_size} bytes)")
+            if a.int8:
+                if not a.data:
+                    raise SystemExit("export --int8 needs --data (calibration windows from the train split)")
+                from .export import calibration_windows
+
+                q = quantize_int8(p, a.int8, calibration_windows(a.data, model.cfg.T, a.calib))
+                print(f"wrote {q} ({q.stat().st_size} bytes)")
+        elif a.cmd == "fixture":
+            from .fixtures import write_fixture
+
+            p = write_fixture(a.out, {"train": a.train, "val": 2, "test": 2}, T=a.T, seed=a.seed)
+            print(f"wrote {p}")
+    except DatasetError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

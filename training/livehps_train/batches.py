@@ -1,0 +1,84 @@
+"""Windows of T frames from a preprocessed split (data.load_split), as torch batches, and the
+training-time augmentation that is exact on preprocessed data (a heading rotation about the
+sensor's vertical axis; distance, shape, occlusion and noise come from the simulator)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from .smpl import BodyModel, axis_angle_to_matrix
+
+WINDOW_KEYS = ["points", "loc", "vertex_points", "num_points", "true_points", "pose", "trans", "joints"]
+
+
+class Windows:
+    def __init__(self, split: dict[str, np.ndarray], T: int):
+        self.d = split
+        self.T = T
+        self.seq_len = split["points"].shape[1]
+        if self.seq_len < T:
+            raise ValueError(f"sequences have {self.seq_len} frames, the model needs windows of {T}")
+        self.n = len(split["betas"])
+
+    def _gather(self, seq: np.ndarray, start: np.ndarray, T: int) -> dict[str, torch.Tensor]:
+        frames = start[:, None] + np.arange(T)[None]
+        b = {k: torch.from_numpy(np.ascontiguousarray(self.d[k][seq[:, None], frames])) for k in WINDOW_KEYS}
+        b["betas"] = torch.from_numpy(self.d["betas"][seq])
+        b["rotmats"] = axis_angle_to_matrix(b["pose"])
+        b["seq"] = torch.from_numpy(seq)
+        return b
+
+    def random_batch(self, rng: np.random.Generator, batch: int) -> dict[str, torch.Tensor]:
+        seq = rng.integers(0, self.n, batch)
+        start = rng.integers(0, self.seq_len - self.T + 1, batch)
+        return self._gather(seq, start, self.T)
+
+    def epoch_batches(self, rng: np.random.Generator, batch: int):
+        """Every sequence once per epoch, in a seeded random order, at a random offset."""
+        order = rng.permutation(self.n)
+        for s in range(0, self.n - batch + 1 if self.n >= batch else 1, batch):
+            seq = order[s:s + batch]
+            start = rng.integers(0, self.seq_len - self.T + 1, len(seq))
+            yield self._gather(seq, start, self.T)
+
+    def steps_per_epoch(self, batch: int) -> int:
+        return max(1, self.n // batch)
+
+    def eval_windows(self, batch: int, T: int | None = None, limit: int | None = None):
+        """Non-overlapping windows from frame 0, in order (deterministic evaluation)."""
+        T = T or self.T
+        per = self.seq_len // T
+        items = [(i, k * T) for i in range(self.n) for k in range(per)]
+        if limit:
+            items = items[:limit]
+        for s in range(0, len(items), batch):
+            chunk = np.array(items[s:s + batch])
+            yield self._gather(chunk[:, 0], chunk[:, 1], T), chunk
+
+
+def _rot_z(angles: torch.Tensor) -> torch.Tensor:
+    c, s = torch.cos(angles), torch.sin(angles)
+    z, o = torch.zeros_like(c), torch.ones_like(c)
+    return torch.stack([c, -s, z, s, c, z, z, z, o], -1).reshape(-1, 3, 3)
+
+
+def augment_heading(b: dict[str, torch.Tensor], body: BodyModel, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    """Rotates each window's whole scene about the sensor z axis by a random angle. Exact: the
+    FPS choice is rotation-invariant up to float rounding, points and joints rotate, the
+    global orientation is left-multiplied, and SMPL's translation (not the pelvis) becomes
+    R (trans + J0) - J0 with J0 the shaped rest pelvis."""
+    B = b["trans"].shape[0]
+    R = _rot_z(torch.from_numpy(rng.uniform(-math.pi, math.pi, B).astype(np.float32)))
+    rot = lambda x: torch.einsum("bij,b...j->b...i", R, x)  # noqa: E731
+    out = dict(b)
+    for k in ("points", "loc", "vertex_points", "joints"):
+        out[k] = rot(b[k])
+    j0 = body.rest_joints(b["betas"])[:, 0]  # (B,3)
+    out["trans"] = rot(b["trans"] + j0[:, None]) - j0[:, None]
+    rm = b["rotmats"].clone()
+    rm[:, :, 0] = torch.einsum("bij,btjk->btik", R, b["rotmats"][:, :, 0])
+    out["rotmats"] = rm
+    return out

@@ -1,0 +1,119 @@
+"""ONNX export (SYSTEM.md "Files: Model") and int8 static quantization.
+
+One self-contained .onnx file (weights inline, no .onnx.data), opset 17, made by torch's
+TorchScript exporter: it writes nn.GRU as one ONNX GRU node and our attention as
+MatMul/Softmax, all of which tract-onnx 0.23 loads (DEPENDENCIES.md). The batch axis is
+dynamic so the daemon can batch tracks; T is fixed by the model (read it from the input shape).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .model import LiveHPS
+
+INPUT = "points"
+OUTPUTS = ["joints", "pose6d", "betas", "trans_bias"]
+OPSET = 17
+
+
+class _Deploy(nn.Module):
+    """The four deploy outputs only (training extras are dropped from the graph)."""
+
+    def __init__(self, model: LiveHPS):
+        super().__init__()
+        self.model = model
+
+    def forward(self, points: torch.Tensor):
+        out = self.model(points)
+        return tuple(out[k] for k in OUTPUTS)
+
+
+def export_onnx(model: LiveHPS, path: str | Path, batch: int = 1) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model = model.eval()
+    dummy = torch.zeros(batch, model.cfg.T, 256, 3)
+    with torch.no_grad():
+        torch.onnx.export(
+            _Deploy(model),
+            (dummy,),
+            str(path),
+            input_names=[INPUT],
+            output_names=OUTPUTS,
+            dynamic_axes={INPUT: {0: "B"}, **{k: {0: "B"} for k in OUTPUTS}},
+            opset_version=OPSET,
+            dynamo=False,
+            do_constant_folding=True,
+        )
+    import onnx
+
+    m = onnx.load(str(path))
+    onnx.checker.check_model(m)
+    # Record the preset in the file so a reader can tell widths without guessing.
+    meta = m.metadata_props.add()
+    meta.key, meta.value = "livehps_config", json.dumps(model.cfg.to_dict())
+    onnx.save(m, str(path), save_as_external_data=False)
+    return path
+
+
+class _Calibration:
+    """CalibrationDataReader over a list of [1,T,256,3] float32 windows."""
+
+    def __init__(self, windows: list[np.ndarray]):
+        self._it = iter(windows)
+
+    def get_next(self):
+        w = next(self._it, None)
+        return None if w is None else {INPUT: w.astype(np.float32)}
+
+    def rewind(self):  # pragma: no cover - onnxruntime may call it in newer versions
+        pass
+
+
+def quantize_int8(f32_path: str | Path, int8_path: str | Path, windows: list[np.ndarray]) -> Path:
+    """Static QDQ int8 (weights per-channel int8, activations uint8) calibrated on real
+    training windows. MinMax calibration: the windows are already representative."""
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+
+    int8_path = Path(int8_path)
+    quantize_static(
+        str(f32_path),
+        str(int8_path),
+        _Calibration(windows),
+        quant_format=QuantFormat.QDQ,
+        activation_type=QuantType.QUInt8,
+        weight_type=QuantType.QInt8,
+        per_channel=True,
+        calibrate_method=CalibrationMethod.MinMax,
+        # The GRU stays f32: onnxruntime's QDQ for recurrent ops is not supported by tract.
+        op_types_to_quantize=["MatMul", "Gemm", "Conv"],
+    )
+    return int8_path
+
+
+def run_onnx(path: str | Path, points: np.ndarray, threads: int = 1) -> dict[str, np.ndarray]:
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.inter_op_num_threads = 1
+    sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    outs = sess.run(OUTPUTS, {INPUT: points.astype(np.float32)})
+    return dict(zip(OUTPUTS, outs))
+
+
+def calibration_windows(data_dir, T: int, n: int, seed: int = 0) -> list[np.ndarray]:
+    """n training windows [1,T,256,3] (seeded random sequences and offsets): int8 ranges must
+    come from the input distribution the daemon sees, not from random tensors."""
+    from .batches import Windows
+    from .data import load_split
+
+    w = Windows(load_split(data_dir, "train"), T)
+    b = w.random_batch(np.random.default_rng(seed), n)
+    return [b["points"][i : i + 1].numpy() for i in range(n)]

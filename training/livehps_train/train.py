@@ -1,0 +1,197 @@
+"""Training: stage 1 pre-trains the vertex tracker (VAD), stage 2 trains the network with the
+paper's losses against the frozen vertex tracker. Deterministic for a seed (CPU, fixed thread
+count). A run directory holds config.json, metrics.jsonl (one line per epoch), checkpoint.pt
+(the latest, for --resume), best.pt (best validation J Err(PST)), model.pt (final weights)
+and final.json / final.md (the test-subject tables)."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass, asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .baselines import VARIANTS, build_model
+from .batches import Windows, augment_heading
+from .config import ModelConfig, preset
+from .data import load_split, read_manifest
+from .evaluate import full_metrics
+from .losses import LossWeights, livehps_loss
+from .model import BodyTracker, count_parameters
+from .smpl import SubsetBody, load_body, template_fps
+from .vad import freeze, vertex_features, vertex_tracker_loss
+
+
+@dataclass
+class TrainConfig:
+    data: str
+    out: str
+    preset: str = "edge"
+    variant: str = "livehps"
+    epochs: int = 30
+    vad_epochs: int = 3
+    batch: int = 16
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+    threads: int = 2
+    loss_vertices: int = 1723
+    val_windows: int = 64
+    max_minutes: float = 0.0  # 0: no limit; else stop (checkpointed) after this wall time
+    limit: int = 0  # use only the first N training sequences (0: all)
+    augment: bool = True
+    T: int = 0  # 0: the preset's
+
+    def model_config(self) -> ModelConfig:
+        over, _ = VARIANTS[self.variant]
+        cfg = preset(self.preset, **over)
+        if self.T:
+            cfg = preset(self.preset, **over, T=self.T)
+        return cfg
+
+
+def _save(path: Path, obj) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)  # atomic: a kill mid-write never leaves a broken checkpoint
+
+
+def _log(out: Path, rec: dict) -> None:
+    with open(out / "metrics.jsonl", "a") as f:
+        f.write(json.dumps(rec) + "\n")
+
+
+def train(tc: TrainConfig, resume: bool = False, log=print) -> Path:
+    torch.set_num_threads(tc.threads)
+    torch.manual_seed(tc.seed)
+    out = Path(tc.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = tc.model_config()
+    use_vad = VARIANTS[tc.variant][1] and tc.vad_epochs > 0
+    weights = LossWeights()
+    manifest = read_manifest(tc.data)
+
+    ckpt_path = out / "checkpoint.pt"
+    state = torch.load(ckpt_path, weights_only=False) if resume and ckpt_path.exists() else None
+    if resume and state is None:
+        log(f"{ckpt_path}: no checkpoint, starting fresh")
+    if state is None:
+        (out / "metrics.jsonl").unlink(missing_ok=True)
+    (out / "config.json").write_text(json.dumps({
+        "train": asdict(tc), "model": cfg.to_dict(), "loss": weights.to_dict(),
+        "data": {"dir": str(tc.data), "seed": manifest.get("seed"), "counts": manifest.get("counts"),
+                 "T": manifest.get("T"), "fps": manifest.get("fps"), "options": manifest.get("options")},
+    }, indent=1))
+
+    body = load_body()
+    loss_body = SubsetBody(body, template_fps(body.v_template.numpy(), min(tc.loss_vertices, body.num_vertices)))
+    t0 = time.time()
+    train_w = Windows(load_split(tc.data, "train", limit=tc.limit or None), cfg.T)
+    val_w = Windows(load_split(tc.data, "val"), cfg.T)
+    log(f"data: {train_w.n} train / {val_w.n} val sequences of {train_w.seq_len} frames "
+        f"(preprocessed in {time.time() - t0:.0f} s)")
+
+    model = build_model(cfg)
+    vtrack = BodyTracker(cfg) if use_vad else None
+    log(f"model {tc.preset}/{tc.variant}: {count_parameters(model)} parameters")
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    steps_per_epoch = train_w.steps_per_epoch(tc.batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=tc.epochs * steps_per_epoch,
+                                                pct_start=0.05, anneal_strategy="cos")
+    vopt = torch.optim.AdamW(vtrack.parameters(), lr=tc.lr, weight_decay=tc.weight_decay) if vtrack else None
+    rng = np.random.default_rng(tc.seed)
+    epoch, vepoch, step, best = 0, 0, 0, float("inf")
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        sched.load_state_dict(state["sched"])
+        if vtrack is not None:
+            vtrack.load_state_dict(state["vtrack"])
+            vopt.load_state_dict(state["vopt"])
+        rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        epoch, vepoch, step, best = state["epoch"], state["vepoch"], state["step"], state["best"]
+        log(f"resumed at vertex epoch {vepoch}, epoch {epoch}, step {step}")
+
+    def checkpoint():
+        _save(ckpt_path, {
+            "model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+            "vtrack": vtrack.state_dict() if vtrack else None, "vopt": vopt.state_dict() if vopt else None,
+            "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "epoch": epoch,
+            "vepoch": vepoch, "step": step, "best": best, "config": cfg.to_dict(),
+        })
+
+    start = time.time()
+
+    def out_of_time() -> bool:
+        return tc.max_minutes > 0 and time.time() - start > tc.max_minutes * 60
+
+    def prep(b):
+        return augment_heading(b, body, rng) if tc.augment else b
+
+    # Stage 1: the vertex tracker.
+    while vtrack is not None and vepoch < tc.vad_epochs and not out_of_time():
+        vtrack.train()
+        te, losses = time.time(), []
+        for b in train_w.epoch_batches(rng, tc.batch):
+            loss = vertex_tracker_loss(vtrack, prep(b))
+            vopt.zero_grad()
+            loss.backward()
+            vopt.step()
+            losses.append(loss.item())
+        vepoch += 1
+        rec = {"stage": "vertex", "epoch": vepoch, "loss": float(np.mean(losses)), "seconds": time.time() - te}
+        _log(out, rec)
+        log(json.dumps(rec))
+        checkpoint()
+    if vtrack is not None:
+        freeze(vtrack)
+
+    # Stage 2: the network.
+    while epoch < tc.epochs and not out_of_time():
+        model.train()
+        te, terms = time.time(), {}
+        for b in train_w.epoch_batches(rng, tc.batch):
+            b = prep(b)
+            fv = vertex_features(vtrack, b) if vtrack is not None else None
+            loss, parts = livehps_loss(model(b["points"]), b, loss_body, weights, fv)
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+            opt.step()
+            sched.step()
+            step += 1
+            for k, v in parts.items():
+                terms.setdefault(k, []).append(v)
+            terms.setdefault("total", []).append(float(loss))
+            if out_of_time():
+                break
+        epoch += 1
+        val = full_metrics(model, body, val_w, None, float(manifest.get("fps", 10.0)), limit=tc.val_windows)
+        rec = {"stage": "main", "epoch": epoch, "step": step, "lr": sched.get_last_lr()[0],
+               "train": {k: float(np.mean(v)) for k, v in terms.items()}, "val": val,
+               "seconds": time.time() - te}
+        _log(out, rec)
+        log(f"epoch {epoch} step {step} loss {rec['train']['total']:.3f} val J_err_PST {val['J_err_PST']:.1f} mm "
+            f"ang {val['ang_err']:.1f} deg ({rec['seconds']:.0f} s)")
+        if val["J_err_PST"] < best:
+            best = val["J_err_PST"]
+            _save(out / "best.pt", {"model": model.state_dict(), "config": cfg.to_dict(), "epoch": epoch})
+        checkpoint()
+    _save(out / "model.pt", {"model": model.state_dict(), "config": cfg.to_dict(), "epoch": epoch})
+    return out
+
+
+def load_model(path: str | Path):
+    """A run directory (best.pt, else model.pt) or a .pt file -> model in eval mode."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "best.pt" if (p / "best.pt").exists() else p / "model.pt"
+    st = torch.load(p, weights_only=False)
+    model = build_model(ModelConfig.from_dict(st["config"]))
+    model.load_state_dict(st["model"])
+    return model.eval()

@@ -7,6 +7,8 @@
 pub mod body;
 pub mod capture;
 pub mod cli;
+#[cfg(feature = "ipc")]
+pub mod ipc;
 pub mod mocap;
 pub mod npy;
 pub mod ouster;

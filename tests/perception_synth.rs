@@ -69,8 +69,8 @@ fn walkers_crossing_side_by_side_keep_ids_and_their_points() {
     // A and B pass each other 0.55 m apart (centre to centre: their cylinders almost touch,
     // one cluster), C walks far out at about 18 m.
     scene.people = vec![
-        person(1, [-9.0, -1.6], [1.5, 0.2]),
-        person(2, [9.0, -1.05], [-1.5, 0.2]),
+        person(1, [-9.0, -4.6], [1.5, 0.2]),
+        person(2, [9.0, -4.05], [-1.5, 0.2]),
         person(3, [14.0, 10.0], [0.0, -1.2]),
     ];
     // Keep them outside during learning by starting the clock 2 s in: positions above are

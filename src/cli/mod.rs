@@ -2,6 +2,9 @@
 //! clear line naming the file and what was wrong, and exits non-zero.
 
 pub mod decode;
+#[cfg(feature = "ipc")]
+pub mod echo;
+pub mod mocap;
 pub mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +28,11 @@ pub struct Cli {
 pub enum Command {
     /// Decode a capture: per-scan completeness, packet and drop totals, optional XYZ dump.
     Decode(decode::DecodeArgs),
+    /// Subscribe to the daemon's shared-memory services and print each frame's persons.
+    #[cfg(feature = "ipc")]
+    Echo(echo::EchoArgs),
+    /// Retarget BVH mocap clips onto the body model: contact sheets, SMPL pose sequences, checks.
+    Mocap(mocap::MocapArgs),
     /// Simulate a scene (capture, metadata and truth) or a training dataset.
     Simulate(simulate::SimulateArgs),
 }
@@ -49,6 +57,9 @@ pub fn main() -> ExitCode {
         .init();
     let result = match cli.command {
         Command::Decode(args) => decode::run(args),
+        #[cfg(feature = "ipc")]
+        Command::Echo(args) => echo::run(args),
+        Command::Mocap(args) => mocap::run(args),
         Command::Simulate(args) => simulate::run(args),
     };
     match result {

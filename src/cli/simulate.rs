@@ -1,4 +1,5 @@
 //! `livehps simulate --scene SCENE.toml --out DIR`: a simulated capture with ground truth.
+//! `livehps simulate --dataset --out DIR ...`: per-person training sequences (npz shards).
 
 use super::CliError;
 use crate::sim::frame::SceneSim;
@@ -15,7 +16,8 @@ pub struct SimulateArgs {
     /// Output directory: capture.pcap, metadata.json, truth.jsonl (and labels.npy).
     #[arg(long)]
     pub out: PathBuf,
-    /// Simulate at most this many frames (default: the scene's duration).
+    /// Scene: simulate at most this many frames (default: the scene's duration). Dataset:
+    /// frames per sequence (default 32).
     #[arg(long)]
     pub frames: Option<usize>,
     /// Body model used when the scene names none.
@@ -24,11 +26,135 @@ pub struct SimulateArgs {
     /// Also write labels.npy (per-pixel object ids), whatever the scene says.
     #[arg(long)]
     pub labels: bool,
+    /// Write a training dataset instead of a scene capture.
+    #[arg(long)]
+    pub dataset: bool,
+    /// Dataset: sequences in all (80 % train, 10 % val, 10 % test).
+    #[arg(long, default_value_t = 1000)]
+    pub sequences: usize,
+    /// Dataset: frame rate of the sequences (Hz).
+    #[arg(long, default_value_t = 10.0)]
+    pub fps: f64,
+    /// Dataset: points stored per frame at most.
+    #[arg(long, default_value_t = 512)]
+    pub max_points: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Dataset: held-out subjects, e.g. "val=7;test=9,10" (default: chosen from the clip
+    /// counts, printed).
+    #[arg(long)]
+    pub split: Option<String>,
+    /// Dataset: directory of BVH clips (with MANIFEST.tsv naming subjects).
+    #[arg(long, default_value = "../shared/data/cmu-mocap")]
+    pub mocap_dir: PathBuf,
+    /// Dataset: sensor of the sequences.
+    #[arg(long, default_value = "OS-1-128")]
+    pub prod_line: String,
+    #[arg(long, default_value_t = 128)]
+    pub beams: usize,
+    #[arg(long, default_value = "2048x10")]
+    pub mode: String,
+    #[arg(long, default_value_t = 256)]
+    pub shard_size: usize,
+    #[arg(long, default_value_t = 2.0)]
+    pub min_distance: f32,
+    #[arg(long, default_value_t = 35.0)]
+    pub max_distance: f32,
+    /// Dataset: probability of the paper's occlusion crop per sequence.
+    #[arg(long, default_value_t = 0.3)]
+    pub crop_prob: f32,
+    /// Dataset: probability of an occluding box between sensor and person.
+    #[arg(long, default_value_t = 0.25)]
+    pub occluder_prob: f32,
+    /// Dataset: probability of stray noise points around the person.
+    #[arg(long, default_value_t = 0.3)]
+    pub noise_prob: f32,
+}
+
+/// Parses "val=7;test=9,10".
+fn parse_split(s: &str) -> Result<(Vec<String>, Vec<String>), CliError> {
+    let (mut val, mut test) = (Vec::new(), Vec::new());
+    for part in s.split(';').map(str::trim).filter(|p| !p.is_empty()) {
+        let Some((k, v)) = part.split_once('=') else {
+            return Err(CliError(format!("--split: {part:?} is not name=SUBJECTS (e.g. \"val=7;test=9\")")));
+        };
+        let list: Vec<String> = v.split(',').map(|x| x.trim().to_string()).filter(|x| !x.is_empty()).collect();
+        match k.trim() {
+            "val" => val = list,
+            "test" => test = list,
+            other => return Err(CliError(format!("--split: unknown split {other:?} (val or test)"))),
+        }
+    }
+    Ok((val, test))
+}
+
+fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
+    use crate::sim::dataset::{DatasetOptions, generate, sequence::Augment};
+    let (val_subjects, test_subjects) = match &args.split {
+        Some(s) => parse_split(s)?,
+        None => (Vec::new(), Vec::new()),
+    };
+    for (name, p) in [("--crop-prob", args.crop_prob), ("--occluder-prob", args.occluder_prob), ("--noise-prob", args.noise_prob)] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(CliError(format!("{name}: {p} is not a probability")));
+        }
+    }
+    if !(args.min_distance > 0.5 && args.max_distance >= args.min_distance) {
+        return Err(CliError("--min-distance must be > 0.5 and <= --max-distance".into()));
+    }
+    let o = DatasetOptions {
+        out: args.out.clone(),
+        sequences: args.sequences,
+        frames: args.frames.unwrap_or(32),
+        fps: args.fps,
+        max_points: args.max_points,
+        seed: args.seed,
+        val_subjects,
+        test_subjects,
+        mocap_dir: args.mocap_dir.clone(),
+        body_model: args.body_model.clone(),
+        prod_line: args.prod_line.clone(),
+        beams: args.beams,
+        mode: args.mode.clone(),
+        per_shard: args.shard_size,
+        augment: Augment {
+            min_distance_m: args.min_distance,
+            max_distance_m: args.max_distance,
+            crop_prob: args.crop_prob,
+            occluder_prob: args.occluder_prob,
+            noise_prob: args.noise_prob,
+            ..Augment::default()
+        },
+        sensor: crate::sim::sensor::SensorModel::default(),
+    };
+    let s = generate(&o)?;
+    let n: usize = s.counts.iter().sum();
+    println!(
+        "{}: {} sequences (train {}, val {}, test {}; val subjects {:?}, test subjects {:?}) in {:.1} s; \
+         generation {:.1} s = {:.0} sequences/min",
+        args.out.display(),
+        n,
+        s.counts[0],
+        s.counts[1],
+        s.counts[2],
+        s.val,
+        s.test,
+        s.seconds,
+        s.generate_seconds,
+        n as f64 * 60.0 / s.generate_seconds.max(1e-9)
+    );
+    Ok(())
 }
 
 pub fn run(args: SimulateArgs) -> Result<(), CliError> {
+    if args.dataset {
+        if args.scene.is_some() {
+            return Err(CliError("simulate: --scene and --dataset are exclusive".into()));
+        }
+        return run_dataset(&args);
+    }
     let Some(scene) = &args.scene else {
-        return Err(CliError("simulate: pass --scene SCENE.toml".into()));
+        return Err(CliError("simulate: pass --scene SCENE.toml or --dataset".into()));
     };
     let spec = SceneSpec::load(scene)?;
     let mut sim = SceneSim::new(&spec, &args.body_model).map_err(|e| CliError(format!("{}: {e}", scene.display())))?;

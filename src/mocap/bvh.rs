@@ -80,6 +80,12 @@ fn axis_rot(ch: Channel, deg: f64) -> Mat3d {
     }
 }
 
+/// Angle between two rotations, radians.
+fn angle(a: &Mat3d, b: &Mat3d) -> f64 {
+    let tr: f64 = (0..3).map(|r| (0..3).map(|c| a[r][c] * b[r][c]).sum::<f64>()).sum();
+    ((tr - 1.0) * 0.5).clamp(-1.0, 1.0).acos()
+}
+
 const I3: Mat3d = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
 /// Global joint positions and rotations of one frame, in the file's units and axes.
@@ -319,6 +325,63 @@ impl Bvh {
         }
     }
 
+    /// Repairs capture glitches from frame `start` on: a joint whose local rotation jumps
+    /// away from its last good value faster than `max_deg_per_s` and comes back to within
+    /// one such step of it within `max_run_s` is held at the last good value for those
+    /// frames. (CMU clips have such one-frame flips of a whole leg.) Returns how many
+    /// joint-frames were changed.
+    pub fn repair_glitches(&mut self, start: usize, max_deg_per_s: f64, max_run_s: f64) -> usize {
+        let n = self.num_frames();
+        let thr = (max_deg_per_s * self.frame_time).to_radians();
+        let max_run = ((max_run_s / self.frame_time).round() as usize).max(1);
+        let mut fixed = 0;
+        for j in 0..self.joints.len() {
+            let rot_ch: Vec<(usize, Channel)> = self.joints[j]
+                .channels
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| matches!(c, Channel::Xrotation | Channel::Yrotation | Channel::Zrotation))
+                .map(|(k, c)| (self.joints[j].first_channel + k, *c))
+                .collect();
+            if rot_ch.is_empty() {
+                continue;
+            }
+            let local = |motion: &[f32], f: usize| {
+                rot_ch.iter().fold(I3, |m, &(i, c)| mul(&m, &axis_rot(c, motion[f * self.num_channels + i] as f64)))
+            };
+            let mut good = start;
+            let mut f = start + 1;
+            while f < n {
+                let g = local(&self.motion, good);
+                if angle(&g, &local(&self.motion, f)) <= thr {
+                    good = f;
+                    f += 1;
+                    continue;
+                }
+                // A jump: does the joint come back within max_run frames?
+                let back = (f + 1..n.min(f + 1 + max_run)).find(|&k| angle(&g, &local(&self.motion, k)) <= thr);
+                match back {
+                    Some(k) => {
+                        for bad in f..k {
+                            for &(i, _) in &rot_ch {
+                                self.motion[bad * self.num_channels + i] = self.motion[good * self.num_channels + i];
+                            }
+                            fixed += 1;
+                        }
+                        good = k;
+                        f = k + 1;
+                    }
+                    // A lasting change (real motion, or a wrap we cannot tell apart): keep it.
+                    None => {
+                        good = f;
+                        f += 1;
+                    }
+                }
+            }
+        }
+        fixed
+    }
+
     /// Global position of joint `j`'s End Site in `pose` (the joint itself if it has none).
     pub fn end_site(&self, j: usize, pose: &BvhPose) -> [f64; 3] {
         let o = self.joints[j].end_site.unwrap_or([0.0; 3]);
@@ -349,6 +412,21 @@ mod tests {
         // Leg Rx(90) after Hips Rz(90): end (0,-5,0) -> Rx -> (0,0,-5) -> Rz -> (0,0,-5).
         let e = b.end_site(1, &p);
         assert!((e[0] - 10.0).abs() < 1e-9 && (e[2] + 5.0).abs() < 1e-9, "{e:?}");
+    }
+
+    #[test]
+    fn one_frame_flips_are_repaired_and_real_turns_kept() {
+        // 10 frames at 0.1 s; the leg's X rotation: a slow ramp, a 170-degree one-frame
+        // glitch at frame 4, then a lasting 120-degree turn at frame 7.
+        let xs = [0.0, 1.0, 2.0, 3.0, 170.0, 5.0, 6.0, 126.0, 127.0, 128.0];
+        let rows: String = xs.iter().map(|x| format!("0 0 0 0 0 0 0 0 {x}\n")).collect();
+        let text = TINY.replace("Frames: 2", "Frames: 10").replace("Frame Time: 0.5", "Frame Time: 0.1");
+        let text = format!("{}{rows}", &text[..text.find("1 2 3").unwrap()]);
+        let mut b = Bvh::parse(&text, Path::new("t.bvh")).unwrap();
+        // 300 deg/s allows 30 degrees per frame.
+        assert_eq!(b.repair_glitches(0, 300.0, 0.3), 1);
+        let x: Vec<f32> = (0..10).map(|f| b.motion[f * 9 + 8]).collect();
+        assert_eq!(x, [0.0, 1.0, 2.0, 3.0, 3.0, 5.0, 6.0, 126.0, 127.0, 128.0]);
     }
 
     #[test]

@@ -17,9 +17,22 @@ pub use retarget::{Frame, Motion, Retargeter};
 use crate::body::BodyModel;
 use std::path::Path;
 
-/// Loads and retargets one clip at `fps`; errors name the file.
+/// Joint rotations faster than this, that come back within [`GLITCH_RUN_S`], are capture
+/// glitches (see [`Bvh::repair_glitches`]); 3000 deg/s is twice a fast pirouette's peak.
+pub const GLITCH_DEG_PER_S: f64 = 3000.0;
+pub const GLITCH_RUN_S: f64 = 0.1;
+
+/// Loads, repairs and retargets one clip at `fps`; errors name the file.
 pub fn retarget_file(path: &Path, model: &BodyModel, fps: f64) -> Result<Motion, String> {
-    let bvh = Bvh::load(path).map_err(|e| e.to_string())?;
+    retarget_file_counted(path, model, fps).map(|(m, _)| m)
+}
+
+/// [`retarget_file`], also returning how many BVH joint-frames were repaired as glitches.
+pub fn retarget_file_counted(path: &Path, model: &BodyModel, fps: f64) -> Result<(Motion, usize), String> {
+    let mut bvh = Bvh::load(path).map_err(|e| e.to_string())?;
+    // The CMU conversion's T-pose frame 0 is no reference for what comes after it.
+    let start = skeleton::Mapping::detect(&bvh).map(|m| m.skip_frames).unwrap_or(0);
+    let fixed = bvh.repair_glitches(start, GLITCH_DEG_PER_S, GLITCH_RUN_S);
     let r = Retargeter::new(&bvh, model).map_err(|e| format!("{}: {e}", path.display()))?;
-    Ok(r.run(fps))
+    Ok((r.run(fps), fixed))
 }

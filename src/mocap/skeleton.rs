@@ -10,6 +10,10 @@ pub enum PosSource {
     /// A weighted sum of joint positions (weights sum to 1).
     Mix(Vec<(usize, f64)>),
     EndSite(usize),
+    /// A point fixed to a joint: `position(j) + R(j) offset`, offset in the joint's rest frame
+    /// (metres are applied later). Used for the CMU hands, whose End Site hangs off finger
+    /// joints whose rotations are not captured (they hold noise and 150-degree jumps).
+    Rigid(usize, [f64; 3]),
 }
 
 /// The skeleton families we know.
@@ -38,7 +42,8 @@ pub struct Mapping {
 }
 
 /// Name sets per family: (position source, rotation source) per SMPL joint. A position is a
-/// joint, `a.end` (a joint's End Site), or a weighted sum `a*w+b*w` (`a+b` is the midpoint).
+/// joint, `a.end` (a joint's End Site), `a.end@b` (where `a.end` is in the rest pose, fixed to
+/// joint `b`), or a weighted sum `a*w+b*w` (`a+b` is the midpoint).
 ///
 /// The positions follow shared/data/cmu-mocap/SMPL24_MAPPING.tsv for the limbs, but put the
 /// torso joints where the shipped body model has them, so that the bones from the pelvis and
@@ -71,8 +76,8 @@ const CMU_MB: [(&str, &str); NUM_JOINTS] = [
     ("RightForeArm", "RightForeArm"),
     ("LeftHand", "LeftHand"),
     ("RightHand", "RightHand"),
-    ("LeftHandIndex1.end", "LeftHand"),
-    ("RightHandIndex1.end", "RightHand"),
+    ("LeftHandIndex1.end@LeftHand", "LeftHand"),
+    ("RightHandIndex1.end@RightHand", "RightHand"),
 ];
 
 /// The same recipe with the 3dsMax release's names (LeftHip = LeftUpLeg, Chest = Spine,
@@ -100,8 +105,8 @@ const CMU_3DSMAX: [(&str, &str); NUM_JOINTS] = [
     ("RightElbow", "RightElbow"),
     ("LeftWrist", "LeftWrist"),
     ("RightWrist", "RightWrist"),
-    ("LFingers.end", "LeftWrist"),
-    ("RFingers.end", "RightWrist"),
+    ("LFingers.end@LeftWrist", "LeftWrist"),
+    ("RFingers.end@RightWrist", "RightWrist"),
 ];
 
 /// ACCAD: the collars' BVH joints are 8 cm off the midline; 0.65/0.35 of the two is 2.4 cm.
@@ -150,7 +155,18 @@ impl Mapping {
         let mut position: [PosSource; NUM_JOINTS] = std::array::from_fn(|_| PosSource::Mix(vec![(0, 1.0)]));
         let mut rotation = [0; NUM_JOINTS];
         for (j, (pos, rot)) in names.iter().enumerate() {
-            position[j] = if let Some(a) = pos.strip_suffix(".end") {
+            position[j] = if let Some((end, b)) = pos.split_once(".end@") {
+                let (i, k) = (find(end)?, find(b)?);
+                if bvh.joints[i].end_site.is_none() {
+                    return Err(format!("joint {end} has no End Site"));
+                }
+                let mut rest = BvhPose::default();
+                bvh.pose(None, &mut rest);
+                let e = bvh.end_site(i, &rest);
+                let o = rest.positions[k];
+                // Rest global rotations are the identity, so the world offset is the local one.
+                PosSource::Rigid(k, std::array::from_fn(|c| e[c] - o[c]))
+            } else if let Some(a) = pos.strip_suffix(".end") {
                 let i = find(a)?;
                 if bvh.joints[i].end_site.is_none() {
                     return Err(format!("joint {a} has no End Site"));
@@ -180,6 +196,10 @@ impl Mapping {
         std::array::from_fn(|j| {
             let p = match &self.position[j] {
                 PosSource::EndSite(i) => bvh.end_site(*i, pose),
+                PosSource::Rigid(k, o) => {
+                    let r = &pose.rotations[*k];
+                    std::array::from_fn(|c| pose.positions[*k][c] + r[c][0] * o[0] + r[c][1] * o[1] + r[c][2] * o[2])
+                }
                 PosSource::Mix(mix) => std::array::from_fn(|c| mix.iter().map(|&(i, w)| w * pose.positions[i][c]).sum()),
             };
             p.map(|c| c * self.metres_per_unit)

@@ -19,6 +19,12 @@ pub const MAX_SPLIT: usize = 8;
 const KMEANS_ITERS: usize = 8;
 /// A predicted track position this close to a cluster's footprint counts as inside it.
 const SEED_MARGIN_M: f32 = 0.3;
+/// How close to the lowest beam's reach a cluster's bottom must be to count as cut off.
+const VIEW_FLOOR_TOLERANCE_M: f32 = 0.15;
+/// Between two people side by side the top drops at least this much (head to shoulder or
+/// to nothing), within this half-width of their boundary.
+const HEAD_DIP_M: f32 = 0.15;
+const DIP_BAND_M: f32 = 0.08;
 
 /// One person candidate: its pixels are `members[start..start + len]` (image order).
 #[derive(Debug, Clone, Copy, Default)]
@@ -99,6 +105,7 @@ struct Test<'a> {
     cfg: &'a PerceptionConfig,
     /// Solid angle of one pixel (sr).
     pixel_sr: f32,
+    lowest_beam_tan: f32,
 }
 
 impl Test<'_> {
@@ -111,10 +118,14 @@ impl Test<'_> {
         let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
         let expected = c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
         let min_points = (c.person_min_point_fraction * expected).max(c.person_min_points as f32);
+        // Near the sensor the lowest beam passes over the feet: a bottom at the edge of
+        // the field of view is as low as could be seen.
+        let view_floor = (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt() * self.lowest_beam_tan;
+        let stands = bottom <= c.person_max_bottom_m || s.min_z <= view_floor + VIEW_FLOOR_TOLERANCE_M;
         let ok = (s.n as f32) >= min_points
             && height >= c.person_min_height_m
             && height <= c.person_max_height_m
-            && bottom <= c.person_max_bottom_m
+            && stands
             && s.length <= c.person_max_length_m
             && s.width <= c.person_max_width_m;
         ok.then_some((gz, height))
@@ -147,7 +158,7 @@ impl PersonDetector {
         self.members.clear();
         self.rejected = 0;
         self.overflow = 0;
-        let test = Test { cfg, pixel_sr: g.beam_step_rad * g.col_step_rad };
+        let test = Test { cfg, pixel_sr: g.beam_step_rad * g.col_step_rad, lowest_beam_tan: g.lowest_beam_tan };
         for c in &clusters.clusters {
             // A person's top is at least min_height above the ground and the bottom at most
             // max_bottom: a cluster (or any part of it) shorter than the difference cannot
@@ -187,6 +198,7 @@ impl PersonDetector {
                 k += 1;
             }
         }
+        let seeds_from_tracks = k;
         if k < 2 && whole.length > test.cfg.split_length_m {
             k = ((whole.length / test.cfg.person_width_m).round() as usize).clamp(2, MAX_SPLIT);
             for (j, s) in seeds.iter_mut().enumerate().take(k) {
@@ -195,7 +207,10 @@ impl PersonDetector {
                 *s = [a * whole.axis[0] - b * whole.axis[1], a * whole.axis[1] + b * whole.axis[0]];
             }
         }
-        if k >= 2 && self.split(g, px, &mut seeds[..k], ground, test) {
+        // Splits guessed from length alone must show heads: a dip in height between parts
+        // (a hedge or a bench is as tall at every point along it).
+        let need_dip = k >= 2 && seeds_from_tracks < 2;
+        if k >= 2 && self.split(g, px, &mut seeds[..k], ground, test, need_dip.then_some(&whole)) {
             return;
         }
         match test.person(&whole, ground) {
@@ -213,6 +228,7 @@ impl PersonDetector {
         seeds: &mut [[f32; 2]],
         ground: &GroundModel,
         test: &Test<'_>,
+        dip_along: Option<&Shape>,
     ) -> bool {
         let k = seeds.len();
         self.part.clear();
@@ -246,6 +262,11 @@ impl PersonDetector {
         let people = ok.iter().filter(|o| o.is_some()).count();
         if people < 2 {
             return false;
+        }
+        if let Some(whole) = dip_along {
+            if !heads_apart(g, px, &shapes[..k], whole) {
+                return false;
+            }
         }
         // Non-person parts join the nearest person part.
         for j in 0..px.len() {
@@ -291,6 +312,32 @@ impl PersonDetector {
     pub fn pixels(&self, d: &Detection) -> &[u32] {
         &self.members[d.start as usize..(d.start + d.len) as usize]
     }
+}
+
+/// Whether the height drops by `HEAD_DIP_M` between every two neighbouring parts along the
+/// cluster's long axis (heads and shoulders, or a gap), rather than staying level.
+fn heads_apart(g: &ScanGeometry, px: &[u32], parts: &[Option<Shape>], whole: &Shape) -> bool {
+    // Parts' positions along the axis, sorted; the boundaries are midway between them.
+    let mut along = [(0.0f32, 0.0f32); MAX_SPLIT];
+    let mut n = 0;
+    for s in parts.iter().flatten() {
+        along[n] = (s.mean[0] * whole.axis[0] + s.mean[1] * whole.axis[1], s.max_z);
+        n += 1;
+    }
+    let along = &mut along[..n];
+    along.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut band_top = [f32::NEG_INFINITY; MAX_SPLIT];
+    for &i in px {
+        let p = g.points[i as usize];
+        let a = p[0] * whole.axis[0] + p[1] * whole.axis[1];
+        for j in 0..n.saturating_sub(1) {
+            let b = 0.5 * (along[j].0 + along[j + 1].0);
+            if (a - b).abs() <= DIP_BAND_M {
+                band_top[j] = band_top[j].max(p[2]);
+            }
+        }
+    }
+    (0..n.saturating_sub(1)).all(|j| band_top[j] <= along[j].1.min(along[j + 1].1) - HEAD_DIP_M)
 }
 
 fn nearest(seeds: &[[f32; 2]], p: [f32; 2]) -> usize {

@@ -24,6 +24,9 @@ pub struct ScanGeometry {
     pub beam_step_rad: f32,
     /// Angular step between columns (radians).
     pub col_step_rad: f32,
+    /// Slope (dz per metre outwards) of the lowest beam: below `range * lowest_beam_tan`
+    /// nothing is seen, so a near person's legs may be out of view.
+    pub lowest_beam_tan: f32,
 }
 
 impl ScanGeometry {
@@ -50,7 +53,13 @@ impl ScanGeometry {
             (Some(a), Some(b)) if h > 1 => (a - b).abs().to_radians() as f32 / (h - 1) as f32,
             _ => 0.01,
         };
+        let lowest_beam_tan = direction
+            .iter()
+            .step_by(w.max(1))
+            .map(|d| d[2] / (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-6))
+            .fold(f32::INFINITY, f32::min);
         ScanGeometry {
+            lowest_beam_tan: if lowest_beam_tan.is_finite() { lowest_beam_tan } else { -1.0 },
             w,
             h,
             staggered,

@@ -2,8 +2,8 @@
 //! tells each cluster how high it stands.
 //!
 //! Per image column, walking up from the lowest beam, a point is ground when the step from
-//! the previous ground point of that column is flat enough (slope under the limit) or tiny
-//! (under the clearance: gravel, grass). A ramp is a sequence of gentle steps and stays
+//! the previous ground point of that column is flat enough (slope under the limit), or when
+//! it lies within the clearance of the remembered ground height (gravel, grass, noise). A ramp is a sequence of gentle steps and stays
 //! ground; a body, wall or pole is a steep step and stops it. Columns interrupted by an
 //! object resume above it where a point lies on the remembered ground map. The map (azimuth
 //! sector x range bin, ground height) is a running mean of ground points, so ground hidden
@@ -23,6 +23,9 @@ pub struct GroundModel {
     last: Vec<[f32; 3]>,
     /// Per image column: its sector (the column's azimuth is fixed, so no atan2 per pixel).
     col_sector: Vec<u16>,
+    /// Mean ground height near the sensor, and the points behind it.
+    mean_z: f32,
+    mean_n: u32,
 }
 
 /// Weight of a new ground point in its cell's running mean.
@@ -31,6 +34,10 @@ const MAP_ALPHA: f32 = 0.2;
 const SEARCH_CELLS: isize = 3;
 /// With no map yet, a column's first point this far below the sensor seeds the ground walk.
 const SEED_BELOW_SENSOR_M: f32 = -0.3;
+/// ... and within this of the mean ground height near the sensor, once that is known.
+const SEED_TOLERANCE_M: f32 = 0.35;
+/// Ground points nearer than this feed the mean ground height.
+const MEAN_RANGE_M: f32 = 15.0;
 
 impl GroundModel {
     /// `col_azimuth(c)`: the azimuth (radians) of image column `c`.
@@ -40,6 +47,8 @@ impl GroundModel {
         let col_sector = (0..w).map(|c| sector_of(col_azimuth(c), sectors) as u16).collect();
         GroundModel {
             col_sector,
+            mean_z: 0.0,
+            mean_n: 0,
             sectors: cfg.ground_sectors,
             bin_m: cfg.ground_bin_m,
             bins,
@@ -59,12 +68,8 @@ impl GroundModel {
         Some((sector_of(y.atan2(x), self.sectors), bin))
     }
 
-    fn bin(&self, x: f32, y: f32) -> Option<usize> {
-        let bin = ((x * x + y * y).sqrt() / self.bin_m) as usize;
-        (bin < self.bins).then_some(bin)
-    }
-
-    /// The ground height under (x, y): its cell, or the nearest known cell within a few.
+    /// The ground height under (x, y): its cell, the nearest known cell within a few, or
+    /// the mean near the sensor.
     pub fn height_at(&self, x: f32, y: f32) -> Option<f32> {
         let (s, b) = self.cell(x, y)?;
         let h = self.height[s * self.bins + b];
@@ -84,12 +89,15 @@ impl GroundModel {
                 }
             }
         }
-        None
+        // Inside the ring the lowest beam never reaches, or nothing seen nearby yet: the
+        // mean ground height near the sensor.
+        (self.mean_n > 0).then_some(self.mean_z)
     }
 
     /// Labels ground pixels of an image-order scan (`points`, h x w, zero = no return) into
-    /// `ground`, and updates the elevation map with them.
-    pub fn label(&mut self, w: usize, h: usize, points: &[[f32; 3]], ground: &mut [bool]) {
+    /// `ground`, and updates the elevation map with them, except for pixels marked in
+    /// `keep_out` (foreground: a person's feet must not raise the map under them).
+    pub fn label(&mut self, w: usize, h: usize, points: &[[f32; 3]], keep_out: Option<&[bool]>, ground: &mut [bool]) {
         self.last.fill([f32::NAN; 3]);
         ground.fill(false);
         // Rows bottom-up (row 0 is the highest beam), columns inner: cache-friendly, with
@@ -102,29 +110,40 @@ impl GroundModel {
                     continue;
                 }
                 let prev = self.last[c];
+                let rxy = (p[0] * p[0] + p[1] * p[1]).sqrt();
                 let steps_flat = !prev[0].is_nan() && {
-                    let dz = (p[2] - prev[2]).abs();
-                    let dxy = ((p[0] - prev[0]).powi(2) + (p[1] - prev[1]).powi(2)).sqrt();
-                    dz <= self.clearance || dz <= self.tan_max_slope * dxy
+                    // Ground recedes as the beams rise: the step must go outwards, and
+                    // gently. A vertical surface (a body, a wall) steps up in place, which
+                    // no noise turns into an outward gentle step for long.
+                    let dr = rxy - (prev[0] * prev[0] + prev[1] * prev[1]).sqrt();
+                    dr > 0.0 && (p[2] - prev[2]).abs() <= self.tan_max_slope * dr
                 };
-                // The map is consulted only when the walk cannot decide (its cell lookup
-                // costs a square root per pixel).
-                let is_ground = steps_flat || {
-                    let sector = self.col_sector[c] as usize;
-                    let map = self.bin(p[0], p[1]).map(|b| self.height[sector * self.bins + b]);
-                    match map {
-                        Some(z) if z.is_finite() => (p[2] - z).abs() <= self.clearance,
-                        // No map here yet: the first point of a column below the sensor
-                        // seeds the walk.
-                        _ => prev[0].is_nan() && p[2] < SEED_BELOW_SENSOR_M,
-                    }
-                };
-                if is_ground {
-                    ground[i] = true;
-                    self.last[c] = p;
-                    if let Some(b) = self.bin(p[0], p[1]) {
-                        let cell = &mut self.height[self.col_sector[c] as usize * self.bins + b];
-                        *cell = if cell.is_finite() { *cell + MAP_ALPHA * (p[2] - *cell) } else { p[2] };
+                let bin = ((rxy / self.bin_m) as usize).min(self.bins);
+                let cell = self.col_sector[c] as usize * self.bins + bin;
+                let map = if bin < self.bins { self.height[cell] } else { f32::NAN };
+                let is_ground = steps_flat
+                    || if map.is_finite() {
+                        (p[2] - map).abs() <= self.clearance
+                    } else {
+                        // No map here: a column's first point seeds the walk if it is below
+                        // the sensor and near the ground seen elsewhere (not a person's leg
+                        // where the near ground is out of the beams' reach).
+                        prev[0].is_nan()
+                            && p[2] < SEED_BELOW_SENSOR_M
+                            && (self.mean_n == 0 || (p[2] - self.mean_z).abs() <= SEED_TOLERANCE_M)
+                    };
+                if !is_ground {
+                    continue;
+                }
+                ground[i] = true;
+                self.last[c] = p;
+                if bin < self.bins && !keep_out.is_some_and(|k| k[i]) {
+                    let z = &mut self.height[cell];
+                    *z = if z.is_finite() { *z + MAP_ALPHA * (p[2] - *z) } else { p[2] };
+                    if rxy < MEAN_RANGE_M {
+                        self.mean_n = self.mean_n.saturating_add(1);
+                        let a = (1.0 / self.mean_n as f32).max(MAP_ALPHA * 0.01);
+                        self.mean_z += a * (p[2] - self.mean_z);
                     }
                 }
             }
@@ -165,7 +184,7 @@ mod tests {
         let pts: Vec<[f32; 3]> = col.iter().rev().copied().collect();
         let mut g = GroundModel::new(1, |_| 0.0, &cfg);
         let mut ground = vec![false; h];
-        g.label(1, h, &pts, &mut ground);
+        g.label(1, h, &pts, None, &mut ground);
         let n_obj = 6;
         for (k, is_g) in ground.iter().rev().enumerate() {
             if k < h - n_obj {

@@ -116,7 +116,10 @@ impl Perception {
         self.geom.project(&scan.range);
         let learning = self.background.learning();
         self.background.foreground(&self.geom.range, &mut self.fg);
-        self.ground.label(self.geom.w, self.geom.h, &self.geom.points, &mut self.is_ground);
+        // Without a background model (no learning) nothing is known to be static, so every
+        // ground point may feed the map.
+        let keep_out = (self.cfg.bg_learn_scans > 0).then_some(&self.fg[..]);
+        self.ground.label(self.geom.w, self.geom.h, &self.geom.points, keep_out, &mut self.is_ground);
         let mut ground_removed = 0u32;
         for (f, g) in self.fg.iter_mut().zip(&self.is_ground) {
             if *f && *g {

@@ -19,3 +19,4 @@ pub mod person;
 pub mod record;
 pub mod scene;
 pub mod world;
+pub mod dataset;

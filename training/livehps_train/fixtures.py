@@ -125,3 +125,11 @@ def write_fixture(out: str | Path, n_per_split: dict[str, int] | None = None, T:
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return out
+
+
+def ensure_fixture(out: str | Path, **kw) -> Path:
+    """write_fixture unless `out` already holds one (tests share one per pytest session)."""
+    out = Path(out)
+    if not (out / "manifest.json").exists():
+        write_fixture(out, **kw)
+    return out

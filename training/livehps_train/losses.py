@@ -37,6 +37,9 @@ class LossWeights:
     l6: float = 1.0
     l7: float = 1.0
     l8: float = 1e3
+    # SUCD loss on the first K of the 256 FPS points: a prefix of an FPS order is itself an
+    # even cover of the cloud, and the nearest-vertex search is most of a CPU step's cost.
+    sucd_points: int = 64
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -61,7 +64,13 @@ def sucd(points: torch.Tensor, valid: torch.Tensor, vertices: torch.Tensor) -> t
     """One-way Chamfer: per frame the mean over points of the squared distance to the nearest
     vertex. points (N,P,3), valid (N,P) bool, vertices (N,V,3) -> (N,). Frames without points
     give 0."""
-    d2 = torch.cdist(points, vertices).pow(2).amin(-1)  # (N,P)
+    # The nearest vertex is found without autograd and only the chosen pairs carry gradient:
+    # the same value and (sub)gradient as min over cdist, without back-propagating through a
+    # (N,P,V) distance tensor (the dominant cost of a CPU training step otherwise).
+    with torch.no_grad():
+        near = torch.cdist(points, vertices).argmin(-1)  # (N,P)
+    y = torch.gather(vertices, 1, near[..., None].expand(*near.shape, 3))
+    d2 = ((points - y) ** 2).sum(-1)
     w = valid.to(d2.dtype)
     return (d2 * w).sum(-1) / w.sum(-1).clamp(min=1.0)
 
@@ -96,7 +105,7 @@ def livehps_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], b
     terms["pose"] = w.l5 * sum_sq(out["pose6d"], tg["pose6d"]).mean()
     terms["shape"] = w.l6 * sum_sq(out["betas"], batch["betas"]).mean()
     terms["trans"] = w.l7 * sum_sq(tr.reshape(B, T, 3), batch["trans"]).mean()
-    pts = (batch["points"] + batch["loc"][:, :, None]).reshape(n, -1, 3)
+    pts = (batch["points"][:, :, : w.sucd_points] + batch["loc"][:, :, None]).reshape(n, -1, 3)
     valid = (batch["num_points"] > 0).reshape(n, 1).expand(n, pts.shape[1])
     terms["sucd"] = w.l8 * sucd(pts, valid, pred["vertices"]).reshape(B, T).sum(1).mean()
     total = sum(terms.values())

@@ -34,11 +34,11 @@ class TrainConfig:
     variant: str = "livehps"
     epochs: int = 30
     vad_epochs: int = 3
-    batch: int = 16
+    batch: int = 8
     lr: float = 1e-3
     weight_decay: float = 1e-4
     seed: int = 0
-    threads: int = 2
+    threads: int = 1  # 1: on a shared 2-core box, 2 threads were 3-5x slower (OpenMP waits)
     loss_vertices: int = 1723
     val_windows: int = 64
     max_minutes: float = 0.0  # 0: no limit; else stop (checkpointed) after this wall time

@@ -1,0 +1,96 @@
+//! `livehps echo [--sensor NAME] [--json] [--count N] [--layout]`: subscribe to what the daemon
+//! publishes and print each frame's persons.
+
+use super::CliError;
+use crate::ipc::{HumanFrame, HumanSubscriber};
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug)]
+pub struct EchoArgs {
+    /// The sensor name in the service names (`livehps/<sensor>/humans`).
+    #[arg(long, default_value = "default")]
+    pub sensor: String,
+    /// One JSON object per frame (the results.jsonl format) instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Exit after this many frames.
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Exit when nothing arrives for this many seconds (default: wait forever).
+    #[arg(long)]
+    pub idle_timeout: Option<f64>,
+    /// Print the message layout (sizes, offsets, type names) as JSON and exit.
+    #[arg(long)]
+    pub layout: bool,
+}
+
+/// A frame as one results.jsonl line.
+pub fn frame_json(f: &HumanFrame) -> serde_json::Value {
+    serde_json::json!({
+        "frame_id": f.frame_id,
+        "timestamp_ns": f.timestamp_ns,
+        "latency_ns": f.latency_ns,
+        "persons": f.persons().iter().map(|p| serde_json::json!({
+            "track_id": p.track_id,
+            "num_points": p.num_points,
+            "confidence": p.confidence,
+            "pose_aa": p.pose_aa.iter().flatten().collect::<Vec<_>>(),
+            "betas": p.betas,
+            "translation": p.translation,
+            "joints": p.joints,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+pub fn run(args: EchoArgs) -> Result<(), CliError> {
+    if args.layout {
+        println!("{}", crate::ipc::types::layout_json());
+        return Ok(());
+    }
+    let sub = HumanSubscriber::new(&args.sensor)?;
+    let mut out = std::io::stdout().lock();
+    let mut frames = 0u64;
+    let mut last = Instant::now();
+    loop {
+        let mut write_err = None;
+        sub.wait(
+            Duration::from_millis(200),
+            |f| {
+                frames += 1;
+                last = Instant::now();
+                let r = if args.json {
+                    writeln!(out, "{}", frame_json(f))
+                } else {
+                    let mut line = format!("frame {} ({} persons)", f.frame_id, f.n_persons);
+                    for p in f.persons() {
+                        let t = p.translation;
+                        line.push_str(&format!(
+                            "  #{} {} pts at ({:.2}, {:.2}, {:.2})",
+                            p.track_id, p.num_points, t[0], t[1], t[2]
+                        ));
+                    }
+                    writeln!(out, "{line}")
+                };
+                if let Err(e) = r {
+                    write_err.get_or_insert(e);
+                }
+            },
+            |_| {},
+        )?;
+        if let Some(e) = write_err {
+            // A closed pipe (e.g. `| head`) ends the command quietly.
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                return Ok(());
+            }
+            return Err(CliError(format!("writing output: {e}")));
+        }
+        let _ = out.flush();
+        if args.count.is_some_and(|n| frames >= n) {
+            return Ok(());
+        }
+        if args.idle_timeout.is_some_and(|t| last.elapsed().as_secs_f64() > t) {
+            return Ok(());
+        }
+    }
+}

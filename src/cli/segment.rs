@@ -1,0 +1,159 @@
+//! `livehps segment CAPTURE [--meta JSON] [--config TOML] [--out seg.jsonl] [--png top.png]`
+//!
+//! Runs background removal, clustering and tracking over a capture's first sensor and writes
+//! per scan the people with their ids, point counts, centroids and pixels; `--png` draws the
+//! tracks over time seen from above.
+
+use super::CliError;
+use super::decode::load_metas;
+use crate::capture::pcap::PcapReader;
+use crate::capture::{DatagramSource, Next};
+use crate::ouster::decoder::DecodeOptions;
+use crate::ouster::sensors::{SensorEvent, SensorSet};
+use crate::perception::{Perception, PerceptionConfig, TrackState};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+mod topview;
+
+#[derive(clap::Args, Debug)]
+pub struct SegmentArgs {
+    /// A pcap or pcapng capture.
+    pub capture: PathBuf,
+    /// Sensor metadata JSON. Default: the capture's path with a .json extension, or
+    /// metadata.json beside it (the simulator's layout).
+    #[arg(long)]
+    pub meta: Option<PathBuf>,
+    /// Perception settings (TOML; fields of the perception config, all optional).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Where to write one JSON object per scan (default: stdout).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Draw a top view of the tracks over time into this PNG.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Leave out the per-person pixel lists (smaller output; eval then skips point metrics).
+    #[arg(long)]
+    pub no_pixels: bool,
+}
+
+fn meta_for(capture: &Path, meta: &Option<PathBuf>) -> Vec<PathBuf> {
+    if let Some(m) = meta {
+        return vec![m.clone()];
+    }
+    let beside = capture.with_file_name("metadata.json");
+    if !capture.with_extension("json").exists() && beside.exists() { vec![beside] } else { Vec::new() }
+}
+
+fn load_config(path: &Option<PathBuf>) -> Result<PerceptionConfig, CliError> {
+    let Some(p) = path else { return Ok(PerceptionConfig::default()) };
+    let text = std::fs::read_to_string(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+    let cfg: PerceptionConfig = parse_config(&text).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+    cfg.validate().map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+    Ok(cfg)
+}
+
+/// The config as TOML: the perception fields at the top level, or under `[perception]`
+/// (the daemon's config layout).
+fn parse_config(text: &str) -> Result<PerceptionConfig, String> {
+    let v: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+    let v = match v.get("perception") {
+        Some(toml::Value::Table(t)) => t.clone(),
+        _ => v,
+    };
+    v.try_into().map_err(|e: toml::de::Error| e.to_string())
+}
+
+pub fn run(args: SegmentArgs) -> Result<(), CliError> {
+    let infos = load_metas(&args.capture, &meta_for(&args.capture, &args.meta))?;
+    let cfg = load_config(&args.config)?;
+    let info = infos[0].clone();
+    let mut perception = Perception::new(&info, cfg).map_err(|e| CliError(e.to_string()))?;
+    let mut sensors = SensorSet::new(infos, DecodeOptions::default())?;
+    let mut reader = PcapReader::open(&args.capture)?;
+    let mut out: Box<dyn Write> = match &args.out {
+        Some(p) => Box::new(std::io::BufWriter::new(
+            std::fs::File::create(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?,
+        )),
+        None => Box::new(std::io::stdout().lock()),
+    };
+    let mut top = args.png.as_ref().map(|_| topview::TopView::default());
+    let mut io_error: Option<std::io::Error> = None;
+    let (mut scans, mut max_people) = (0u64, 0usize);
+    let mut pixels: Vec<u32> = Vec::new();
+    let mut on_event = |sensor: usize, ev: SensorEvent<'_>| {
+        let SensorEvent::Scan(s) = ev else { return };
+        if sensor != 0 {
+            return;
+        }
+        perception.process(s);
+        scans += 1;
+        let mut persons = Vec::new();
+        for t in perception.tracks().iter().filter(|t| t.state == TrackState::Confirmed) {
+            let mut p = serde_json::json!({
+                "track_id": t.id,
+                "num_points": t.num_points,
+                "centroid": t.centroid,
+                "velocity": t.kf.vel,
+                "height": t.height,
+                "coasting": t.detection.is_none(),
+            });
+            if !args.no_pixels && t.num_points > 0 {
+                pixels.clear();
+                pixels.extend(perception.track_pixels(t));
+                pixels.sort_unstable();
+                p["pixels"] = serde_json::json!(pixels);
+            }
+            if let Some(tv) = top.as_mut() {
+                if t.num_points > 0 {
+                    tv.add(t.id, [t.centroid[0], t.centroid[1]]);
+                }
+            }
+            persons.push(p);
+        }
+        max_people = max_people.max(persons.len());
+        let line = serde_json::json!({
+            "frame_id": s.frame_id,
+            "timestamp_ns": perception.stats().timestamp_ns,
+            "stats": perception.stats(),
+            "persons": persons,
+        });
+        if let Err(e) = writeln!(out, "{line}") {
+            io_error.get_or_insert(e);
+        }
+    };
+    loop {
+        match reader.next()? {
+            Next::Datagram(d) => sensors.push(&d, &mut on_event),
+            Next::Idle => continue,
+            Next::End => break,
+        }
+    }
+    sensors.flush(&mut on_event);
+    drop(on_event);
+    if let Some(e) = io_error {
+        return Err(CliError(format!("writing output: {e}")));
+    }
+    out.flush().map_err(|e| CliError(format!("writing output: {e}")))?;
+    if let (Some(tv), Some(p)) = (top, &args.png) {
+        tv.write(p)?;
+    }
+    eprintln!("segment: {scans} scans, at most {max_people} people at once");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flat_toml_sets_fields_and_rejects_typos() {
+        let c = parse_config("# tuned\nwindow_frames = 16\ngate_m = 1.5 # wider\n").unwrap();
+        assert_eq!((c.window_frames, c.gate_m), (16, 1.5));
+        let c = parse_config("[perception]\nbirth_hits = 5\n").unwrap();
+        assert_eq!(c.birth_hits, 5);
+        assert!(parse_config("window_frame = 16").is_err());
+        assert!(parse_config("gate_m 1.5").is_err());
+    }
+}

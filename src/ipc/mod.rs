@@ -1,0 +1,253 @@
+//! Publishing to local programs over iceoryx2 shared memory.
+//!
+//! Per sensor: `livehps/<sensor>/humans` (one [`HumanFrame`] per scan), `livehps/<sensor>/points`
+//! (optional slices of [`TrackPoint`]), `livehps/<sensor>/stats` ([`Stats`], about once a
+//! second), and the event service `livehps/<sensor>/events` that wakes waiting subscribers.
+//!
+//! A slow or dead subscriber must never stall the daemon: services overflow safely (the oldest
+//! sample is replaced), publishers discard rather than wait, buffers are bounded. The daemon
+//! owns SIGINT/SIGTERM, so iceoryx2's own signal handling is disabled.
+
+pub mod types;
+
+pub use types::{HumanFrame, LAYOUT_VERSION, MAX_PERSONS, Person, Stats, TrackPoint};
+
+use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
+use iceoryx2::prelude::*;
+
+/// Event ids on the `events` service.
+pub const EVENT_HUMANS: usize = 1;
+pub const EVENT_POINTS: usize = 2;
+pub const EVENT_STATS: usize = 3;
+
+/// Samples a subscriber may hold unread before the oldest is overwritten.
+pub const SUBSCRIBER_BUFFER: usize = 8;
+/// Largest slice of points published per scan.
+pub const MAX_POINTS: usize = 1 << 16;
+
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2 service {service}: {detail}")]
+pub struct IpcError {
+    pub service: String,
+    pub detail: String,
+}
+
+fn err(service: &str, e: impl core::fmt::Debug) -> IpcError {
+    IpcError { service: service.to_string(), detail: format!("{e:?}") }
+}
+
+/// The four service names of one sensor.
+#[derive(Debug, Clone)]
+pub struct ServiceNames {
+    pub humans: String,
+    pub points: String,
+    pub stats: String,
+    pub events: String,
+}
+
+impl ServiceNames {
+    pub fn for_sensor(sensor: &str) -> ServiceNames {
+        ServiceNames {
+            humans: format!("livehps/{sensor}/humans"),
+            points: format!("livehps/{sensor}/points"),
+            stats: format!("livehps/{sensor}/stats"),
+            events: format!("livehps/{sensor}/events"),
+        }
+    }
+}
+
+/// Keeps iceoryx2 quiet about the absent config file and lets our log carry errors.
+fn quiet_iceoryx2() {
+    set_log_level(LogLevel::Error);
+}
+
+pub fn node() -> Result<Node<ipc::Service>, IpcError> {
+    quiet_iceoryx2();
+    NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err("(node)", e))
+}
+
+fn service_name(s: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(s).map_err(|e| err(s, e))
+}
+
+/// Opens or creates a publish-subscribe service with the daemon's quality of service.
+macro_rules! pubsub {
+    ($node:expr, $name:expr, $t:ty) => {
+        $node
+            .service_builder(&service_name($name)?)
+            .publish_subscribe::<$t>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .history_size(1)
+            .max_subscribers(16)
+            .max_publishers(2)
+            .open_or_create()
+            .map_err(|e| err($name, e))
+    };
+}
+
+/// The daemon's side: publishes frames, points and stats, and wakes subscribers.
+pub struct HumanPublisher {
+    _node: Node<ipc::Service>,
+    humans: iceoryx2::port::publisher::Publisher<ipc::Service, HumanFrame, ()>,
+    points: Option<iceoryx2::port::publisher::Publisher<ipc::Service, [TrackPoint], ()>>,
+    stats: iceoryx2::port::publisher::Publisher<ipc::Service, Stats, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    pub names: ServiceNames,
+    /// Publications that failed (counted, never fatal).
+    pub failures: u64,
+}
+
+impl HumanPublisher {
+    /// Creates (or joins) the services of `sensor`. `with_points` adds the points service.
+    pub fn new(sensor: &str, with_points: bool) -> Result<HumanPublisher, IpcError> {
+        let names = ServiceNames::for_sensor(sensor);
+        let node = node()?;
+        let humans = pubsub!(node, &names.humans, HumanFrame)?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| err(&names.humans, e))?;
+        let points = if with_points {
+            Some(
+                pubsub!(node, &names.points, [TrackPoint])?
+                    .publisher_builder()
+                    .initial_max_slice_len(MAX_POINTS)
+                    .backpressure_strategy(BackpressureStrategy::DiscardData)
+                    .create()
+                    .map_err(|e| err(&names.points, e))?,
+            )
+        } else {
+            None
+        };
+        let stats = pubsub!(node, &names.stats, Stats)?
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(|e| err(&names.stats, e))?;
+        let notifier = node
+            .service_builder(&service_name(&names.events)?)
+            .event()
+            .open_or_create()
+            .map_err(|e| err(&names.events, e))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| err(&names.events, e))?;
+        Ok(HumanPublisher { _node: node, humans, points, stats, notifier, names, failures: 0 })
+    }
+
+    fn wake(&mut self, id: usize) {
+        if self.notifier.notify_with_custom_event_id(EventId::new(id)).is_err() {
+            self.failures += 1;
+        }
+    }
+
+    /// Publishes one frame (copied once into shared memory) and wakes subscribers.
+    pub fn publish_humans(&mut self, frame: &HumanFrame) -> bool {
+        let ok = match self.humans.loan_uninit() {
+            Ok(s) => s.write_payload(*frame).send().is_ok(),
+            Err(_) => false,
+        };
+        if ok {
+            self.wake(EVENT_HUMANS);
+        } else {
+            self.failures += 1;
+        }
+        ok
+    }
+
+    /// Publishes a scan's foreground points (at most [`MAX_POINTS`]).
+    pub fn publish_points(&mut self, points: &[TrackPoint]) -> bool {
+        let Some(p) = self.points.as_ref() else { return false };
+        let n = points.len().min(MAX_POINTS);
+        let ok = match p.loan_slice_uninit(n) {
+            Ok(s) => s.write_from_slice(&points[..n]).send().is_ok(),
+            Err(_) => false,
+        };
+        if ok {
+            self.wake(EVENT_POINTS);
+        } else {
+            self.failures += 1;
+        }
+        ok
+    }
+
+    pub fn publish_stats(&mut self, stats: &Stats) -> bool {
+        let ok = match self.stats.loan_uninit() {
+            Ok(s) => s.write_payload(*stats).send().is_ok(),
+            Err(_) => false,
+        };
+        if ok {
+            self.wake(EVENT_STATS);
+        } else {
+            self.failures += 1;
+        }
+        ok
+    }
+}
+
+/// A consumer of one sensor's humans (and stats): what `livehps echo` uses.
+pub struct HumanSubscriber {
+    _node: Node<ipc::Service>,
+    humans: iceoryx2::port::subscriber::Subscriber<ipc::Service, HumanFrame, ()>,
+    stats: iceoryx2::port::subscriber::Subscriber<ipc::Service, Stats, ()>,
+    listener: iceoryx2::port::listener::Listener<ipc::Service>,
+}
+
+impl HumanSubscriber {
+    pub fn new(sensor: &str) -> Result<HumanSubscriber, IpcError> {
+        let names = ServiceNames::for_sensor(sensor);
+        let node = node()?;
+        let humans = pubsub!(node, &names.humans, HumanFrame)?
+            .subscriber_builder()
+            .buffer_size(SUBSCRIBER_BUFFER)
+            .create()
+            .map_err(|e| err(&names.humans, e))?;
+        let stats = pubsub!(node, &names.stats, Stats)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| err(&names.stats, e))?;
+        let listener = node
+            .service_builder(&service_name(&names.events)?)
+            .event()
+            .open_or_create()
+            .map_err(|e| err(&names.events, e))?
+            .listener_builder()
+            .create()
+            .map_err(|e| err(&names.events, e))?;
+        Ok(HumanSubscriber { _node: node, humans, stats, listener })
+    }
+
+    /// Waits up to `timeout` for an event, then hands every pending frame to `on_frame` and
+    /// stats to `on_stats`.
+    pub fn wait(
+        &self,
+        timeout: core::time::Duration,
+        mut on_frame: impl FnMut(&HumanFrame),
+        mut on_stats: impl FnMut(&Stats),
+    ) -> Result<(), IpcError> {
+        // timed_wait collects every pending activation, so none is left to wake us again.
+        if let Err(e) = self.listener.timed_wait(|_| {}, timeout) {
+            return Err(err("events", e));
+        }
+        loop {
+            match self.humans.receive() {
+                Ok(Some(s)) => on_frame(s.payload()),
+                Ok(None) => break,
+                Err(e) => return Err(err("humans", e)),
+            }
+        }
+        loop {
+            match self.stats.receive() {
+                Ok(Some(s)) => on_stats(s.payload()),
+                Ok(None) => break,
+                Err(e) => return Err(err("stats", e)),
+            }
+        }
+        Ok(())
+    }
+}

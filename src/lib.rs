@@ -9,8 +9,11 @@ pub mod capture;
 pub mod cli;
 #[cfg(feature = "ipc")]
 pub mod ipc;
+pub mod inference;
 pub mod mocap;
 pub mod npy;
 pub mod ouster;
 pub mod perception;
+#[cfg(all(feature = "ipc", feature = "inference"))]
+pub mod pipeline;
 pub mod sim;

@@ -161,6 +161,8 @@ fn truth_point_counts_and_bodies_agree_with_the_capture() {
             let frame = &labels[k * w * h..(k + 1) * w * h];
             let pixels: Vec<usize> = (0..w * h).filter(|&i| frame[i] == label).collect();
             assert_eq!(pixels.len(), n, "frame {k} person {id}");
+            let listed: Vec<usize> = p["pixels"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as usize).collect();
+            assert_eq!(listed, pixels, "frame {k} person {id}: truth pixels are the labelled ones, sorted");
             assert!(n > 20, "frame {k} person {id}: the test needs points on the person ({n})");
             let verts = &sim2.people[id as usize - 1].vertices;
             for &i in &pixels {

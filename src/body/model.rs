@@ -417,15 +417,26 @@ impl BodyModel {
         f
     }
 
-    /// One posed vertex, for callers that need a few (e.g. the feet) without skinning all.
-    /// `out` must hold the result of `forward` with the same `pose`, `betas` and `trans`.
-    pub fn vertex(&self, v: usize, pose: &[Mat3; NUM_JOINTS], betas: &[f32; NUM_BETAS], out: &BodyOutput) -> [f32; 3] {
+    /// Posed vertices `indices` into `dst` (same length), for callers that need some (e.g.
+    /// the feet) without skinning all. `out` must hold the result of `forward` with the same
+    /// `pose`, `betas` and `trans` (its vertex buffer may be empty). Allocates nothing.
+    pub fn vertices_at(
+        &self,
+        indices: &[usize],
+        pose: &[Mat3; NUM_JOINTS],
+        betas: &[f32; NUM_BETAS],
+        out: &BodyOutput,
+        dst: &mut [[f32; 3]],
+    ) {
         let mut a_t = [[0.0f32; 3]; NUM_JOINTS];
         for j in 0..NUM_JOINTS {
             let rj = mat_vec(&out.rotations[j], out.rest_joints[j]);
             a_t[j] = std::array::from_fn(|c| out.joints[j][c] - rj[c]);
         }
-        self.skin(v, &self.pose_feature(pose), betas, &out.rotations, &a_t)
+        let pf = self.pose_feature(pose);
+        for (d, &v) in dst.iter_mut().zip(indices) {
+            *d = self.skin(v, &pf, betas, &out.rotations, &a_t);
+        }
     }
 
     /// Joint `j`'s skin weight at vertex `v`.

@@ -2,7 +2,8 @@
 //! publishes and print each frame's persons.
 
 use super::CliError;
-use crate::ipc::{HumanFrame, HumanSubscriber};
+use crate::ipc::HumanSubscriber;
+use crate::ipc::json::frame_json;
 use std::io::Write;
 use std::time::{Duration, Instant};
 
@@ -23,24 +24,6 @@ pub struct EchoArgs {
     /// Print the message layout (sizes, offsets, type names) as JSON and exit.
     #[arg(long)]
     pub layout: bool,
-}
-
-/// A frame as one results.jsonl line.
-pub fn frame_json(f: &HumanFrame) -> serde_json::Value {
-    serde_json::json!({
-        "frame_id": f.frame_id,
-        "timestamp_ns": f.timestamp_ns,
-        "latency_ns": f.latency_ns,
-        "persons": f.persons().iter().map(|p| serde_json::json!({
-            "track_id": p.track_id,
-            "num_points": p.num_points,
-            "confidence": p.confidence,
-            "pose_aa": p.pose_aa.iter().flatten().collect::<Vec<_>>(),
-            "betas": p.betas,
-            "translation": p.translation,
-            "joints": p.joints,
-        })).collect::<Vec<_>>(),
-    })
 }
 
 pub fn run(args: EchoArgs) -> Result<(), CliError> {

@@ -35,7 +35,8 @@ pub struct MocapArgs {
     pub fps: Vec<f64>,
     /// Print the per-clip checks at 20 Hz (bone directions against the BVH, feet, flips);
     /// fails if a clip's mean bone error is over 5 degrees, its feet's lowest point is more
-    /// than 3 cm off the ground, or a joint turns over 90 degrees between two frames.
+    /// than 3 cm off the ground (for clips that stand on their feet), or a joint turns over
+    /// 90 degrees between two frames where the BVH does not.
     #[arg(long)]
     pub report: bool,
     /// The body model (SMPL-layout npz).
@@ -97,14 +98,17 @@ fn write_sequence(path: &Path, model: &BodyModel, m: &Motion) -> Result<(), CliE
 /// One row of the check table.
 pub fn report_row(name: &str, m: &Motion, c: &ClipCheck, fixed: usize) -> String {
     format!(
-        "{name:<34} {:>6} {:>6.2} {:>8.2} {:>8.2} {:>9.1} {:>9.1} {:>5} {:>8.1} {:>15} {:>6}",
+        "{name:<34} {:>6} {:>6.2} {:>8.2} {:>8.2} {:>9.1} {:>9.1} {:>5} {:>9.1} {:>5} {:>5} {:>8.1} {:>15} {:>6}",
         c.frames,
         m.betas[0],
         c.bone_err_mean_deg,
         c.bone_err_p95_deg,
         c.feet_lowest_m * 100.0,
         c.feet_median_m * 100.0,
+        if m.feet_support { "yes" } else { "no" },
+        c.body_lowest_m * 100.0,
         c.flips,
+        c.fast,
         c.max_step_deg,
         crate::body::SMPL_JOINT_NAMES[c.max_step_joint],
         fixed,
@@ -113,9 +117,12 @@ pub fn report_row(name: &str, m: &Motion, c: &ClipCheck, fixed: usize) -> String
 
 /// Columns: 20 Hz frames; fitted beta0; mean and 95th percentile bone-direction error
 /// against the BVH (deg); lowest and median-per-frame lowest foot vertex (cm above ground);
-/// joint turns over 90 deg between frames; the largest turn (deg) and its joint; BVH
-/// joint-frames repaired as capture glitches.
-pub const REPORT_HEADER: &str = "clip                               frames  beta0 bone_err bone_p95  feet_low  feet_med flips max_step        at_joint  fixed";
+/// whether the clip stands on its feet (else the body, not the feet, is grounded); lowest
+/// body vertex (cm);
+/// joint turns over 90 deg between frames that the BVH does not make (flips) and that it does
+/// make (fast); the largest turn (deg) and its joint; BVH joint-frames repaired as capture
+/// glitches.
+pub const REPORT_HEADER: &str = "clip                               frames  beta0 bone_err bone_p95  feet_low  feet_med  feet  body_low flips  fast max_step        at_joint  fixed";
 
 pub fn run(args: MocapArgs) -> Result<(), CliError> {
     let model = BodyModel::load(&args.body_model)?;
@@ -149,7 +156,8 @@ pub fn run(args: MocapArgs) -> Result<(), CliError> {
             if args.report {
                 let c = check(&model, &m);
                 println!("{}", report_row(&stem, &m, &c, fixed));
-                if c.bone_err_mean_deg > MAX_BONE_ERR_DEG || c.feet_lowest_m.abs() > MAX_FEET_LOWEST_M || c.flips > 0 {
+                let feet_bad = m.feet_support && c.feet_lowest_m.abs() > MAX_FEET_LOWEST_M;
+                if c.bone_err_mean_deg > MAX_BONE_ERR_DEG || feet_bad || c.flips > 0 {
                     failed.push(stem.clone());
                 }
             }

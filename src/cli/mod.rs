@@ -2,10 +2,15 @@
 //! clear line naming the file and what was wrong, and exits non-zero.
 
 pub mod decode;
+pub mod eval;
 #[cfg(feature = "ipc")]
 pub mod echo;
 pub mod mocap;
+#[cfg(all(feature = "ipc", feature = "inference"))]
+pub mod replay;
+pub mod segment;
 pub mod simulate;
+pub mod emulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -28,6 +33,9 @@ pub struct Cli {
 pub enum Command {
     /// Decode a capture: per-scan completeness, packet and drop totals, optional XYZ dump.
     Decode(decode::DecodeArgs),
+    /// Run the full pipeline over a capture (default: the bundled demo), publishing like the daemon.
+    #[cfg(all(feature = "ipc", feature = "inference"))]
+    Replay(replay::ReplayArgs),
     /// Subscribe to the daemon's shared-memory services and print each frame's persons.
     #[cfg(feature = "ipc")]
     Echo(echo::EchoArgs),
@@ -35,6 +43,14 @@ pub enum Command {
     Mocap(mocap::MocapArgs),
     /// Simulate a scene (capture, metadata and truth) or a training dataset.
     Simulate(simulate::SimulateArgs),
+    /// Act as a sensor: a scene's or a capture's packets over UDP at the real rate, plus the HTTP API.
+    Emulate(emulate::EmulateArgs),
+    /// Segment and track people in a capture: per-scan tracks (ids, points, centroids) as
+    /// JSON lines, optionally a top-view PNG of the tracks.
+    Segment(segment::SegmentArgs),
+    /// Score segmentation and tracking (MOTA, ID switches, point precision/recall) against
+    /// the simulator's truth.
+    Eval(eval::EvalArgs),
 }
 
 /// A command's failure: one line for the user, exit code 1.
@@ -59,8 +75,13 @@ pub fn main() -> ExitCode {
         Command::Decode(args) => decode::run(args),
         #[cfg(feature = "ipc")]
         Command::Echo(args) => echo::run(args),
+        #[cfg(all(feature = "ipc", feature = "inference"))]
+        Command::Replay(args) => replay::run(args),
         Command::Mocap(args) => mocap::run(args),
         Command::Simulate(args) => simulate::run(args),
+        Command::Emulate(args) => emulate::run(args),
+        Command::Segment(args) => segment::run(args),
+        Command::Eval(args) => eval::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -8,6 +8,7 @@
 //! sample is replaced), publishers discard rather than wait, buffers are bounded. The daemon
 //! owns SIGINT/SIGTERM, so iceoryx2's own signal handling is disabled.
 
+pub mod json;
 pub mod types;
 
 pub use types::{HumanFrame, LAYOUT_VERSION, MAX_PERSONS, Person, Stats, TrackPoint};

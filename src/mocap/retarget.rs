@@ -14,7 +14,8 @@
 //! The body's shape: beta0 is fitted so that the model's leg (hip-knee-ankle) is as long as
 //! the BVH actor's, the other betas are 0. The pelvis follows the BVH hips, scaled by the
 //! leg-length ratio that remains; one vertical offset per clip puts the lowest point of the
-//! body (over the whole clip) on the ground.
+//! feet (over the whole clip) on the ground, or of the whole body for clips that do not stand
+//! on their feet (see [`Motion::feet_support`]).
 
 use super::bvh::{Bvh, BvhPose};
 use super::skeleton::Mapping;
@@ -47,7 +48,18 @@ pub struct Motion {
     pub reference: Vec<[[f32; 3]; NUM_JOINTS]>,
     /// Model leg length over the BVH actor's (after the beta0 fit).
     pub scale: f64,
+    /// The BVH's own rotation of each SMPL joint's rotation source relative to its parent's
+    /// (joint 0: the source's global rotation), per frame: tells real fast motion from flips.
+    pub source_local: Vec<[Mat3; NUM_JOINTS]>,
+    /// Whether the clip stands on its feet: the BVH's ankles and toes come within
+    /// [`FEET_SUPPORT_M`] of its lowest joint. Then the lowest foot vertex over the clip is
+    /// put on the ground, else the lowest vertex of the whole body (crawling with the feet
+    /// lifted, for example).
+    pub feet_support: bool,
 }
+
+/// See [`Motion::feet_support`].
+pub const FEET_SUPPORT_M: f32 = 0.05;
 
 fn v3(a: [f64; 3]) -> [f32; 3] {
     a.map(|x| x as f32)
@@ -107,6 +119,9 @@ fn children(j: usize) -> impl Iterator<Item = usize> {
 fn framed(j: usize, p: &[[f32; 3]; NUM_JOINTS]) -> Option<Mat3> {
     FRAMED.iter().find(|f| f.0 == j).map(|&(_, r, l, u)| frame(sub(p[l], p[r]), sub(p[u], p[j])))
 }
+
+/// A retargeted source frame: the frame, the reference positions, the BVH source rotations.
+pub type Computed = (Frame, [[f32; 3]; NUM_JOINTS], [Mat3; NUM_JOINTS]);
 
 /// Sets up and runs the retargeting of one clip.
 pub struct Retargeter<'a> {
@@ -184,7 +199,7 @@ impl<'a> Retargeter<'a> {
 
     /// Retargets source frame `i` (after the skipped ones). Returns the frame in the world
     /// frame before the ground offset, and the reference positions likewise.
-    pub fn frame(&mut self, i: usize) -> (Frame, [[f32; 3]; NUM_JOINTS]) {
+    pub fn frame(&mut self, i: usize) -> Computed {
         self.bvh.pose(Some(i + self.map.skip_frames), &mut self.pose);
         let p: [[f32; 3]; NUM_JOINTS] = self.map.positions(self.bvh, &self.pose).map(v3);
         let src: [Mat3; NUM_JOINTS] =
@@ -215,7 +230,11 @@ impl<'a> Retargeter<'a> {
         let pelvis = mat_vec(&MODEL_TO_WORLD, p[0].map(|c| c * s));
         let trans = sub(pelvis, self.rest[0]);
         let reference = p.map(|q| mat_vec(&MODEL_TO_WORLD, q.map(|c| c * s)));
-        (Frame { pose, trans }, reference)
+        let mut source_local = src;
+        for j in 1..NUM_JOINTS {
+            source_local[j] = mat_mul(&transpose(&src[SMPL_PARENTS[j] as usize]), &src[j]);
+        }
+        (Frame { pose, trans }, reference, source_local)
     }
 
     /// The whole clip at `fps`: local rotations slerped, translation and reference
@@ -227,8 +246,8 @@ impl<'a> Retargeter<'a> {
         let n = (duration * fps + 1e-6).floor() as usize + 1;
         let mut frames = Vec::with_capacity(n);
         let mut reference = Vec::with_capacity(n);
+        let mut source_local = Vec::with_capacity(n);
         // Consecutive output frames share source frames: keep the last two.
-        type Computed = (Frame, [[f32; 3]; NUM_JOINTS]);
         let mut cache: Vec<(usize, Computed)> = Vec::with_capacity(3);
         let mut fetch = |this: &mut Self, idx: usize| -> Computed {
             if let Some(x) = cache.iter().find(|x| x.0 == idx) {
@@ -245,19 +264,22 @@ impl<'a> Retargeter<'a> {
             let t = k as f64 / fps / src_dt;
             let i = (t.floor() as usize).min(n_src - 1);
             let a = (t - i as f64) as f32;
-            let (f0, r0) = fetch(&mut self, i);
+            let (f0, r0, s0) = fetch(&mut self, i);
             if a < 1e-4 || i + 1 >= n_src {
                 frames.push(f0);
                 reference.push(r0);
+                source_local.push(s0);
                 continue;
             }
-            let (f1, r1) = fetch(&mut self, i + 1);
+            let (f1, r1, s1) = fetch(&mut self, i + 1);
+            source_local.push(std::array::from_fn(|j| slerp(&s0[j], &s1[j], a)));
             let pose = std::array::from_fn(|j| slerp(&f0.pose[j], &f1.pose[j], a));
             let trans = std::array::from_fn(|c| f0.trans[c] + a * (f1.trans[c] - f0.trans[c]));
             frames.push(Frame { pose, trans });
             reference.push(std::array::from_fn(|j| std::array::from_fn(|c| r0[j][c] + a * (r1[j][c] - r0[j][c]))));
         }
-        let mut motion = Motion { fps, betas: self.betas, frames, reference, scale: self.scale };
+        let mut motion =
+            Motion { fps, betas: self.betas, frames, reference, scale: self.scale, source_local, feet_support: true };
         ground(self.model, &mut motion);
         motion
     }
@@ -296,18 +318,35 @@ pub fn foot_vertices(model: &BodyModel) -> Vec<usize> {
         .collect()
 }
 
-/// Lowest z of `verts` for frame `f` of `motion`.
-pub fn lowest(model: &BodyModel, motion: &Motion, f: usize, verts: &[usize], out: &mut crate::body::BodyOutput) -> f32 {
+/// Lowest z of `verts` for frame `f` of `motion`; `buf` is scratch of `verts.len()`.
+pub fn lowest(
+    model: &BodyModel,
+    motion: &Motion,
+    f: usize,
+    verts: &[usize],
+    out: &mut crate::body::BodyOutput,
+    buf: &mut [[f32; 3]],
+) -> f32 {
     let fr = &motion.frames[f];
     model.forward(&fr.pose, &motion.betas, fr.trans, out);
-    verts.iter().map(|&v| model.vertex(v, &fr.pose, &motion.betas, out)[2]).fold(f32::MAX, f32::min)
+    model.vertices_at(verts, &fr.pose, &motion.betas, out, buf);
+    buf.iter().map(|p| p[2]).fold(f32::MAX, f32::min)
 }
 
-/// Shifts the clip vertically so that its lowest point over all frames is at z = 0.
+/// Shifts the clip vertically so that its feet (or, if it does not stand on them, its body)
+/// touch z = 0 at their lowest over the clip.
 fn ground(model: &BodyModel, motion: &mut Motion) {
-    let verts = ground_vertices(model);
+    let low_of = |js: &[usize]| {
+        motion.reference.iter().flat_map(|r| js.iter().map(move |&j| r[j][2])).fold(f32::MAX, f32::min)
+    };
+    let all: Vec<usize> = (0..NUM_JOINTS).collect();
+    motion.feet_support = low_of(&[7, 8, 10, 11]) - low_of(&all) <= FEET_SUPPORT_M;
+    let verts = if motion.feet_support { foot_vertices(model) } else { ground_vertices(model) };
     let mut out = model.new_output(false);
-    let low = (0..motion.frames.len()).map(|f| lowest(model, motion, f, &verts, &mut out)).fold(f32::MAX, f32::min);
+    let mut buf = vec![[0.0f32; 3]; verts.len()];
+    let low = (0..motion.frames.len())
+        .map(|f| lowest(model, motion, f, &verts, &mut out, &mut buf))
+        .fold(f32::MAX, f32::min);
     for f in &mut motion.frames {
         f.trans[2] -= low;
     }

@@ -121,8 +121,17 @@ impl GroundModel {
                 let bin = ((rxy / self.bin_m) as usize).min(self.bins);
                 let cell = self.col_sector[c] as usize * self.bins + bin;
                 let map = if bin < self.bins { self.height[cell] } else { f32::NAN };
-                let is_ground = steps_flat
-                    || if map.is_finite() {
+                let fg = keep_out.is_some_and(|k| k[i]);
+                // A foreground point over known ground is judged by its height alone: far
+                // out, beams hit the ground metres apart, so a foot 15 cm up is a "gentle
+                // step" from the ground hit in front of it.
+                // (Foreground is a few thousand pixels, so the neighbour search is cheap.)
+                let fg_ground = if fg { self.height_at(p[0], p[1]) } else { None };
+                let is_ground = if let Some(z) = fg_ground {
+                    (p[2] - z).abs() <= self.clearance
+                } else {
+                    steps_flat
+                        || if map.is_finite() {
                         (p[2] - map).abs() <= self.clearance
                     } else {
                         // No map here: a column's first point seeds the walk if it is below
@@ -131,13 +140,14 @@ impl GroundModel {
                         prev[0].is_nan()
                             && p[2] < SEED_BELOW_SENSOR_M
                             && (self.mean_n == 0 || (p[2] - self.mean_z).abs() <= SEED_TOLERANCE_M)
-                    };
+                        }
+                };
                 if !is_ground {
                     continue;
                 }
                 ground[i] = true;
                 self.last[c] = p;
-                if bin < self.bins && !keep_out.is_some_and(|k| k[i]) {
+                if bin < self.bins && !fg {
                     let z = &mut self.height[cell];
                     *z = if z.is_finite() { *z + MAP_ALPHA * (p[2] - *z) } else { p[2] };
                     if rxy < MEAN_RANGE_M {

@@ -172,6 +172,26 @@ impl Perception {
         self.tracker.tracks.iter().filter(|t| t.state == TrackState::Confirmed)
     }
 
+    /// This scan's foreground mask after ground removal (image order: see `geometry`).
+    pub fn foreground(&self) -> &[bool] {
+        &self.fg
+    }
+
+    /// This scan's clusters (before the person test).
+    pub fn clusters(&self) -> &Clusterer {
+        &self.clusterer
+    }
+
+    /// The ground elevation map.
+    pub fn ground_model(&self) -> &GroundModel {
+        &self.ground
+    }
+
+    /// This scan's ground labels (image order).
+    pub fn ground(&self) -> &[bool] {
+        &self.is_ground
+    }
+
     pub fn stats(&self) -> &ScanStats {
         &self.stats
     }

@@ -29,6 +29,8 @@ pub struct PersonFrame {
     pub name: String,
     /// Pixels whose first return hit this person's body.
     pub num_points: u32,
+    /// Those pixels, as `row * W + measurement_id` (the staggered image's index), sorted.
+    pub pixels: Vec<u32>,
     pub body: BodyTruth,
 }
 
@@ -50,6 +52,7 @@ impl FrameTruth {
                     "track_id": p.track_id,
                     "name": p.name,
                     "num_points": p.num_points,
+                    "pixels": p.pixels,
                     "pose_aa": p.body.pose_aa.iter().flatten().collect::<Vec<_>>(),
                     "betas": p.body.betas,
                     "translation": p.body.trans,
@@ -67,7 +70,7 @@ pub enum SimError {
     Scene(#[from] super::scene::SceneError),
     #[error("{0}")]
     Body(#[from] crate::body::BodyModelError),
-    #[error("scene sensor: {0}")]
+    #[error("{0}")]
     Sensor(String),
 }
 
@@ -137,7 +140,12 @@ impl SceneSim {
             let n = w2s.rotate([0.0, 0.0, 1.0]);
             (n, super::geom::dot(n, w2s.t), spec.ground.albedo)
         });
-        let people = spec.people.iter().map(|p| Person::new(p, &body)).collect();
+        let people = spec
+            .people
+            .iter()
+            .enumerate()
+            .map(|(i, p)| Person::new(p, &body, info.fps as f64).map_err(|e| SimError::Sensor(format!("people[{i}].clip: {e}"))))
+            .collect::<Result<Vec<_>, _>>()?;
         let n = info.columns_per_frame * info.pixels_per_column;
         let frames = (spec.duration_s * info.fps as f32).round().max(1.0) as usize;
         Ok(SceneSim {
@@ -190,7 +198,13 @@ impl SceneSim {
                 let m = MeshRef { vertices: &mesh.vertices, faces: &mesh.faces, bvh };
                 self.rays.cast_mesh(&m, CARRIED_BASE + i as u32, &mut self.hits);
             }
-            persons.push(PersonFrame { track_id: i as u32 + 1, name: p.name.clone(), num_points: 0, body: truth });
+            persons.push(PersonFrame {
+                track_id: i as u32 + 1,
+                name: p.name.clone(),
+                num_points: 0,
+                pixels: Vec::new(),
+                body: truth,
+            });
         }
         let mut rng = Rng::derive(self.seed, k as u64);
         let (albedo, people) = (&self.albedo, &self.people);
@@ -211,13 +225,20 @@ impl SceneSim {
                 *l = NONE;
             }
         }
-        for l in &self.returns.label {
+        // Person index -> slot in `persons` (absent people have none).
+        let mut slot = vec![usize::MAX; self.people.len()];
+        for (k, pf) in persons.iter().enumerate() {
+            slot[pf.track_id as usize - 1] = k;
+        }
+        for (px, l) in self.returns.label.iter().enumerate() {
             if (PERSON_BASE..CARRIED_BASE).contains(l) {
-                let track = l - PERSON_BASE + 1;
-                if let Some(pf) = persons.iter_mut().find(|pf| pf.track_id == track) {
-                    pf.num_points += 1;
+                if let Some(pf) = slot.get((l - PERSON_BASE) as usize).and_then(|&k| persons.get_mut(k)) {
+                    pf.pixels.push(px as u32);
                 }
             }
+        }
+        for pf in &mut persons {
+            pf.num_points = pf.pixels.len() as u32;
         }
         FrameTruth { frame_id: k as u32, timestamp_ns: T0_NS + (k as f64 * 1e9 / fps) as u64, persons }
     }

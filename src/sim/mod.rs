@@ -20,3 +20,5 @@ pub mod record;
 pub mod scene;
 pub mod world;
 pub mod dataset;
+pub mod emulate;
+pub mod http;

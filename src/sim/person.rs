@@ -81,10 +81,51 @@ pub struct Person {
     pub bvh: Option<Bvh>,
     /// The carried object's mesh in the sensor frame (rebuilt per frame; 12 triangles).
     pub carried: Option<(Mesh, Bvh)>,
+    clip: Option<ClipPlayer>,
+}
+
+/// A retargeted mocap clip, placed in the scene, with one grounding offset for these betas.
+struct ClipPlayer {
+    motion: crate::mocap::Motion,
+    /// Rotation and translation from the clip's world into the scene's.
+    turn: Mat3,
+    pelvis0: V3,
+    at: [f32; 2],
+    dz: f32,
 }
 
 impl Person {
-    pub fn new(spec: &PersonSpec, model: &BodyModel) -> Person {
+    /// A person; a clip is retargeted at `fps` (errors name the clip file).
+    pub fn new(spec: &PersonSpec, model: &BodyModel, fps: f64) -> Result<Person, String> {
+        let mut p = Person::with_gait(spec, model);
+        if let Some(path) = &spec.clip {
+            let motion = crate::mocap::retarget_file(path, model, fps)?;
+            if motion.frames.is_empty() {
+                return Err(format!("{}: the clip has no frames", path.display()));
+            }
+            if spec.betas.is_empty() {
+                p.betas = motion.betas;
+            }
+            let j0 = model.rest_joints(&p.betas)[0];
+            let pelvis0 = super::geom::add(motion.frames[0].trans, j0);
+            // Ground the clip once for these betas: its lowest vertex over the clip on z = 0.
+            let mut min_z = f32::INFINITY;
+            for f in motion.frames.iter().step_by(3) {
+                model.forward(&f.pose, &p.betas, f.trans, &mut p.out);
+                min_z = p.out.vertices.iter().fold(min_z, |m, v| m.min(v[2]));
+            }
+            p.clip = Some(ClipPlayer {
+                motion,
+                turn: super::geom::rot_z(spec.heading_deg.to_radians()),
+                pelvis0,
+                at: spec.path[0],
+                dz: -min_z,
+            });
+        }
+        Ok(p)
+    }
+
+    fn with_gait(spec: &PersonSpec, model: &BodyModel) -> Person {
         let mut betas = [0.0; NUM_BETAS];
         betas[..spec.betas.len().min(NUM_BETAS)].copy_from_slice(&spec.betas[..spec.betas.len().min(NUM_BETAS)]);
         let gait = GaitStyle::new(spec.motion, spec.style);
@@ -105,6 +146,7 @@ impl Person {
             vertices: vec![[0.0; 3]; model.num_vertices()],
             bvh: None,
             carried: None,
+            clip: None,
         }
     }
 
@@ -147,18 +189,41 @@ impl Person {
     /// Poses the body at time `t` and moves it into the sensor frame (`w2s`: world to
     /// sensor). Returns the truth, or `None` when the person is not in the scene.
     pub fn update(&mut self, model: &BodyModel, t: f32, w2s: &Rigid) -> Option<BodyTruth> {
-        let pl = self.placement(t)?;
-        let style = if pl.kind == MotionKind::Stand { &self.idle } else { &self.gait };
-        let mut pose = style.pose(pl.phase, t);
-        pose[0] = upright(pl.heading);
-        let truth = pose_into(model, &pose, &self.betas, pl.xy, style.bob(pl.phase), w2s, &mut self.out, &mut self.vertices);
+        let (truth, heading) = if let Some(c) = &self.clip {
+            let n = c.motion.frames.len();
+            let k = ((t - self.start_s).max(0.0) as f64 * c.motion.fps).floor() as usize;
+            if t < self.start_s {
+                return None;
+            }
+            let k = match self.end {
+                PathEnd::Bounce => k % n,
+                PathEnd::Stop => k.min(n - 1),
+                PathEnd::Leave if k >= n => return None,
+                PathEnd::Leave => k,
+            };
+            let f = &c.motion.frames[k];
+            let mut pose = f.pose;
+            pose[0] = mat_mul(&c.turn, &f.pose[0]);
+            let j0 = model.rest_joints(&self.betas)[0];
+            let rel = mat_vec(&c.turn, sub(super::geom::add(f.trans, j0), [c.pelvis0[0], c.pelvis0[1], 0.0]));
+            let root = [rel[0] + c.at[0], rel[1] + c.at[1], rel[2] + c.dz];
+            let trans = sub(root, j0);
+            let heading = self.heading0;
+            (place_posed(model, &pose, &self.betas, trans, w2s, &mut self.out, &mut self.vertices), heading)
+        } else {
+            let pl = self.placement(t)?;
+            let style = if pl.kind == MotionKind::Stand { &self.idle } else { &self.gait };
+            let mut pose = style.pose(pl.phase, t);
+            pose[0] = upright(pl.heading);
+            (pose_into(model, &pose, &self.betas, pl.xy, style.bob(pl.phase), w2s, &mut self.out, &mut self.vertices), pl.heading)
+        };
         match &mut self.bvh {
             Some(b) => b.refit(&self.vertices),
             None => self.bvh = Some(Bvh::build(&self.vertices, model.faces())),
         }
         self.carried = self.carry.map(|c| {
             let mut m = Mesh::default();
-            let r = mat_mul(&w2s.r, &super::geom::rot_z(pl.heading));
+            let r = mat_mul(&w2s.r, &super::geom::rot_z(heading));
             let (center, half) = match c {
                 // Hanging from the right wrist.
                 Carry::Bag => (sub(truth.joints[21], mat_vec(&w2s.r, [0.0, 0.0, 0.2])), [0.06, 0.17, 0.15]),
@@ -210,5 +275,32 @@ pub fn pose_into(
         betas: *betas,
         trans,
         joints: std::array::from_fn(|j| w2s.apply([out.joints[j][0], out.joints[j][1], out.joints[j][2] + dz])),
+    }
+}
+
+/// Poses `model` with world-frame `pose` and `trans` as they are (no grounding) and moves the
+/// vertices into the sensor frame.
+pub fn place_posed(
+    model: &BodyModel,
+    pose: &[Mat3; NUM_JOINTS],
+    betas: &[f32; NUM_BETAS],
+    trans: V3,
+    w2s: &Rigid,
+    out: &mut BodyOutput,
+    vertices_sensor: &mut [V3],
+) -> BodyTruth {
+    let j0 = model.rest_joints(betas)[0];
+    model.forward(pose, betas, trans, out);
+    for (s, v) in vertices_sensor.iter_mut().zip(&out.vertices) {
+        *s = w2s.apply(*v);
+    }
+    let mut pose_s = *pose;
+    pose_s[0] = mat_mul(&w2s.r, &pose[0]);
+    let p = w2s.apply(std::array::from_fn(|k| j0[k] + trans[k]));
+    BodyTruth {
+        pose_aa: to_axis_angle(&pose_s),
+        betas: *betas,
+        trans: sub(p, j0),
+        joints: std::array::from_fn(|j| w2s.apply(out.joints[j])),
     }
 }

@@ -212,6 +212,11 @@ pub struct PersonSpec {
     pub albedo: f32,
     #[serde(default)]
     pub carry: Option<Carry>,
+    /// A mocap clip (.bvh, relative to the scene file) played instead of the gait, from
+    /// `path[0]` facing `heading_deg`; `end` decides what happens when it is over (bounce
+    /// replays it).
+    #[serde(default)]
+    pub clip: Option<PathBuf>,
 }
 
 fn walk() -> MotionKind {
@@ -257,9 +262,17 @@ impl SceneSpec {
             path: path.display().to_string(),
             msg: e.to_string().trim().replace('\n', " "),
         })?;
+        let dir = path.parent().unwrap_or(Path::new("."));
         if let Some(b) = &spec.body_model {
             if b.is_relative() {
-                spec.body_model = Some(path.parent().unwrap_or(Path::new(".")).join(b));
+                spec.body_model = Some(dir.join(b));
+            }
+        }
+        for p in &mut spec.people {
+            if let Some(c) = &p.clip {
+                if c.is_relative() {
+                    p.clip = Some(dir.join(c));
+                }
             }
         }
         spec.validate(path)?;
@@ -308,7 +321,7 @@ impl SceneSpec {
             check(!h.path.is_empty(), p, &key("path"), "needs at least one [x, y] point")?;
             check(h.path.iter().all(finite), p, &key("path"), "points must be finite")?;
             check(
-                h.motion == MotionKind::Stand || h.path.len() >= 2,
+                h.motion == MotionKind::Stand || h.clip.is_some() || h.path.len() >= 2,
                 p,
                 &key("path"),
                 "a walking or running person needs at least two points",

@@ -18,6 +18,7 @@ def main(argv=None) -> int:
     t.add_argument("--preset", default="edge", choices=["paper", "edge", "tiny"])
     t.add_argument("--variant", default="livehps", help="livehps, no-vad, no-cpo, average, lip")
     t.add_argument("--epochs", type=int, default=30)
+    t.add_argument("--steps", type=int, default=0, help="exact optimizer steps (overrides --epochs)")
     t.add_argument("--vad-epochs", type=int, default=3)
     t.add_argument("--batch", type=int, default=8)
     t.add_argument("--lr", type=float, default=1e-3)
@@ -28,6 +29,8 @@ def main(argv=None) -> int:
     t.add_argument("--T", type=int, default=0, help="window length (0: the preset's)")
     t.add_argument("--no-augment", action="store_true")
     t.add_argument("--no-eval", action="store_true", help="skip the final test-subject tables")
+    t.add_argument("--eval-limit", type=int, default=256,
+                   help="test sequences in the final tables (0: all; full-mesh metrics cost ~3 ms per frame and variant)")
     t.add_argument("--resume", action="store_true")
 
     e = sub.add_parser("evaluate", help="the paper's tables for a run on the test subjects")
@@ -53,6 +56,10 @@ def main(argv=None) -> int:
     f.add_argument("--train", type=int, default=8)
     f.add_argument("--seed", type=int, default=0)
 
+    lt = sub.add_parser("latency", help="onnxruntime per-window latency of a preset (random weights)")
+    lt.add_argument("--preset", default="edge")
+    lt.add_argument("--onnx", help="time this file instead of a fresh export")
+
     a = ap.parse_args(argv)
     import torch
 
@@ -64,12 +71,12 @@ def main(argv=None) -> int:
             from .smpl import load_body
             from .train import TrainConfig, load_model, train
 
-            tc = TrainConfig(data=a.data, out=a.out, preset=a.preset, variant=a.variant, epochs=a.epochs,
+            tc = TrainConfig(data=a.data, out=a.out, preset=a.preset, variant=a.variant, epochs=a.epochs, steps=a.steps,
                              vad_epochs=a.vad_epochs, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
                              max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T)
             out = train(tc, resume=a.resume)
             if not a.no_eval:
-                res = evaluate_run(load_model(out), load_body(), a.data)
+                res = evaluate_run(load_model(out), load_body(), a.data, limit=a.eval_limit or None)
                 print(write_report(res, out, f"{a.preset}/{a.variant}"))
         elif a.cmd == "evaluate":
             from .evaluate import evaluate_run, write_report
@@ -113,6 +120,10 @@ def main(argv=None) -> int:
 
                 q = quantize_int8(p, a.int8, calibration_windows(a.data, model.cfg.T, a.calib))
                 print(f"wrote {q} ({q.stat().st_size} bytes)")
+        elif a.cmd == "latency":
+            from .latency import main as latency
+
+            print(latency(a.preset, a.onnx))
         elif a.cmd == "fixture":
             from .fixtures import write_fixture
 

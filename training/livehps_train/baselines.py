@@ -15,7 +15,7 @@ from torch import nn
 
 from .config import NUM_BETAS, NUM_JOINTS, ModelConfig
 from .layers import MLP
-from .model import IDENTITY_6D, BodyTracker, LiveHPS
+from .model import BodyTracker, LiveHPS, start_pose_6d
 
 
 class LIP(nn.Module):
@@ -29,7 +29,7 @@ class LIP(nn.Module):
         self.pose_head = MLP([2 * h, 2 * h, NUM_JOINTS * 6], last_act=False)
         self.shape_gru = nn.GRU(f + NUM_JOINTS * 3, h, batch_first=True, bidirectional=True)
         self.shape_head = MLP([2 * h, 2 * h, NUM_BETAS], last_act=False)
-        self.register_buffer("identity6d", torch.tensor(IDENTITY_6D), persistent=False)
+        self.register_buffer("identity6d", start_pose_6d(), persistent=False)
         nn.init.zeros_(self.pose_head.net[-1].weight)
         nn.init.zeros_(self.pose_head.net[-1].bias)
 

@@ -82,3 +82,37 @@ def augment_heading(b: dict[str, torch.Tensor], body: BodyModel, rng: np.random.
     rm[:, :, 0] = torch.einsum("bij,btjk->btik", R, b["rotmats"][:, :, 0])
     out["rotmats"] = rm
     return out
+
+
+# SMPL joint order with left and right exchanged.
+LR_SWAP = [0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20, 23, 22]
+_M_WORLD = torch.diag(torch.tensor([1.0, -1.0, 1.0]))  # mirror y in the sensor frame
+_M_BODY = torch.diag(torch.tensor([-1.0, 1.0, 1.0]))  # SMPL's left-right axis is x
+
+
+def augment_mirror(b: dict[str, torch.Tensor], body: BodyModel, rng: np.random.Generator, p: float = 0.5):
+    """Left-right mirroring of a random subset of windows (the simulator leaves it to training).
+
+    The scene is mirrored in the plane y = 0 of the sensor (followed by the random heading,
+    any vertical plane); the person becomes the mirror-image person: joints swap sides, a
+    local rotation L_k becomes Mb L_swap(k) Mb (Mb mirrors SMPL's x axis), the root
+    M G_0 Mb, and trans M (trans + J0) - J0. Exact for a left-right symmetric template (the
+    shipped one is symmetric to 0.1 mm). Negating y is exact in float, so the FPS choice is
+    unchanged."""
+    flip = torch.from_numpy(rng.uniform(size=b["trans"].shape[0]) < p)
+    if not bool(flip.any()):
+        return b
+    out = dict(b)
+    neg = torch.tensor([1.0, -1.0, 1.0])
+    for k in ("points", "loc", "vertex_points"):
+        out[k] = torch.where(flip.view(-1, *[1] * (b[k].dim() - 1)), b[k] * neg, b[k])
+    j = b["joints"][:, :, LR_SWAP] * neg
+    out["joints"] = torch.where(flip.view(-1, 1, 1, 1), j, b["joints"])
+    rm = b["rotmats"][:, :, LR_SWAP]
+    mirrored = _M_BODY @ rm @ _M_BODY
+    mirrored[:, :, 0] = _M_WORLD @ b["rotmats"][:, :, 0] @ _M_BODY
+    out["rotmats"] = torch.where(flip.view(-1, 1, 1, 1, 1), mirrored, b["rotmats"])
+    j0 = body.rest_joints(b["betas"])[:, 0][:, None]
+    tr = (b["trans"] + j0) * neg - j0
+    out["trans"] = torch.where(flip.view(-1, 1, 1), tr, b["trans"])
+    return out

@@ -91,7 +91,9 @@ def evaluate_run(model, body, data_dir, split="test", limit=None, tables=True) -
     fps = float(d["fps"])
     res = {"split": split, "main": full_metrics(model, body, w, raw, fps)}
     if tables:
-        res["lengths"] = {str(L): full_metrics(model, body, w, raw, fps, T=L) for L in LENGTHS if L <= T}
+        # An exported model has T fixed in its graph: only the torch model runs shorter windows.
+        lengths = [L for L in LENGTHS if L <= T] if isinstance(model, torch.nn.Module) else [T]
+        res["lengths"] = {str(L): full_metrics(model, body, w, raw, fps, T=L) for L in lengths}
         res["points"] = points_table(model, body, w, raw)
     return res
 

@@ -47,7 +47,10 @@ def sucd_frames(points: torch.Tensor, num_points: torch.Tensor, vertices: torch.
     for i in range(points.shape[0]):
         n = int(num_points[i])
         if n:
-            out[i] = torch.cdist(points[i, :n], vertices[i]).amin(-1).pow(2).mean()
+            # Direct differences, not the |x|^2 - 2xy + |y|^2 shortcut, which loses ~0.2 mm
+            # to float32 cancellation at sensor-frame coordinates of a few metres.
+            d = torch.cdist(points[i, :n], vertices[i], compute_mode="donot_use_mm_for_euclid_dist")
+            out[i] = d.amin(-1).pow(2).mean()
     return out
 
 

@@ -16,9 +16,18 @@ from torch import nn
 from .config import NUM_BETAS, NUM_JOINTS, ModelConfig
 from .layers import MLP, Attention, Encoder
 
-# 6D of the identity rotation (first two columns of I, column-major: c1 then c2). The pose
-# head predicts an offset from it so an untrained model outputs the rest pose, not garbage.
+# The pose head predicts an offset from a start pose so an untrained model outputs a standing
+# rest pose, not garbage: identity for every local joint rotation, and for joint 0 the turn
+# from SMPL's Y-up model frame to the Z-up sensor frame (+90 deg about x), because people
+# stand upright in front of a level lidar. 6D = the first two ROWS (body.py's convention).
 IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+ROOT_UPRIGHT_6D = (1.0, 0.0, 0.0, 0.0, 0.0, -1.0)
+
+
+def start_pose_6d() -> torch.Tensor:
+    t = torch.tensor(IDENTITY_6D).repeat(NUM_JOINTS, 1)
+    t[0] = torch.tensor(ROOT_UPRIGHT_6D)
+    return t
 
 
 class BodyTracker(nn.Module):
@@ -112,7 +121,7 @@ class LiveHPS(nn.Module):
         self.shape_block = STBlock(cfg, f)
         self.shape_head = MLP([cfg.spatial_dim, cfg.spatial_dim, NUM_BETAS], last_act=False)
         self.trans = TranslationSolver(cfg) if cfg.translation == "solver" else None
-        self.register_buffer("identity6d", torch.tensor(IDENTITY_6D), persistent=False)
+        self.register_buffer("identity6d", start_pose_6d(), persistent=False)
         for head in (self.cpo_head, self.pose_head):
             if head is not None:  # start from "no correction" / identity rotations
                 nn.init.zeros_(head.weight)

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .baselines import VARIANTS, build_model
-from .batches import Windows, augment_heading
+from .batches import Windows, augment_heading, augment_mirror
 from .config import ModelConfig, preset
 from .data import load_split, read_manifest
 from .evaluate import full_metrics
@@ -33,6 +33,7 @@ class TrainConfig:
     preset: str = "edge"
     variant: str = "livehps"
     epochs: int = 30
+    steps: int = 0  # >0: train exactly this many optimizer steps (overrides epochs)
     vad_epochs: int = 3
     batch: int = 8
     lr: float = 1e-3
@@ -40,7 +41,7 @@ class TrainConfig:
     seed: int = 0
     threads: int = 1  # 1: on a shared 2-core box, 2 threads were 3-5x slower (OpenMP waits)
     loss_vertices: int = 1723
-    val_windows: int = 64
+    val_windows: int = 32
     max_minutes: float = 0.0  # 0: no limit; else stop (checkpointed) after this wall time
     limit: int = 0  # use only the first N training sequences (0: all)
     augment: bool = True
@@ -65,7 +66,9 @@ def _log(out: Path, rec: dict) -> None:
         f.write(json.dumps(rec) + "\n")
 
 
-def train(tc: TrainConfig, resume: bool = False, log=print) -> Path:
+def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | None = None) -> Path:
+    """stop_after: return after that many main epochs of this call, as if killed right after
+    a checkpoint (tests use it to check that --resume continues the same run)."""
     torch.set_num_threads(tc.threads)
     torch.manual_seed(tc.seed)
     out = Path(tc.out)
@@ -100,7 +103,10 @@ def train(tc: TrainConfig, resume: bool = False, log=print) -> Path:
     log(f"model {tc.preset}/{tc.variant}: {count_parameters(model)} parameters")
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     steps_per_epoch = train_w.steps_per_epoch(tc.batch)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=tc.epochs * steps_per_epoch,
+    total_steps = tc.steps or tc.epochs * steps_per_epoch
+    epochs = -(-total_steps // steps_per_epoch)
+    log(f"{total_steps} steps: {epochs} epochs of {steps_per_epoch} steps, batch {tc.batch}")
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=total_steps,
                                                 pct_start=0.05, anneal_strategy="cos")
     vopt = torch.optim.AdamW(vtrack.parameters(), lr=tc.lr, weight_decay=tc.weight_decay) if vtrack else None
     rng = np.random.default_rng(tc.seed)
@@ -131,7 +137,7 @@ def train(tc: TrainConfig, resume: bool = False, log=print) -> Path:
         return tc.max_minutes > 0 and time.time() - start > tc.max_minutes * 60
 
     def prep(b):
-        return augment_heading(b, body, rng) if tc.augment else b
+        return augment_heading(augment_mirror(b, body, rng), body, rng) if tc.augment else b
 
     # Stage 1: the vertex tracker.
     while vtrack is not None and vepoch < tc.vad_epochs and not out_of_time():
@@ -152,7 +158,10 @@ def train(tc: TrainConfig, resume: bool = False, log=print) -> Path:
         freeze(vtrack)
 
     # Stage 2: the network.
-    while epoch < tc.epochs and not out_of_time():
+    done_here = 0
+    while epoch < epochs and step < total_steps and not out_of_time():
+        if stop_after is not None and done_here >= stop_after:
+            return out
         model.train()
         te, terms = time.time(), {}
         for b in train_w.epoch_batches(rng, tc.batch):
@@ -167,8 +176,8 @@ def train(tc: TrainConfig, resume: bool = False, log=print) -> Path:
             step += 1
             for k, v in parts.items():
                 terms.setdefault(k, []).append(v)
-            terms.setdefault("total", []).append(float(loss))
-            if out_of_time():
+            terms.setdefault("total", []).append(loss.item())
+            if out_of_time() or step >= total_steps:
                 break
         epoch += 1
         val = full_metrics(model, body, val_w, None, float(manifest.get("fps", 10.0)), limit=tc.val_windows)
@@ -182,6 +191,7 @@ def train(tc: TrainConfig, resume: bool = False, log=print) -> Path:
             best = val["J_err_PST"]
             _save(out / "best.pt", {"model": model.state_dict(), "config": cfg.to_dict(), "epoch": epoch})
         checkpoint()
+        done_here += 1
     _save(out / "model.pt", {"model": model.state_dict(), "config": cfg.to_dict(), "epoch": epoch})
     return out
 

@@ -47,7 +47,7 @@ def test_window_output_is_centred_and_empty_frames_copy_loc():
     np.testing.assert_array_equal(out[0], 0)
     np.testing.assert_array_equal(loc[0], loc[1])  # no earlier frame: the next non-empty one
     np.testing.assert_array_equal(loc[3], loc[2])  # earlier non-empty frame wins
-    np.testing.assert_allclose(loc[1], pts[1].mean(0), atol=1e-6)
+    np.testing.assert_allclose(loc[1], pts[1].astype(np.float64).mean(0), atol=1e-6)
     assert len(set(idx[1].tolist())) == 256  # FPS picks distinct points
     assert idx[2].tolist() == [i % 100 for i in range(256)]
     np.testing.assert_array_equal(out[1], pts[1, idx[1]] - loc[1])
@@ -72,8 +72,11 @@ def test_loader_reads_the_simulator_format(fixture_dir):
     n, T = d["num_points"].shape
     assert d["points"].shape == (n, T, 256, 3)
     assert d["joints"].shape == (n, T, 24, 3) and d["betas"].shape == (n, 10)
-    np.testing.assert_allclose(d["loc"] + d["points"].mean(2), d["loc"], atol=0.05)
-    # loc is the raw mean; the VAD vertices lie near the points they were matched to
+    # FPS spreads samples evenly, so their mean stays near the raw mean (the centre)
+    assert np.abs(d["points"].mean(2)).max() < 0.1
+    # loc is where the person is (2-12 m away in the fixture), not the sensor origin
+    assert (np.linalg.norm(d["loc"], axis=-1) > 1.5).all()
+    # the VAD vertices lie near the points they were matched to (1 cm noise, ~2 cm spacing)
     assert np.abs(d["vertex_points"] - d["points"]).max() < 0.15
     assert set(d["subject"].tolist()) <= {0, 1, 2, 3}
     assert set(load_split(fixture_dir, "test")["subject"].tolist()) == {5}

@@ -41,7 +41,7 @@ impl TopView {
         let side = ((2.0 * extent * SCALE) as usize).clamp(200, MAX_SIDE);
         let scale = side as f32 / (2.0 * extent);
         let mut rgb = vec![16u8; side * side * 3];
-        let mut put = |x: i64, y: i64, c: [u8; 3], rgb: &mut Vec<u8>| {
+        let put = |x: i64, y: i64, c: [u8; 3], rgb: &mut Vec<u8>| {
             if x >= 0 && y >= 0 && (x as usize) < side && (y as usize) < side {
                 let i = (y as usize * side + x as usize) * 3;
                 rgb[i..i + 3].copy_from_slice(&c);

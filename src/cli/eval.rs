@@ -1,0 +1,262 @@
+//! `livehps eval --truth truth.jsonl (--seg seg.jsonl | --results results.jsonl)
+//!  [--labels labels.npy] [--match-dist M] [--min-points N] [--seg-range M] [--json]`
+//!
+//! Tracking (MOTA, MOTP, ID switches, mostly tracked) and, when per-pixel truth exists,
+//! per-person point precision/recall. People are matched per frame by ground-plane distance
+//! between the reported centroid (seg) or translation (results) and the true pelvis. Scans
+//! the segmenter spent learning its background are left out (it reports nobody by design).
+//! The report is one JSON object with a section per metric family, so pose metrics can be
+//! added beside `tracking` without changing it.
+
+use super::CliError;
+use crate::perception::metrics::{EvalOptions, HypPerson, MotAccumulator, TrackingReport, TruthPerson};
+use serde_json::Value;
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+
+#[derive(clap::Args, Debug)]
+pub struct EvalArgs {
+    /// The simulator's truth.jsonl.
+    #[arg(long)]
+    pub truth: PathBuf,
+    /// `livehps segment` output.
+    #[arg(long, conflicts_with = "results")]
+    pub seg: Option<PathBuf>,
+    /// Pipeline results (persons with track_id and translation).
+    #[arg(long)]
+    pub results: Option<PathBuf>,
+    /// Per-pixel object labels (frames x H x W int32, staggered). Default: labels.npy beside
+    /// the truth, if there is one.
+    #[arg(long)]
+    pub labels: Option<PathBuf>,
+    /// Largest ground-plane distance (m) for a match.
+    #[arg(long, default_value_t = 1.0)]
+    pub match_dist: f32,
+    /// True people with fewer points are don't-care.
+    #[arg(long, default_value_t = 10)]
+    pub min_points: u32,
+    /// Point precision/recall covers people within this range (m).
+    #[arg(long, default_value_t = 25.0)]
+    pub seg_range: f32,
+    /// Print the full report as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The simulator's person label range in labels.npy (see `sim::frame`): label
+/// `PERSON_BASE + i` is the person with track_id `i + 1`.
+const PERSON_BASE: i32 = 1000;
+const CARRIED_BASE: i32 = 2000;
+
+#[derive(Debug, serde::Serialize)]
+pub struct EvalReport {
+    pub truth: String,
+    pub hypotheses: String,
+    pub frames_evaluated: u64,
+    pub frames_learning_skipped: u64,
+    pub options: EvalOptions,
+    pub tracking: TrackingReport,
+}
+
+fn open_lines(p: &Path) -> Result<impl Iterator<Item = (usize, Result<String, std::io::Error>)>, CliError> {
+    let f = std::fs::File::open(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+    Ok(BufReader::new(f).lines().enumerate())
+}
+
+fn parse_line(p: &Path, n: usize, line: Result<String, std::io::Error>) -> Result<Option<Value>, CliError> {
+    let line = line.map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+    if line.trim().is_empty() {
+        return Ok(None);
+    }
+    serde_json::from_str(&line).map(Some).map_err(|e| CliError(format!("{}: line {}: {e}", p.display(), n + 1)))
+}
+
+fn xy(v: &Value) -> Option<[f32; 2]> {
+    Some([v.get(0)?.as_f64()? as f32, v.get(1)?.as_f64()? as f32])
+}
+
+/// One reported frame: who, where, which pixels; and whether the segmenter was learning.
+struct HypFrame {
+    learning: bool,
+    persons: Vec<HypPerson>,
+}
+
+fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
+    let mut out = HashMap::new();
+    for (n, line) in open_lines(p)? {
+        let Some(v) = parse_line(p, n, line)? else { continue };
+        let bad = |what: &str| CliError(format!("{}: line {}: {what}", p.display(), n + 1));
+        let frame = v["frame_id"].as_u64().ok_or_else(|| bad("no frame_id"))? as u32;
+        let learning = v["stats"]["learning"].as_bool().unwrap_or(false);
+        let mut persons = Vec::new();
+        for q in v["persons"].as_array().map(|a| a.as_slice()).unwrap_or(&[]) {
+            // Coasting tracks (no points this scan) are predictions, not detections.
+            if q["num_points"].as_u64() == Some(0) {
+                continue;
+            }
+            let id = q["track_id"].as_u64().ok_or_else(|| bad("person without track_id"))? as u32;
+            let pos = xy(&q["centroid"]).or_else(|| xy(&q["translation"])).ok_or_else(|| bad("person without centroid or translation"))?;
+            let mut pixels: Vec<u32> = q["pixels"]
+                .as_array()
+                .map(|a| a.iter().filter_map(|x| x.as_u64()).map(|x| x as u32).collect())
+                .unwrap_or_default();
+            pixels.sort_unstable();
+            persons.push(HypPerson { id, pos, pixels });
+        }
+        out.insert(frame, HypFrame { learning, persons });
+    }
+    Ok(out)
+}
+
+/// Streams frames of a labels.npy (int32, frames x H x W).
+struct Labels {
+    reader: BufReader<std::fs::File>,
+    path: PathBuf,
+    pixels: usize,
+    frames: usize,
+    buf: Vec<u8>,
+}
+
+impl Labels {
+    fn open(path: &Path) -> Result<Labels, CliError> {
+        let err = |m: String| CliError(format!("{}: {m}", path.display()));
+        let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+        let mut reader = BufReader::new(f);
+        let mut pre = [0u8; 10];
+        reader.read_exact(&mut pre).map_err(|e| err(e.to_string()))?;
+        if &pre[..6] != b"\x93NUMPY" {
+            return Err(err("not an npy file".into()));
+        }
+        let hlen = match pre[6] {
+            1 => u16::from_le_bytes([pre[8], pre[9]]) as usize,
+            2 | 3 => {
+                let mut more = [0u8; 2];
+                reader.read_exact(&mut more).map_err(|e| err(e.to_string()))?;
+                u32::from_le_bytes([pre[8], pre[9], more[0], more[1]]) as usize
+            }
+            v => return Err(err(format!("unknown npy version {v}"))),
+        };
+        let mut header = vec![0u8; hlen];
+        reader.read_exact(&mut header).map_err(|e| err(e.to_string()))?;
+        let header = String::from_utf8_lossy(&header);
+        if !header.contains("'<i4'") {
+            return Err(err(format!("expected int32 labels, header {header}")));
+        }
+        let shape: Vec<usize> = header
+            .split("'shape':")
+            .nth(1)
+            .and_then(|s| s.split(['(', ')']).nth(1))
+            .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
+            .unwrap_or_default();
+        if shape.len() != 3 {
+            return Err(err(format!("expected frames x H x W, shape {shape:?}")));
+        }
+        Ok(Labels { reader, path: path.to_path_buf(), pixels: shape[1] * shape[2], frames: shape[0], buf: vec![0; shape[1] * shape[2] * 4] })
+    }
+
+    /// The next frame's person pixels by truth track id.
+    fn next(&mut self) -> Result<HashMap<u32, Vec<u32>>, CliError> {
+        self.reader.read_exact(&mut self.buf).map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
+        let mut by_person: HashMap<u32, Vec<u32>> = HashMap::new();
+        for i in 0..self.pixels {
+            let b = &self.buf[i * 4..i * 4 + 4];
+            let l = i32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            if (PERSON_BASE..CARRIED_BASE).contains(&l) {
+                by_person.entry((l - PERSON_BASE + 1) as u32).or_default().push(i as u32);
+            }
+        }
+        Ok(by_person)
+    }
+}
+
+pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
+    let hyp_path = args
+        .seg
+        .as_ref()
+        .or(args.results.as_ref())
+        .ok_or_else(|| CliError("eval: pass --seg seg.jsonl or --results results.jsonl".into()))?;
+    let hyps = read_hyps(hyp_path)?;
+    let label_path = args.labels.clone().or_else(|| {
+        let p = args.truth.with_file_name("labels.npy");
+        p.exists().then_some(p)
+    });
+    let mut labels = label_path.as_deref().map(Labels::open).transpose()?;
+    let options = EvalOptions { match_dist_m: args.match_dist, min_points: args.min_points, seg_max_range_m: args.seg_range };
+    let mut mot = MotAccumulator::new(options);
+    let (mut evaluated, mut skipped, mut k) = (0u64, 0u64, 0usize);
+    let empty = HypFrame { learning: false, persons: Vec::new() };
+    for (n, line) in open_lines(&args.truth)? {
+        let Some(v) = parse_line(&args.truth, n, line)? else { continue };
+        let bad = |what: &str| CliError(format!("{}: line {}: {what}", args.truth.display(), n + 1));
+        let frame = v["frame_id"].as_u64().ok_or_else(|| bad("no frame_id"))? as u32;
+        let frame_labels = match labels.as_mut() {
+            Some(l) if k < l.frames => Some(l.next()?),
+            _ => None,
+        };
+        k += 1;
+        let hyp = hyps.get(&frame).unwrap_or(&empty);
+        if hyp.learning {
+            skipped += 1;
+            continue;
+        }
+        let mut truth = Vec::new();
+        for q in v["persons"].as_array().map(|a| a.as_slice()).unwrap_or(&[]) {
+            let id = q["track_id"].as_u64().ok_or_else(|| bad("person without track_id"))? as u32;
+            let pos = xy(&q["joints"][0]).or_else(|| xy(&q["translation"])).ok_or_else(|| bad("person without joints or translation"))?;
+            let pixels = match (&frame_labels, q["pixels"].as_array()) {
+                (Some(l), _) => Some(l.get(&id).cloned().unwrap_or_default()),
+                (None, Some(a)) => {
+                    let mut px: Vec<u32> = a.iter().filter_map(|x| x.as_u64()).map(|x| x as u32).collect();
+                    px.sort_unstable();
+                    Some(px)
+                }
+                (None, None) => None,
+            };
+            let num_points = q["num_points"].as_u64().map(|x| x as u32).or(pixels.as_ref().map(|p| p.len() as u32)).unwrap_or(0);
+            truth.push(TruthPerson { id, pos, num_points, pixels });
+        }
+        mot.frame(&truth, &hyp.persons);
+        evaluated += 1;
+    }
+    Ok(EvalReport {
+        truth: args.truth.display().to_string(),
+        hypotheses: hyp_path.display().to_string(),
+        frames_evaluated: evaluated,
+        frames_learning_skipped: skipped,
+        options,
+        tracking: mot.report(),
+    })
+}
+
+pub fn run(args: EvalArgs) -> Result<(), CliError> {
+    let r = evaluate(&args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r).map_err(|e| CliError(e.to_string()))?);
+    } else {
+        let t = &r.tracking;
+        let opt = |x: Option<f64>| x.map_or("n/a".to_string(), |v| format!("{v:.4}"));
+        println!("frames {} (learning skipped {})", r.frames_evaluated, r.frames_learning_skipped);
+        println!(
+            "MOTA {:.4}  MOTP {:.3} m  id switches {} ({:.2} per 100 track-frames)  FP {}  misses {}  of {} person-frames",
+            t.mota, t.motp_m, t.id_switches, t.id_switches_per_100_track_frames, t.false_positives, t.misses, t.gt
+        );
+        println!("people {}  mostly tracked (>= 80%) {}", t.people, t.mostly_tracked);
+        println!(
+            "points within {} m: precision {}  recall {}  (worst person: precision {}  recall {})",
+            r.options.seg_max_range_m,
+            opt(t.point_precision),
+            opt(t.point_recall),
+            opt(t.min_person_precision),
+            opt(t.min_person_recall)
+        );
+        println!("{:>6} {:>8} {:>8} {:>7} {:>4} {:>9} {:>9}", "person", "visible", "tracked", "frac", "ids", "precision", "recall");
+        for p in &t.per_person {
+            println!(
+                "{:>6} {:>8} {:>8} {:>7.3} {:>4} {:>9} {:>9}",
+                p.id, p.visible_frames, p.tracked_frames, p.tracked_fraction, p.track_ids, opt(p.precision), opt(p.recall)
+            );
+        }
+    }
+    Ok(())
+}

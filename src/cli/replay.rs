@@ -1,0 +1,185 @@
+//! `livehps replay [CAPTURE] [--meta JSON] [--speed X|max] [--out results.jsonl]`: the full
+//! pipeline over a capture, publishing like the daemon. With no capture it runs the bundled
+//! demo with the shipped model.
+
+use super::CliError;
+use crate::capture::pcap::PcapReader;
+use crate::capture::{DatagramSource, Next};
+use crate::ipc::HumanPublisher;
+use crate::ipc::json::frame_json;
+use crate::ouster::decoder::DecodeOptions;
+use crate::ouster::scan::LidarScan;
+use crate::ouster::sensors::{SensorEvent, SensorSet};
+use crate::pipeline::{Pipeline, PipelineConfig};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// The bundled demo: a simulated walkway with people (see data/demo/README.md).
+pub const DEMO_CAPTURE: &str = "data/demo/walkway/capture.pcap";
+
+#[derive(clap::Args, Debug)]
+pub struct ReplayArgs {
+    /// A pcap or pcapng capture (default: the bundled demo).
+    pub capture: Option<PathBuf>,
+    /// Sensor metadata (default: the capture's path with .json, or metadata.json beside it).
+    #[arg(long)]
+    pub meta: Option<PathBuf>,
+    /// Replay speed: a factor of real time, or `max` to go as fast as possible.
+    #[arg(long, default_value = "max")]
+    pub speed: String,
+    /// Write one JSON line per scan (the results.jsonl format) here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The ONNX network.
+    #[arg(long, default_value = "models/livehps-edge-f32.onnx")]
+    pub model: PathBuf,
+    /// The SMPL-layout body model.
+    #[arg(long, default_value = "models/body/open-body.npz")]
+    pub body_model: PathBuf,
+    /// Sensor name in the service names (`livehps/<sensor>/humans`).
+    #[arg(long, default_value = "default")]
+    pub sensor: String,
+    /// Do not publish over shared memory.
+    #[arg(long)]
+    pub no_publish: bool,
+}
+
+fn metadata_for(capture: &std::path::Path, meta: &Option<PathBuf>) -> PathBuf {
+    if let Some(m) = meta {
+        return m.clone();
+    }
+    let beside = capture.with_extension("json");
+    if beside.exists() {
+        return beside;
+    }
+    capture.with_file_name("metadata.json")
+}
+
+pub fn run(args: ReplayArgs) -> Result<(), CliError> {
+    let capture = args.capture.clone().unwrap_or_else(|| PathBuf::from(DEMO_CAPTURE));
+    let speed: Option<f64> = match args.speed.as_str() {
+        "max" => None,
+        s => match s.parse::<f64>() {
+            Ok(v) if v > 0.0 && v.is_finite() => Some(v),
+            _ => return Err(CliError(format!("--speed {s:?}: expected a positive number or max"))),
+        },
+    };
+    let meta = metadata_for(&capture, &args.meta);
+    let infos = super::decode::load_metas(&capture, std::slice::from_ref(&meta))?;
+    let info = infos[0].clone();
+    let cfg = PipelineConfig { model: args.model.clone(), body_model: args.body_model.clone(), ..PipelineConfig::default() };
+    let mut pipeline = Pipeline::new(&info, &cfg)?;
+    let mut sensors = SensorSet::new(infos, DecodeOptions::default())?;
+    let mut reader = PcapReader::open(&capture)?;
+    let mut publisher = if args.no_publish { None } else { Some(HumanPublisher::new(&args.sensor, false)?) };
+    let mut out = match &args.out {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?,
+        )),
+        None => None,
+    };
+
+    let started = Instant::now();
+    let mut first_ts: Option<u64> = None;
+    let mut scans = 0u64;
+    let mut published = 0u64;
+    let mut people_max = 0u32;
+    let mut track_ids = std::collections::BTreeSet::new();
+    let mut failure: Option<CliError> = None;
+    let mut scan_started = Instant::now();
+    let mut handle = |s: &LidarScan, decode_started: Instant, pipeline: &mut Pipeline| -> Result<(), CliError> {
+        let t0 = Instant::now();
+        pipeline.latency.decode.record((t0 - decode_started).as_nanos() as u64);
+        let mut frame = *pipeline.process(s)?;
+        let t1 = Instant::now();
+        frame.latency_ns = (t1 - decode_started).as_nanos() as u64;
+        if let Some(p) = publisher.as_mut() {
+            if p.publish_humans(&frame) {
+                published += 1;
+            }
+        }
+        if let Some(o) = out.as_mut() {
+            writeln!(o, "{}", frame_json(&frame)).map_err(|e| CliError(format!("writing results: {e}")))?;
+        }
+        let t2 = Instant::now();
+        pipeline.latency.publish.record((t2 - t1).as_nanos() as u64);
+        pipeline.latency.total.record((t2 - decode_started).as_nanos() as u64);
+        scans += 1;
+        people_max = people_max.max(frame.n_persons);
+        for p in frame.persons() {
+            track_ids.insert(p.track_id);
+        }
+        Ok(())
+    };
+    loop {
+        let next = reader.next()?;
+        let d = match next {
+            Next::Datagram(d) => d,
+            Next::Idle => continue,
+            Next::End => break,
+        };
+        if let Some(speed) = speed {
+            let first = *first_ts.get_or_insert(d.timestamp_ns);
+            let due = Duration::from_nanos(((d.timestamp_ns.saturating_sub(first)) as f64 / speed) as u64);
+            if let Some(wait) = due.checked_sub(started.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        sensors.push(&d, |_, ev| {
+            if let SensorEvent::Scan(s) = ev {
+                if failure.is_none() {
+                    if let Err(e) = handle(s, scan_started, &mut pipeline) {
+                        failure = Some(e);
+                    }
+                }
+                scan_started = Instant::now();
+            }
+        });
+        if let Some(e) = failure.take() {
+            return Err(e);
+        }
+    }
+    sensors.flush(|_, ev| {
+        if let SensorEvent::Scan(s) = ev {
+            if failure.is_none() {
+                if let Err(e) = handle(s, scan_started, &mut pipeline) {
+                    failure = Some(e);
+                }
+            }
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    drop(handle);
+    if let Some(mut o) = out {
+        o.flush().map_err(|e| CliError(format!("writing results: {e}")))?;
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let l = &pipeline.latency;
+    let ms = |h: &crate::pipeline::latency::Histogram, q: f64| h.quantile_ns(q) / 1e6;
+    println!("capture: {}", capture.display());
+    println!(
+        "scans: {scans} in {wall:.2} s ({:.1} scans/s); people: up to {people_max} at once, {} tracks; frames published: {published}",
+        scans as f64 / wall.max(1e-9),
+        track_ids.len()
+    );
+    println!("{:<11} {:>9} {:>9}", "stage", "p50 ms", "p99 ms");
+    for (name, h) in [
+        ("decode", &l.decode),
+        ("perception", &l.perception),
+        ("infer", &l.infer),
+        ("body", &l.body),
+        ("publish", &l.publish),
+        ("total", &l.total),
+    ] {
+        println!("{name:<11} {:>9.2} {:>9.2}", ms(h, 0.5), ms(h, 0.99));
+    }
+    let st = sensors.stats(0);
+    println!(
+        "packets: {} lidar, {} imu; dropped {}; scans complete {}, partial {}",
+        st.accepted_lidar, st.accepted_imu, st.dropped(), st.assembly.scans_complete, st.assembly.scans_partial
+    );
+    Ok(())
+}

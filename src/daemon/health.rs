@@ -1,0 +1,161 @@
+//! Health counters: packets by kind, drops by reason, scans, people, frames published, queue
+//! overflows, stage latencies. Snapshotted into [`Stats`] for `livehps/<sensor>/stats` and
+//! into one log line.
+
+use super::source::ReaderCounters;
+use crate::ipc::{LAYOUT_VERSION, Stats};
+use crate::ouster::decoder::DecodeStats;
+use crate::pipeline::StageLatency;
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+/// Counters the pipeline thread keeps beside the decoder's.
+#[derive(Debug, Default, Clone, Copy, serde::Serialize)]
+pub struct DaemonCounters {
+    pub frames_published: u64,
+    /// Publications iceoryx2 refused (counted, never fatal).
+    pub publish_failures: u64,
+    /// Scans the pipeline failed on (logged, skipped).
+    pub pipeline_errors: u64,
+    /// Datagrams dropped while no metadata matched the sensor (restart, mode change).
+    pub dropped_resync: u64,
+    /// Metadata re-reads that produced a new decoder (and, for a new mode, a new pipeline).
+    pub resyncs: u64,
+    /// Times the sensor went silent.
+    pub silences: u64,
+    /// People in the latest scan.
+    pub people: u64,
+}
+
+/// Sum of two decoders' counters: a replaced decoder's totals are kept, not lost.
+pub fn add(a: &DecodeStats, b: &DecodeStats) -> DecodeStats {
+    let (x, y) = (&a.assembly, &b.assembly);
+    DecodeStats {
+        lidar_packets: a.lidar_packets + b.lidar_packets,
+        imu_packets: a.imu_packets + b.imu_packets,
+        accepted_lidar: a.accepted_lidar + b.accepted_lidar,
+        accepted_imu: a.accepted_imu + b.accepted_imu,
+        wrong_size: a.wrong_size + b.wrong_size,
+        unknown_packet_type: a.unknown_packet_type + b.unknown_packet_type,
+        bad_crc: a.bad_crc + b.bad_crc,
+        serial_mismatch: a.serial_mismatch + b.serial_mismatch,
+        init_id_mismatch: a.init_id_mismatch + b.init_id_mismatch,
+        assembly: crate::ouster::scan::AssemblyStats {
+            scans_complete: x.scans_complete + y.scans_complete,
+            scans_partial: x.scans_partial + y.scans_partial,
+            late_packets: x.late_packets + y.late_packets,
+            duplicate_columns: x.duplicate_columns + y.duplicate_columns,
+            bad_measurement_ids: x.bad_measurement_ids + y.bad_measurement_ids,
+            invalid_columns: x.invalid_columns + y.invalid_columns,
+            out_of_window_columns: x.out_of_window_columns + y.out_of_window_columns,
+        },
+    }
+}
+
+/// Everything counted, at one moment.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct Snapshot {
+    pub datagrams: u64,
+    pub foreign: u64,
+    pub queue_overflows: u64,
+    pub kernel_drops: u64,
+    pub oversize: u64,
+    pub socket_errors: u64,
+    pub decode: DecodeStats,
+    pub daemon: DaemonCounters,
+}
+
+impl Snapshot {
+    pub fn take(reader: &ReaderCounters, decode: DecodeStats, daemon: DaemonCounters) -> Snapshot {
+        Snapshot {
+            datagrams: reader.datagrams.load(Relaxed),
+            foreign: reader.foreign.load(Relaxed),
+            queue_overflows: reader.queue_overflows.load(Relaxed),
+            kernel_drops: reader.kernel_drops.load(Relaxed),
+            oversize: reader.oversize.load(Relaxed),
+            socket_errors: reader.socket_errors.load(Relaxed),
+            decode,
+            daemon,
+        }
+    }
+
+    /// The shared-memory form. `dropped_late` carries the assembler's late packets; drops
+    /// with no field of their own there (oversize, resync) are in the log line.
+    pub fn to_stats(&self, sensor_id: u64, started: Instant, latency: Option<&StageLatency>) -> Stats {
+        let d = &self.decode;
+        let mut s = Stats {
+            layout_version: LAYOUT_VERSION,
+            sensor_id,
+            time_ns: SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |t| t.as_nanos() as u64),
+            uptime_ns: started.elapsed().as_nanos() as u64,
+            lidar_packets: d.lidar_packets,
+            imu_packets: d.imu_packets,
+            dropped_wrong_size: d.wrong_size,
+            dropped_bad_crc: d.bad_crc,
+            dropped_unknown_type: d.unknown_packet_type,
+            dropped_serial: d.serial_mismatch,
+            dropped_init_id: d.init_id_mismatch,
+            dropped_foreign: self.foreign,
+            dropped_late: d.assembly.late_packets,
+            kernel_drops: self.kernel_drops,
+            scans_complete: d.assembly.scans_complete,
+            scans_partial: d.assembly.scans_partial,
+            queue_overflows: self.queue_overflows,
+            frames_published: self.daemon.frames_published,
+            people: self.daemon.people,
+            ..Stats::default()
+        };
+        if let Some(l) = latency {
+            // Order of ipc::types::STAGES: decode, segment, track, infer, body, publish. The
+            // pipeline times segmentation and tracking as one stage: it is reported as
+            // "segment", and "track" stays 0.
+            let hs = [Some(&l.decode), Some(&l.perception), None, Some(&l.infer), Some(&l.body), Some(&l.publish)];
+            for (i, h) in hs.iter().enumerate() {
+                if let Some(h) = h {
+                    s.latency_p50_us[i] = (h.quantile_ns(0.5) / 1e3) as f32;
+                    s.latency_p99_us[i] = (h.quantile_ns(0.99) / 1e3) as f32;
+                }
+            }
+        }
+        s
+    }
+
+    /// One line for the log: every counter an operator looks at first.
+    pub fn log_line(&self) -> String {
+        let d = &self.decode;
+        let a = &d.assembly;
+        format!(
+            "packets lidar={} imu={} | scans complete={} partial={} | people={} published={} | \
+             drops: queue={} kernel={} foreign={} wrong_size={} bad_crc={} unknown_type={} serial={} \
+             init_id={} late={} oversize={} resync={} | resyncs={} silences={} publish_failures={} pipeline_errors={}",
+            d.lidar_packets,
+            d.imu_packets,
+            a.scans_complete,
+            a.scans_partial,
+            self.daemon.people,
+            self.daemon.frames_published,
+            self.queue_overflows,
+            self.kernel_drops,
+            self.foreign,
+            d.wrong_size,
+            d.bad_crc,
+            d.unknown_packet_type,
+            d.serial_mismatch,
+            d.init_id_mismatch,
+            a.late_packets,
+            self.oversize,
+            self.daemon.dropped_resync,
+            self.daemon.resyncs,
+            self.daemon.silences,
+            self.daemon.publish_failures,
+            self.daemon.pipeline_errors,
+        )
+    }
+}
+
+/// Current resident set size of this process in KiB (Linux /proc), for the log line.
+pub fn vm_rss_kib() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}

@@ -1,0 +1,6 @@
+//! The network stage: preprocessing identical to training (`fps`) and the ONNX model in tract
+//! (`model`, behind the `inference` feature).
+
+pub mod fps;
+#[cfg(feature = "inference")]
+pub mod model;

@@ -1,0 +1,232 @@
+//! The whole path for one sensor, scan by scan: perception (segment, track, windows) ->
+//! preprocessing -> the network -> body model -> one [`HumanFrame`]. Every buffer is sized at
+//! construction for the configured maximum of people; steady state allocates nothing here.
+
+pub mod latency;
+
+use crate::body::rotation::{Mat3, matrix_to_axis_angle, sixd_to_matrix};
+use crate::body::{BodyModel, BodyOutput, NUM_BETAS, NUM_JOINTS};
+use crate::inference::fps::{FpsScratch, NUM_FPS, sample_window};
+use crate::inference::model::{Network, TrackEstimate};
+use crate::ipc::{HumanFrame, MAX_PERSONS, Person};
+use crate::ouster::metadata::SensorInfo;
+use crate::ouster::scan::LidarScan;
+use crate::perception::{Perception, PerceptionConfig};
+use latency::Histogram;
+use serde::Deserialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Pipeline settings (the `[pipeline]` table of the daemon's config).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// The ONNX network (f32 or int8).
+    pub model: PathBuf,
+    /// An SMPL-layout body model (.npz): the shipped open model, or a licensed SMPL file.
+    pub body_model: PathBuf,
+    /// Most people estimated per scan (at most 32, the HumanFrame capacity).
+    pub max_people: usize,
+    /// Largest batch the network runs at once.
+    pub max_batch: usize,
+    /// Points per frame kept in a track's window (more are downsampled by the window stage).
+    pub window_points: usize,
+    pub perception: PerceptionConfig,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        PipelineConfig {
+            model: PathBuf::from("models/livehps-edge-f32.onnx"),
+            body_model: PathBuf::from("models/body/open-body.npz"),
+            max_people: 16,
+            max_batch: 8,
+            window_points: 1024,
+            perception: PerceptionConfig::default(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("pipeline.max_people: {0} (allowed 1..={MAX_PERSONS})")]
+    MaxPeople(usize),
+    #[error("{0}")]
+    Model(#[from] crate::inference::model::ModelError),
+    #[error("{0}")]
+    Body(#[from] crate::body::BodyModelError),
+    #[error("perception: {0}")]
+    Perception(#[from] crate::perception::ConfigError),
+}
+
+/// Stages timed per scan (the order of `ipc::types::STAGES` after decode).
+#[derive(Default, Clone)]
+pub struct StageLatency {
+    pub decode: Histogram,
+    pub perception: Histogram,
+    pub infer: Histogram,
+    pub body: Histogram,
+    pub publish: Histogram,
+    pub total: Histogram,
+}
+
+/// Shape coefficients fused over a track's life, weighted by its points.
+#[derive(Clone, Copy)]
+struct FusedBetas {
+    track_id: u32,
+    weight: f32,
+    betas: [f32; NUM_BETAS],
+}
+
+pub struct Pipeline {
+    perception: Perception,
+    network: Network,
+    body: BodyModel,
+    body_out: BodyOutput,
+    scratch: FpsScratch,
+    window: usize,
+    max_people: usize,
+    input: Vec<[f32; 3]>,
+    loc: Vec<[f32; 3]>,
+    estimates: Vec<TrackEstimate>,
+    ids: Vec<(u32, u32, f32, u32)>,
+    fused: heapless::Vec<FusedBetas, 64>,
+    frame: HumanFrame,
+    sensor_id: u64,
+    pub latency: StageLatency,
+}
+
+impl Pipeline {
+    pub fn new(info: &SensorInfo, cfg: &PipelineConfig) -> Result<Pipeline, PipelineError> {
+        if cfg.max_people == 0 || cfg.max_people > MAX_PERSONS {
+            return Err(PipelineError::MaxPeople(cfg.max_people));
+        }
+        let network = Network::load(&cfg.model, cfg.max_batch.min(cfg.max_people))?;
+        let body = BodyModel::load(&cfg.body_model)?;
+        let body_out = body.new_output(false);
+        let perception = Perception::new(info, cfg.perception.clone())?;
+        let t = network.window();
+        let n = cfg.max_people;
+        Ok(Pipeline {
+            perception,
+            scratch: FpsScratch::new(cfg.window_points.max(NUM_FPS) * 4),
+            window: t,
+            max_people: n,
+            input: vec![[0.0; 3]; n * t * NUM_FPS],
+            loc: vec![[0.0; 3]; n * t],
+            estimates: vec![TrackEstimate::ZERO; n],
+            ids: Vec::with_capacity(n),
+            fused: heapless::Vec::new(),
+            frame: HumanFrame::EMPTY,
+            sensor_id: info.prod_sn,
+            network,
+            body,
+            body_out,
+            latency: StageLatency::default(),
+        })
+    }
+
+    pub fn perception(&self) -> &Perception {
+        &self.perception
+    }
+
+    pub fn window(&self) -> usize {
+        self.window
+    }
+
+    /// Runs one scan through every stage and returns the frame to publish.
+    pub fn process(&mut self, scan: &LidarScan) -> Result<&HumanFrame, PipelineError> {
+        let t0 = Instant::now();
+        self.perception.process(scan);
+        let t1 = Instant::now();
+
+        // Windows of the confirmed people, most points first, at most max_people.
+        self.ids.clear();
+        let t = self.window;
+        for w in self.perception.windows() {
+            if self.ids.len() == self.max_people || w.is_empty() {
+                continue;
+            }
+            let latest = w.latest().map(|f| f.raw_len).unwrap_or(0);
+            let filled = w.frames().filter(|f| !f.too_few).count() as f32 / t as f32;
+            self.ids.push((w.track_id, latest, filled.min(1.0), w.len() as u32));
+        }
+        let n = self.ids.len();
+        for (k, &(id, ..)) in self.ids.iter().enumerate() {
+            let Some(w) = self.perception.windows().find(|w| w.track_id == id) else { continue };
+            // A young track has fewer than T frames: its oldest frame stands in for the rest.
+            let len = w.len();
+            let frames = (0..t).filter_map(|i| w.frame((i + len).saturating_sub(t)).map(|f| f.points));
+            let pts = &mut self.input[k * t * NUM_FPS..(k + 1) * t * NUM_FPS];
+            let loc = &mut self.loc[k * t..(k + 1) * t];
+            sample_window(frames, &mut self.scratch, pts, loc);
+        }
+        if n > 0 {
+            self.network.run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
+        }
+        let t2 = Instant::now();
+
+        // Forget fused shapes of tracks that are gone.
+        let ids = &self.ids;
+        self.fused.retain(|f| ids.iter().any(|i| i.0 == f.track_id));
+        let mut frame = HumanFrame::EMPTY;
+        frame.sensor_id = self.sensor_id;
+        frame.frame_id = scan.frame_id as u64;
+        frame.timestamp_ns = scan.timestamp.iter().copied().find(|&t| t != 0).unwrap_or(0);
+        frame.n_persons = n as u32;
+        for k in 0..n {
+            let (id, num_points, confidence, frames) = self.ids[k];
+            let est = self.estimates[k];
+            let betas = self.fuse_betas(id, &est.betas, num_points.max(1) as f32 * confidence.max(0.05));
+            let mut pose: [Mat3; NUM_JOINTS] = [[[0.0; 3]; 3]; NUM_JOINTS];
+            for j in 0..NUM_JOINTS {
+                pose[j] = sixd_to_matrix(&est.pose6d[j]);
+            }
+            let l = self.loc[k * t + t - 1];
+            let trans = [l[0] + est.trans_bias[0], l[1] + est.trans_bias[1], l[2] + est.trans_bias[2]];
+            self.body.forward(&pose, &betas, trans, &mut self.body_out);
+            let p = &mut frame.persons[k];
+            *p = Person::ZERO;
+            p.track_id = id;
+            p.num_points = num_points;
+            p.confidence = confidence;
+            p.window_frames = frames;
+            for j in 0..NUM_JOINTS {
+                p.pose_aa[j] = matrix_to_axis_angle(&pose[j]);
+                for r in 0..3 {
+                    p.rotmats[j][r * 3..r * 3 + 3].copy_from_slice(&pose[j][r]);
+                }
+            }
+            p.betas = betas;
+            p.translation = trans;
+            p.joints = self.body_out.joints;
+        }
+        self.frame = frame;
+        let t3 = Instant::now();
+        self.latency.perception.record((t1 - t0).as_nanos() as u64);
+        self.latency.infer.record((t2 - t1).as_nanos() as u64);
+        self.latency.body.record((t3 - t2).as_nanos() as u64);
+        Ok(&self.frame)
+    }
+
+    fn fuse_betas(&mut self, id: u32, betas: &[f32; NUM_BETAS], weight: f32) -> [f32; NUM_BETAS] {
+        let pos = self.fused.iter().position(|f| f.track_id == id);
+        let f = match pos {
+            Some(i) => &mut self.fused[i],
+            None => {
+                let entry = FusedBetas { track_id: id, weight: 0.0, betas: [0.0; NUM_BETAS] };
+                if self.fused.push(entry).is_err() {
+                    return *betas;
+                }
+                let last = self.fused.len() - 1;
+                &mut self.fused[last]
+            }
+        };
+        let total = f.weight + weight;
+        for (a, b) in f.betas.iter_mut().zip(betas) {
+            *a = (*a * f.weight + b * weight) / total;
+        }
+        f.weight = total;
+        f.betas
+    }
+}

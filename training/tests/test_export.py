@@ -1,0 +1,61 @@
+"""ONNX export: one self-contained file that onnxruntime runs with the torch model's numbers,
+any batch size, and a static-int8 version from calibration windows."""
+
+import json
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from livehps_train.config import preset
+from livehps_train.export import OUTPUTS, calibration_windows, export_onnx, quantize_int8, run_onnx
+from livehps_train.fixtures import ensure_fixture
+from livehps_train.model import LiveHPS
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    torch.manual_seed(0)
+    model = LiveHPS(preset("tiny")).eval()
+    path = export_onnx(model, tmp_path_factory.mktemp("onnx") / "tiny.onnx")
+    return model, path
+
+
+def test_onnxruntime_matches_torch(exported):
+    model, path = exported
+    x = np.random.default_rng(0).normal(0, 0.3, (2, model.cfg.T, 256, 3)).astype(np.float32)
+    got = run_onnx(path, x)
+    with torch.no_grad():
+        want = model(torch.from_numpy(x))
+    for k in OUTPUTS:
+        assert got[k].shape == tuple(want[k].shape), k
+        np.testing.assert_allclose(got[k], want[k].numpy(), atol=1e-4, rtol=0, err_msg=k)
+
+
+def test_single_file_with_the_documented_interface(exported):
+    model, path = exported
+    assert not list(path.parent.glob("*.data"))
+    m = onnx.load(str(path))
+    assert [i.name for i in m.graph.input] == ["points"]
+    dims = [d.dim_value or d.dim_param for d in m.graph.input[0].type.tensor_type.shape.dim]
+    assert dims == ["B", model.cfg.T, 256, 3]
+    assert [o.name for o in m.graph.output] == OUTPUTS
+    meta = {p.key: p.value for p in m.metadata_props}
+    assert json.loads(meta["livehps_config"])["T"] == model.cfg.T
+    assert {"GRU", "Softmax", "MatMul"} <= {n.op_type for n in m.graph.node}
+
+
+def test_int8_static_quantization_runs_close_to_f32(exported, tmp_path_factory):
+    model, path = exported
+    data = ensure_fixture(tmp_path_factory.getbasetemp() / "fixture")
+    wins = calibration_windows(data, model.cfg.T, 8)
+    q = quantize_int8(path, path.with_name("tiny-int8.onnx"), wins)
+    ops = {n.op_type for n in onnx.load(str(q)).graph.node}
+    assert "QuantizeLinear" in ops and "DequantizeLinear" in ops
+    f32 = run_onnx(path, wins[0])
+    i8 = run_onnx(q, wins[0])
+    err = np.linalg.norm(f32["joints"] - i8["joints"], axis=-1).mean()
+    assert err < 0.02, err  # metres, on calibration-like input

@@ -1,0 +1,68 @@
+"""Training on the fixture dataset: the loss falls, and --resume continues the same run."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from livehps_train.baselines import build_model
+from livehps_train.batches import Windows
+from livehps_train.config import preset
+from livehps_train.data import load_split
+from livehps_train.fixtures import ensure_fixture
+from livehps_train.losses import LossWeights, livehps_loss
+from livehps_train.model import BodyTracker
+from livehps_train.smpl import SubsetBody, load_body, template_fps
+from livehps_train.train import TrainConfig, train
+from livehps_train.vad import vertex_features
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def fixture_dir(tmp_path_factory):
+    return ensure_fixture(tmp_path_factory.getbasetemp() / "fixture")
+
+
+@pytest.mark.parametrize("arch", ["livehps", "lip"])
+def test_tiny_preset_loss_falls(fixture_dir, arch):
+    torch.manual_seed(0)
+    cfg = preset("tiny", arch=arch)
+    body = load_body()
+    lb = SubsetBody(body, template_fps(body.v_template.numpy(), 200))
+    w = Windows(load_split(fixture_dir, "train"), cfg.T)
+    b = w.random_batch(np.random.default_rng(0), 4)
+    model = build_model(cfg)
+    fv = vertex_features(BodyTracker(cfg), b)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(25):
+        loss, _ = livehps_loss(model(b["points"]), b, lb, LossWeights(), fv)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert np.isfinite(losses).all()
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def _tc(fixture_dir, out):
+    return TrainConfig(data=str(fixture_dir), out=str(out), preset="tiny", epochs=2, vad_epochs=1,
+                       batch=4, threads=1, val_windows=4, loss_vertices=200)
+
+
+def test_resume_continues_the_same_run(fixture_dir, tmp_path):
+    a = train(_tc(fixture_dir, tmp_path / "a"), log=lambda *_: None)
+    b = tmp_path / "b"
+    train(_tc(fixture_dir, b), log=lambda *_: None, stop_after=1)
+    assert torch.load(b / "checkpoint.pt", weights_only=False)["epoch"] == 1
+    train(_tc(fixture_dir, b), resume=True, log=lambda *_: None)
+    wa = torch.load(a / "model.pt", weights_only=False)["model"]
+    wb = torch.load(b / "model.pt", weights_only=False)["model"]
+    for k in wa:
+        torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=0, msg=k)
+    lines = [json.loads(l) for l in (b / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["stage"], r["epoch"]) for r in lines] == [("vertex", 1), ("main", 1), ("main", 2)]
+    cfg = json.loads((b / "config.json").read_text())
+    assert cfg["model"]["T"] == 8 and cfg["loss"]["l8"] == 1e3

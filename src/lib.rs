@@ -7,6 +7,8 @@
 pub mod body;
 pub mod capture;
 pub mod cli;
+#[cfg(all(feature = "ipc", feature = "inference"))]
+pub mod daemon;
 #[cfg(feature = "ipc")]
 pub mod ipc;
 pub mod inference;

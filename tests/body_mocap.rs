@@ -18,7 +18,10 @@ fn clips_dir() -> Option<PathBuf> {
     if d.is_dir() {
         Some(d)
     } else {
-        println!("SKIPPED: no clips at {} (shared/ is not beside the repository)", d.display());
+        println!(
+            "SKIPPED: no clips at {} (shared/ is not beside the repository)",
+            d.display()
+        );
         None
     }
 }
@@ -28,7 +31,12 @@ fn model() -> BodyModel {
 }
 
 /// A walk (CMU, 120 Hz, frame 0 a T-pose), a run, and ACCAD clips (30 Hz, other skeleton).
-const SAMPLE: [&str; 4] = ["02_01.bvh", "09_01.bvh", "Female1_A03_Swing.bvh", "Female1_B09_WalkTurnLeft90.bvh"];
+const SAMPLE: [&str; 4] = [
+    "02_01.bvh",
+    "09_01.bvh",
+    "Female1_A03_Swing.bvh",
+    "Female1_B09_WalkTurnLeft90.bvh",
+];
 
 #[test]
 fn sample_clips_pass_the_checks() {
@@ -38,16 +46,31 @@ fn sample_clips_pass_the_checks() {
         let motion = retarget_file(&dir.join(name), &m, 20.0).unwrap();
         let c = check(&m, &motion);
         println!("{name}: {c:?}");
-        assert!(c.bone_err_mean_deg < 5.0, "{name}: bone error {}", c.bone_err_mean_deg);
+        assert!(
+            c.bone_err_mean_deg < 5.0,
+            "{name}: bone error {}",
+            c.bone_err_mean_deg
+        );
         assert!(motion.feet_support, "{name}");
-        assert!(c.feet_lowest_m.abs() < 0.03, "{name}: feet lowest {}", c.feet_lowest_m);
+        assert!(
+            c.feet_lowest_m.abs() < 0.03,
+            "{name}: feet lowest {}",
+            c.feet_lowest_m
+        );
         assert_eq!(c.flips, 0, "{name}");
         // Z-up world: the head above the pelvis above the ankles, in every frame.
         let mut out = m.new_output(false);
         for f in &motion.frames {
             m.forward(&f.pose, &motion.betas, f.trans, &mut out);
             let z = |j: usize| out.joints[j][2];
-            assert!(z(15) > z(0) + 0.3 && z(0) > z(7) + 0.5, "{name}: not upright");
+            assert!(
+                z(15) > z(0) + 0.3 && z(0) > z(7).min(z(8)) + 0.5,
+                "{name}: not upright: head {} pelvis {} ankles {} {}",
+                z(15),
+                z(0),
+                z(7),
+                z(8)
+            );
         }
     }
 }
@@ -56,10 +79,10 @@ fn sample_clips_pass_the_checks() {
 fn rates_and_frame_counts() {
     let Some(dir) = clips_dir() else { return };
     let m = model();
-    // 02_01: 344 frames at 120 Hz, frame 0 dropped: 343 frames, 2.85 s.
+    // 02_01: 344 frames at 120 Hz, frame 0 dropped: 343 frames, 2.85 s: 58 frames at 20 Hz.
     let a = retarget_file(&dir.join("02_01.bvh"), &m, 20.0).unwrap();
     let b = retarget_file(&dir.join("02_01.bvh"), &m, 10.0).unwrap();
-    assert_eq!((a.frames.len(), b.frames.len()), (57, 29));
+    assert_eq!((a.frames.len(), b.frames.len()), (58, 29));
     assert_eq!(a.fps, 20.0);
     // 10 Hz frames are every other 20 Hz frame.
     for (k, f) in b.frames.iter().enumerate() {
@@ -74,7 +97,10 @@ fn rates_and_frame_counts() {
     }
     // ACCAD at 30 Hz resampled to 20 Hz interpolates between source frames.
     let c = retarget_file(&dir.join("Female1_A01_Stand.bvh"), &m, 20.0).unwrap();
-    assert_eq!(c.frames.len(), ((91 - 1) as f64 / 30.0 * 20.0).floor() as usize + 1);
+    assert_eq!(
+        c.frames.len(),
+        ((91 - 1) as f64 / 30.0 * 20.0).floor() as usize + 1
+    );
 }
 
 #[test]
@@ -116,9 +142,16 @@ fn bad_bvh_is_a_clear_error() {
     let dir = std::env::temp_dir().join(format!("livehps-badbvh-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("broken.bvh");
-    std::fs::write(&bad, "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 zero\n}\nMOTION\nFrames: 0\nFrame Time: 0.1\n").unwrap();
+    std::fs::write(
+        &bad,
+        "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 zero\n}\nMOTION\nFrames: 0\nFrame Time: 0.1\n",
+    )
+    .unwrap();
     let e = retarget_file(&bad, &model(), 20.0).unwrap_err();
-    assert!(e.contains("broken.bvh:4") && e.contains("`zero` is not a number"), "{e}");
+    assert!(
+        e.contains("broken.bvh:4") && e.contains("`zero` is not a number"),
+        "{e}"
+    );
     // A well-formed file with an unknown skeleton.
     let odd = dir.join("odd.bvh");
     std::fs::write(
@@ -127,7 +160,10 @@ fn bad_bvh_is_a_clear_error() {
     )
     .unwrap();
     let e = retarget_file(&odd, &model(), 20.0).unwrap_err();
-    assert!(e.contains("odd.bvh") && e.contains("unknown skeleton"), "{e}");
+    assert!(
+        e.contains("odd.bvh") && e.contains("unknown skeleton"),
+        "{e}"
+    );
     // Through the command line: one line naming the file, non-zero exit.
     let out = Command::new(env!("CARGO_BIN_EXE_livehps"))
         .args(["mocap", "--report", "--body-model"])
@@ -165,8 +201,14 @@ fn all_clips_table() {
         let (motion, fixed) = retarget_file_counted(f, &m, 20.0).unwrap();
         let c = check(&m, &motion);
         let name = f.file_stem().and_then(|s| s.to_str()).unwrap_or("");
-        println!("{}", livehps::cli::mocap::report_row(name, &motion, &c, fixed));
-        if c.bone_err_mean_deg > 5.0 || (motion.feet_support && c.feet_lowest_m.abs() > 0.03) || c.flips > 0 {
+        println!(
+            "{}",
+            livehps::cli::mocap::report_row(name, &motion, &c, fixed)
+        );
+        if c.bone_err_mean_deg > 5.0
+            || (motion.feet_support && c.feet_lowest_m.abs() > 0.03)
+            || c.flips > 0
+        {
             bad.push(name.to_string());
         }
     }

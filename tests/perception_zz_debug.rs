@@ -37,11 +37,11 @@ fn dbg() {
                         let cl = p.clusters();
                         for c in &cl.clusters {
                             let px = cl.pixels(c);
-                            let mine = px.iter().filter(|&&i| l(g.staggered[i as usize]) == 1000 + want as i32 - 1).count();
+                            let mine = px.iter().filter(|&&i| l(g.staggered[i as usize] as usize) == 1000 + want as i32 - 1).count();
                             if mine > 0 {
                                 let (mut x0, mut x1, mut y0, mut y1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
                                 let mut others = std::collections::BTreeMap::new();
-                                for &i in px { let q = g.points[i as usize]; x0 = x0.min(q[0]); x1 = x1.max(q[0]); y0 = y0.min(q[1]); y1 = y1.max(q[1]); *others.entry(l(g.staggered[i as usize])).or_insert(0) += 1; }
+                                for &i in px { let q = g.points[i as usize]; x0 = x0.min(q[0]); x1 = x1.max(q[0]); y0 = y0.min(q[1]); y1 = y1.max(q[1]); *others.entry(l(g.staggered[i as usize] as usize)).or_insert(0) += 1; }
                                 let gz = p.ground_model().height_at((x0+x1)/2.0, (y0+y1)/2.0);
                                 eprintln!("   cluster len {} mine {mine} z {:.2}..{:.2} x {x0:.2}..{x1:.2} y {y0:.2}..{y1:.2} ground {gz:?} labels {others:?}", c.len, c.min_z, c.max_z);
                             }

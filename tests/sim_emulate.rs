@@ -38,7 +38,7 @@ fn emulated_sensor_streams_decodable_scans_at_the_real_rate() {
         dest: lidar.local_addr().unwrap(),
         imu_port: imu.local_addr().unwrap().port(),
         speed: 1.0,
-        repeat: false,
+        repeat: true,
     };
     let started = Instant::now();
     let emu = Emulator::start(
@@ -54,6 +54,7 @@ fn emulated_sensor_streams_decodable_scans_at_the_real_rate() {
     let mut dec = SensorDecoder::new(info, DecodeOptions::default());
     let mut scans = Vec::new();
     let mut buf = vec![0u8; 65536];
+    // The scene has 5 frames and repeats; take the first pass's first four.
     while scans.len() < 4 {
         let n = lidar.recv(&mut buf).expect("lidar packets must arrive");
         dec.lidar(&buf[..n], |s| scans.push((s.frame_id, s.complete, s.range.clone()))).unwrap();

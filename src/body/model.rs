@@ -442,7 +442,10 @@ impl BodyModel {
     /// Joint `j`'s skin weight at vertex `v`.
     pub fn weight(&self, v: usize, j: usize) -> f32 {
         let range = self.skin_start[v] as usize..self.skin_start[v + 1] as usize;
-        self.skin[range].iter().find(|(k, _)| *k as usize == j).map_or(0.0, |(_, w)| *w)
+        self.skin[range]
+            .iter()
+            .find(|(k, _)| *k as usize == j)
+            .map_or(0.0, |(_, w)| *w)
     }
 
     fn skin(
@@ -460,7 +463,11 @@ impl BodyModel {
         }
         if let Some(pd) = &self.posedirs {
             for c in 0..3 {
-                p[c] += pd[v][c].iter().zip(pose_feature).map(|(a, b)| a * b).sum::<f32>();
+                p[c] += pd[v][c]
+                    .iter()
+                    .zip(pose_feature)
+                    .map(|(a, b)| a * b)
+                    .sum::<f32>();
             }
         }
         // Blend the transforms, then apply once (12 mult-adds per influence).

@@ -18,7 +18,7 @@ pub struct EchoArgs {
     /// Exit after this many frames.
     #[arg(long)]
     pub count: Option<u64>,
-    /// Exit when nothing arrives for this many seconds (default: wait forever).
+    /// Exit when nothing arrives for this many seconds after the first frame (default: never).
     #[arg(long)]
     pub idle_timeout: Option<f64>,
     /// Print the message layout (sizes, offsets, type names) as JSON and exit.
@@ -72,7 +72,7 @@ pub fn run(args: EchoArgs) -> Result<(), CliError> {
         if args.count.is_some_and(|n| frames >= n) {
             return Ok(());
         }
-        if args.idle_timeout.is_some_and(|t| last.elapsed().as_secs_f64() > t) {
+        if frames > 0 && args.idle_timeout.is_some_and(|t| last.elapsed().as_secs_f64() > t) {
             return Ok(());
         }
     }

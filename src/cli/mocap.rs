@@ -2,9 +2,9 @@
 //! and the per-clip check table.
 
 use super::CliError;
+use crate::body::npz::NpzWriter;
 use crate::body::rotation::{matrix_to_axis_angle, matrix_to_sixd};
 use crate::body::{BodyModel, NUM_JOINTS};
-use crate::body::npz::NpzWriter;
 use crate::mocap::check::{ClipCheck, FLIP_DEG, check};
 use crate::mocap::render::contact_sheet;
 use crate::mocap::{Motion, retarget_file, retarget_file_counted};
@@ -48,13 +48,17 @@ fn clips(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, CliError> {
     let mut out = Vec::new();
     for p in inputs {
         if p.is_dir() {
-            let rd = std::fs::read_dir(p).map_err(|e| CliError(format!("{}: cannot list: {e}", p.display())))?;
+            let rd = std::fs::read_dir(p)
+                .map_err(|e| CliError(format!("{}: cannot list: {e}", p.display())))?;
             let mut v: Vec<PathBuf> = rd
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|f| f.extension().is_some_and(|x| x.eq_ignore_ascii_case("bvh")))
                 .collect();
             if v.is_empty() {
-                return Err(CliError(format!("{}: no .bvh files in this folder", p.display())));
+                return Err(CliError(format!(
+                    "{}: no .bvh files in this folder",
+                    p.display()
+                )));
             }
             v.sort();
             out.extend(v);
@@ -128,20 +132,27 @@ pub fn run(args: MocapArgs) -> Result<(), CliError> {
     let model = BodyModel::load(&args.body_model)?;
     let files = clips(&args.inputs)?;
     if args.png.is_some() && files.len() != 1 {
-        return Err(CliError(format!("--png draws one clip, {} were given", files.len())));
+        return Err(CliError(format!(
+            "--png draws one clip, {} were given",
+            files.len()
+        )));
     }
     if let Some(f) = args.fps.iter().find(|f| !(**f > 0.0 && f.is_finite())) {
         return Err(CliError(format!("--fps {f}: rates must be positive")));
     }
     if let Some(d) = &args.out_dir {
-        std::fs::create_dir_all(d).map_err(|e| CliError(format!("{}: cannot create: {e}", d.display())))?;
+        std::fs::create_dir_all(d)
+            .map_err(|e| CliError(format!("{}: cannot create: {e}", d.display())))?;
     }
     if args.report {
         println!("{REPORT_HEADER}");
     }
     let mut failed = Vec::new();
     for file in &files {
-        let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let stem = file
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         if let Some(d) = &args.out_dir {
             for &fps in &args.fps {
                 let m = retarget_file(file, &model, fps).map_err(CliError)?;

@@ -8,6 +8,8 @@ pub mod echo;
 pub mod mocap;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod replay;
+#[cfg(all(feature = "ipc", feature = "inference"))]
+pub mod run;
 pub mod segment;
 pub mod simulate;
 pub mod emulate;
@@ -36,6 +38,9 @@ pub enum Command {
     /// Run the full pipeline over a capture (default: the bundled demo), publishing like the daemon.
     #[cfg(all(feature = "ipc", feature = "inference"))]
     Replay(replay::ReplayArgs),
+    /// The daemon: live sensor in, humans out over shared memory (config: /etc/livehps/livehps.toml).
+    #[cfg(all(feature = "ipc", feature = "inference"))]
+    Run(run::RunArgs),
     /// Subscribe to the daemon's shared-memory services and print each frame's persons.
     #[cfg(feature = "ipc")]
     Echo(echo::EchoArgs),
@@ -65,18 +70,27 @@ impl<E: std::fmt::Display> From<E> for CliError {
 
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_new(&cli.log)
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
+    // `run` installs its own logger, whose level the config sets and SIGHUP changes.
+    #[cfg(all(feature = "ipc", feature = "inference"))]
+    let own_logger = matches!(cli.command, Command::Run(_));
+    #[cfg(not(all(feature = "ipc", feature = "inference")))]
+    let own_logger = false;
+    if !own_logger {
+        let filter = tracing_subscriber::EnvFilter::try_new(&cli.log)
+            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+        tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .init();
+    }
     let result = match cli.command {
         Command::Decode(args) => decode::run(args),
         #[cfg(feature = "ipc")]
         Command::Echo(args) => echo::run(args),
         #[cfg(all(feature = "ipc", feature = "inference"))]
         Command::Replay(args) => replay::run(args),
+        #[cfg(all(feature = "ipc", feature = "inference"))]
+        Command::Run(args) => run::run(args),
         Command::Mocap(args) => mocap::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Emulate(args) => emulate::run(args),

@@ -26,6 +26,15 @@ pub struct SimulateArgs {
     /// Also write labels.npy (per-pixel object ids), whatever the scene says.
     #[arg(long)]
     pub labels: bool,
+    /// Also render frame --png-frame as PREFIX-top.png (from above) and PREFIX-view.png (the
+    /// sensor's range image), points coloured by person.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    pub png_frame: usize,
+    /// Area drawn from above: xmin,xmax,ymin,ymax (world metres).
+    #[arg(long, default_value = "-16,16,-11,9", value_delimiter = ',', allow_hyphen_values = true)]
+    pub png_extent: Vec<f32>,
     /// Write a training dataset instead of a scene capture.
     #[arg(long)]
     pub dataset: bool,
@@ -176,6 +185,19 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         summary.imu_packets,
         args.out.display()
     );
+    if let Some(prefix) = &args.png {
+        sim.step(args.png_frame.min(sim.frames.saturating_sub(1)));
+        let name = |suffix: &str| PathBuf::from(format!("{}-{suffix}.png", prefix.display()));
+        let e = &args.png_extent;
+        if e.len() != 4 {
+            return Err(CliError("--png-extent: give four numbers xmin,xmax,ymin,ymax".into()));
+        }
+        let extent = [e[0], e[1], e[2], e[3]];
+        if !(extent[1] > extent[0] && extent[3] > extent[2]) {
+            return Err(CliError("--png-extent: need xmin < xmax and ymin < ymax".into()));
+        }
+        crate::sim::render::render_frame(&sim, &name("top"), &name("view"), extent, 30.0, 3).map_err(CliError)?;
+    }
     for (i, p) in sim.people.iter().enumerate() {
         println!(
             "  person {} {:<12} points/frame: max {:>5}, mean {:>7.1}",

@@ -125,9 +125,10 @@ impl Snapshot {
         let d = &self.decode;
         let a = &d.assembly;
         format!(
-            "packets lidar={} imu={} | scans complete={} partial={} | people={} published={} | \
+            "datagrams={} packets lidar={} imu={} | scans complete={} partial={} | people={} published={} | \
              drops: queue={} kernel={} foreign={} wrong_size={} bad_crc={} unknown_type={} serial={} \
              init_id={} late={} oversize={} resync={} | resyncs={} silences={} publish_failures={} pipeline_errors={}",
+            self.datagrams,
             d.lidar_packets,
             d.imu_packets,
             a.scans_complete,

@@ -81,10 +81,11 @@ pub fn spawn(mut source: UdpSource, settings: ReaderSettings, stop: Arc<AtomicBo
     let thread = std::thread::Builder::new().name("livehps-udp".into()).spawn(move || {
         let mut logged_error = false;
         while !stop.load(Relaxed) {
-            let next = source.next();
+            // Read before next(): the datagram borrows the source. One datagram stale at most.
             let st = *source.stats();
             c.kernel_drops.store(st.kernel_drops, Relaxed);
             c.oversize.store(st.oversize, Relaxed);
+            let next = source.next();
             let d = match next {
                 Ok(Next::Datagram(d)) => d,
                 Ok(Next::Idle) => continue,

@@ -64,7 +64,9 @@ pub struct BvhError {
 type Mat3d = [[f64; 3]; 3];
 
 fn mul(a: &Mat3d, b: &Mat3d) -> Mat3d {
-    std::array::from_fn(|r| std::array::from_fn(|c| a[r][0] * b[0][c] + a[r][1] * b[1][c] + a[r][2] * b[2][c]))
+    std::array::from_fn(|r| {
+        std::array::from_fn(|c| a[r][0] * b[0][c] + a[r][1] * b[1][c] + a[r][2] * b[2][c])
+    })
 }
 
 fn apply(m: &Mat3d, v: [f64; 3]) -> [f64; 3] {
@@ -82,7 +84,9 @@ fn axis_rot(ch: Channel, deg: f64) -> Mat3d {
 
 /// Angle between two rotations, radians.
 fn angle(a: &Mat3d, b: &Mat3d) -> f64 {
-    let tr: f64 = (0..3).map(|r| (0..3).map(|c| a[r][c] * b[r][c]).sum::<f64>()).sum();
+    let tr: f64 = (0..3)
+        .map(|r| (0..3).map(|c| a[r][c] * b[r][c]).sum::<f64>())
+        .sum();
     ((tr - 1.0) * 0.5).clamp(-1.0, 1.0).acos()
 }
 
@@ -106,7 +110,11 @@ impl<'a> Lexer<'a> {
         self.toks.get(self.pos).map(|t| t.1)
     }
     fn line(&self) -> usize {
-        self.toks.get(self.pos).or(self.toks.last()).map(|t| t.0).unwrap_or(1)
+        self.toks
+            .get(self.pos)
+            .or(self.toks.last())
+            .map(|t| t.0)
+            .unwrap_or(1)
     }
     fn next(&mut self) -> Option<&'a str> {
         let t = self.peek();
@@ -118,15 +126,24 @@ impl<'a> Lexer<'a> {
 impl Bvh {
     pub fn load(path: impl AsRef<Path>) -> Result<Bvh, BvhError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| BvhError { path: path.into(), line: None, msg: format!("cannot read: {e}") })?;
+        let text = std::fs::read_to_string(path).map_err(|e| BvhError {
+            path: path.into(),
+            line: None,
+            msg: format!("cannot read: {e}"),
+        })?;
         Bvh::parse(&text, path)
     }
 
     /// Parses BVH text; `path` only names the source in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Bvh, BvhError> {
-        let err = |line: usize, msg: String| BvhError { path: path.into(), line: Some(line), msg };
-        let motion_at = text.find("MOTION").ok_or_else(|| err(1, "no MOTION section".into()))?;
+        let err = |line: usize, msg: String| BvhError {
+            path: path.into(),
+            line: Some(line),
+            msg,
+        };
+        let motion_at = text
+            .find("MOTION")
+            .ok_or_else(|| err(1, "no MOTION section".into()))?;
         let (head, motion_txt) = text.split_at(motion_at);
         let toks: Vec<(usize, &str)> = head
             .lines()
@@ -142,8 +159,11 @@ impl Bvh {
         let mut num_channels = 0;
         let number = |lx: &mut Lexer, what: &str| -> Result<f64, BvhError> {
             let line = lx.line();
-            let t = lx.next().ok_or_else(|| err(line, format!("file ends inside {what}")))?;
-            t.parse::<f64>().map_err(|_| err(line, format!("{what}: `{t}` is not a number")))
+            let t = lx
+                .next()
+                .ok_or_else(|| err(line, format!("file ends inside {what}")))?;
+            t.parse::<f64>()
+                .map_err(|_| err(line, format!("{what}: `{t}` is not a number")))
         };
         while let Some(t) = lx.peek() {
             let line = lx.line();
@@ -156,28 +176,38 @@ impl Bvh {
                     if t == "JOINT" && stack.is_empty() {
                         return Err(err(line, "JOINT outside of a parent's braces".into()));
                     }
-                    let name = lx.next().ok_or_else(|| err(line, "joint without a name".into()))?.to_string();
+                    let name = lx
+                        .next()
+                        .ok_or_else(|| err(line, "joint without a name".into()))?
+                        .to_string();
                     if lx.next() != Some("{") {
                         return Err(err(line, format!("expected `{{` after joint {name}")));
                     }
                     if lx.next() != Some("OFFSET") {
                         return Err(err(lx.line(), format!("joint {name}: expected OFFSET")));
                     }
-                    let offset = [number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?];
+                    let offset = [
+                        number(&mut lx, "OFFSET")?,
+                        number(&mut lx, "OFFSET")?,
+                        number(&mut lx, "OFFSET")?,
+                    ];
                     let cl = lx.line();
                     if lx.next() != Some("CHANNELS") {
                         return Err(err(cl, format!("joint {name}: expected CHANNELS")));
                     }
                     let n = number(&mut lx, "CHANNELS")?;
                     if !(0.0..=6.0).contains(&n) || n.fract() != 0.0 {
-                        return Err(err(cl, format!("joint {name}: {n} channels (0 to 6 allowed)")));
+                        return Err(err(
+                            cl,
+                            format!("joint {name}: {n} channels (0 to 6 allowed)"),
+                        ));
                     }
                     let mut channels = Vec::new();
                     for _ in 0..n as usize {
                         let c = lx.next().unwrap_or("");
-                        channels.push(
-                            Channel::parse(c).ok_or_else(|| err(cl, format!("joint {name}: unknown channel `{c}`")))?,
-                        );
+                        channels.push(Channel::parse(c).ok_or_else(|| {
+                            err(cl, format!("joint {name}: unknown channel `{c}`"))
+                        })?);
                     }
                     if joints.iter().any(|j| j.name == name) {
                         return Err(err(line, format!("joint name {name} appears twice")));
@@ -195,11 +225,20 @@ impl Bvh {
                 }
                 "End" => {
                     lx.next();
-                    let parent = *stack.last().ok_or_else(|| err(line, "End Site outside a joint".into()))?;
-                    if lx.next() != Some("Site") || lx.next() != Some("{") || lx.next() != Some("OFFSET") {
+                    let parent = *stack
+                        .last()
+                        .ok_or_else(|| err(line, "End Site outside a joint".into()))?;
+                    if lx.next() != Some("Site")
+                        || lx.next() != Some("{")
+                        || lx.next() != Some("OFFSET")
+                    {
                         return Err(err(line, "expected `End Site { OFFSET x y z }`".into()));
                     }
-                    let o = [number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?, number(&mut lx, "OFFSET")?];
+                    let o = [
+                        number(&mut lx, "OFFSET")?,
+                        number(&mut lx, "OFFSET")?,
+                        number(&mut lx, "OFFSET")?,
+                    ];
                     if lx.next() != Some("}") {
                         return Err(err(lx.line(), "expected `}` closing End Site".into()));
                     }
@@ -223,24 +262,36 @@ impl Bvh {
 
         // MOTION: "Frames: N", "Frame Time: t", then N rows of num_channels numbers.
         let first_line = head.lines().count() + 1;
-        let mut lines = motion_txt.lines().enumerate().map(|(i, l)| (i + first_line, l));
+        let mut lines = motion_txt
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + first_line, l));
         lines.next();
         let mut header = |key: &str| -> Result<f64, BvhError> {
-            let (ln, l) = lines.next().ok_or_else(|| err(first_line, format!("MOTION without `{key}`")))?;
+            let (ln, l) = lines
+                .next()
+                .ok_or_else(|| err(first_line, format!("MOTION without `{key}`")))?;
             let v = l
                 .trim()
                 .strip_prefix(key)
                 .ok_or_else(|| err(ln, format!("expected `{key}`")))?
                 .trim();
-            v.parse::<f64>().map_err(|_| err(ln, format!("{key} `{v}` is not a number")))
+            v.parse::<f64>()
+                .map_err(|_| err(ln, format!("{key} `{v}` is not a number")))
         };
         let frames = header("Frames:")?;
         let frame_time = header("Frame Time:")?;
         if frames < 0.0 || frames.fract() != 0.0 {
-            return Err(err(first_line + 1, format!("Frames: {frames} is not a count")));
+            return Err(err(
+                first_line + 1,
+                format!("Frames: {frames} is not a count"),
+            ));
         }
         if !(frame_time > 0.0 && frame_time.is_finite()) {
-            return Err(err(first_line + 2, format!("Frame Time {frame_time} must be positive")));
+            return Err(err(
+                first_line + 2,
+                format!("Frame Time {frame_time} must be positive"),
+            ));
         }
         let frames = frames as usize;
         let mut motion = Vec::with_capacity(frames.min(1 << 20) * num_channels);
@@ -251,7 +302,9 @@ impl Bvh {
             }
             let before = motion.len();
             for t in l.split_whitespace() {
-                let v: f32 = t.parse().map_err(|_| err(ln, format!("`{t}` is not a number")))?;
+                let v: f32 = t
+                    .parse()
+                    .map_err(|_| err(ln, format!("`{t}` is not a number")))?;
                 if !v.is_finite() {
                     return Err(err(ln, format!("`{t}` is not finite")));
                 }
@@ -259,18 +312,35 @@ impl Bvh {
             }
             let got = motion.len() - before;
             if got != num_channels {
-                return Err(err(ln, format!("frame {rows} has {got} values, the hierarchy has {num_channels} channels")));
+                return Err(err(
+                    ln,
+                    format!(
+                        "frame {rows} has {got} values, the hierarchy has {num_channels} channels"
+                    ),
+                ));
             }
             rows += 1;
         }
         if rows != frames {
-            return Err(err(first_line + 1, format!("Frames: {frames}, but the file holds {rows} frames")));
+            return Err(err(
+                first_line + 1,
+                format!("Frames: {frames}, but the file holds {rows} frames"),
+            ));
         }
-        Ok(Bvh { path: path.into(), joints, frame_time, num_channels, motion })
+        Ok(Bvh {
+            path: path.into(),
+            joints,
+            frame_time,
+            num_channels,
+            motion,
+        })
     }
 
     pub fn num_frames(&self) -> usize {
-        self.motion.len().checked_div(self.num_channels).unwrap_or(0)
+        self.motion
+            .len()
+            .checked_div(self.num_channels)
+            .unwrap_or(0)
     }
 
     pub fn joint(&self, name: &str) -> Option<usize> {
@@ -305,7 +375,11 @@ impl Bvh {
                             _ => 2,
                         };
                         // Rest pose of a root with position channels: its OFFSET.
-                        pos[axis] += if row.is_some() || j.parent.is_some() { v } else { j.offset[axis] };
+                        pos[axis] += if row.is_some() || j.parent.is_some() {
+                            v
+                        } else {
+                            j.offset[axis]
+                        };
                     }
                     _ => local = mul(&local, &axis_rot(ch, v)),
                 }
@@ -325,6 +399,36 @@ impl Bvh {
         }
     }
 
+    /// Whether frame `f` has no root data: every root channel exactly 0 (a real capture never
+    /// gives exactly 0 for all six; some CMU clips start with such frames).
+    pub fn blank_root(&self, f: usize) -> bool {
+        let j = &self.joints[0];
+        let row = &self.motion[f * self.num_channels..(f + 1) * self.num_channels];
+        !j.channels.is_empty() && (0..j.channels.len()).all(|k| row[j.first_channel + k] == 0.0)
+    }
+
+    /// The frames from `start` on without the leading and trailing blank ones
+    /// ([`Bvh::blank_root`]); blank frames in between are filled with the frame before.
+    /// Returns the first and one-past-last frame kept (equal if none is left).
+    pub fn trim_blank(&mut self, start: usize) -> (usize, usize) {
+        let n = self.num_frames();
+        let mut first = start.min(n);
+        while first < n && self.blank_root(first) {
+            first += 1;
+        }
+        let mut end = n;
+        while end > first && self.blank_root(end - 1) {
+            end -= 1;
+        }
+        let c = self.num_channels;
+        for f in first + 1..end {
+            if self.blank_root(f) {
+                self.motion.copy_within((f - 1) * c..f * c, f * c);
+            }
+        }
+        (first, end)
+    }
+
     /// Repairs capture glitches from frame `start` on: a joint whose local rotation jumps
     /// away from its last good value faster than `max_deg_per_s` and comes back to within
     /// one such step of it within `max_run_s` is held at the last good value for those
@@ -340,14 +444,21 @@ impl Bvh {
                 .channels
                 .iter()
                 .enumerate()
-                .filter(|(_, c)| matches!(c, Channel::Xrotation | Channel::Yrotation | Channel::Zrotation))
+                .filter(|(_, c)| {
+                    matches!(
+                        c,
+                        Channel::Xrotation | Channel::Yrotation | Channel::Zrotation
+                    )
+                })
                 .map(|(k, c)| (self.joints[j].first_channel + k, *c))
                 .collect();
             if rot_ch.is_empty() {
                 continue;
             }
             let local = |motion: &[f32], f: usize| {
-                rot_ch.iter().fold(I3, |m, &(i, c)| mul(&m, &axis_rot(c, motion[f * self.num_channels + i] as f64)))
+                rot_ch.iter().fold(I3, |m, &(i, c)| {
+                    mul(&m, &axis_rot(c, motion[f * self.num_channels + i] as f64))
+                })
             };
             let mut good = start;
             let mut f = start + 1;
@@ -359,12 +470,14 @@ impl Bvh {
                     continue;
                 }
                 // A jump: does the joint come back within max_run frames?
-                let back = (f + 1..n.min(f + 1 + max_run)).find(|&k| angle(&g, &local(&self.motion, k)) <= thr);
+                let back = (f + 1..n.min(f + 1 + max_run))
+                    .find(|&k| angle(&g, &local(&self.motion, k)) <= thr);
                 match back {
                     Some(k) => {
                         for bad in f..k {
                             for &(i, _) in &rot_ch {
-                                self.motion[bad * self.num_channels + i] = self.motion[good * self.num_channels + i];
+                                self.motion[bad * self.num_channels + i] =
+                                    self.motion[good * self.num_channels + i];
                             }
                             fixed += 1;
                         }
@@ -411,7 +524,10 @@ mod tests {
         assert!((p.positions[1][0] - 10.0).abs() < 1e-9 && p.positions[1][1].abs() < 1e-9);
         // Leg Rx(90) after Hips Rz(90): end (0,-5,0) -> Rx -> (0,0,-5) -> Rz -> (0,0,-5).
         let e = b.end_site(1, &p);
-        assert!((e[0] - 10.0).abs() < 1e-9 && (e[2] + 5.0).abs() < 1e-9, "{e:?}");
+        assert!(
+            (e[0] - 10.0).abs() < 1e-9 && (e[2] + 5.0).abs() < 1e-9,
+            "{e:?}"
+        );
     }
 
     #[test]
@@ -419,8 +535,13 @@ mod tests {
         // 10 frames at 0.1 s; the leg's X rotation: a slow ramp, a 170-degree one-frame
         // glitch at frame 4, then a lasting 120-degree turn at frame 7.
         let xs = [0.0, 1.0, 2.0, 3.0, 170.0, 5.0, 6.0, 126.0, 127.0, 128.0];
-        let rows: String = xs.iter().map(|x| format!("0 0 0 0 0 0 0 0 {x}\n")).collect();
-        let text = TINY.replace("Frames: 2", "Frames: 10").replace("Frame Time: 0.5", "Frame Time: 0.1");
+        let rows: String = xs
+            .iter()
+            .map(|x| format!("0 0 0 0 0 0 0 0 {x}\n"))
+            .collect();
+        let text = TINY
+            .replace("Frames: 2", "Frames: 10")
+            .replace("Frame Time: 0.5", "Frame Time: 0.1");
         let text = format!("{}{rows}", &text[..text.find("1 2 3").unwrap()]);
         let mut b = Bvh::parse(&text, Path::new("t.bvh")).unwrap();
         // 300 deg/s allows 30 degrees per frame.
@@ -434,17 +555,37 @@ mod tests {
         let cases = [
             (TINY.replace("MOTION", "MOTON"), "no MOTION section"),
             (TINY.replace("Frames: 2", "Frames: 3"), "holds 2 frames"),
-            (TINY.replace("0 0 0 90 0 0 0 0 90", "0 0 0 90 0 0 0 0"), "has 8 values"),
-            (TINY.replace("OFFSET 0 -10 0", "OFFSET 0 x 0"), "`x` is not a number"),
-            (TINY.replace("Zrotation Yrotation Xrotation\n  End", "Zrotation Yrotation Wrotation\n  End"), "unknown channel"),
+            (
+                TINY.replace("0 0 0 90 0 0 0 0 90", "0 0 0 90 0 0 0 0"),
+                "has 8 values",
+            ),
+            (
+                TINY.replace("OFFSET 0 -10 0", "OFFSET 0 x 0"),
+                "`x` is not a number",
+            ),
+            (
+                TINY.replace(
+                    "Zrotation Yrotation Xrotation\n  End",
+                    "Zrotation Yrotation Wrotation\n  End",
+                ),
+                "unknown channel",
+            ),
             (TINY.replace(" }\n}\nMOTION", " }\nMOTION"), "unclosed"),
             (TINY.replace("1 2 3", "1 nan 3"), "not finite"),
         ];
         for (text, want) in cases {
-            let e = Bvh::parse(&text, Path::new("bad.bvh")).unwrap_err().to_string();
-            assert!(e.starts_with("bad.bvh:") && e.contains(want), "{e} (wanted {want})");
+            let e = Bvh::parse(&text, Path::new("bad.bvh"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.starts_with("bad.bvh:") && e.contains(want),
+                "{e} (wanted {want})"
+            );
         }
         let e = Bvh::load("/nonexistent/x.bvh").unwrap_err().to_string();
-        assert!(e.contains("/nonexistent/x.bvh") && e.contains("cannot read"), "{e}");
+        assert!(
+            e.contains("/nonexistent/x.bvh") && e.contains("cannot read"),
+            "{e}"
+        );
     }
 }

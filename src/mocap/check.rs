@@ -78,7 +78,8 @@ pub fn check(model: &BodyModel, m: &Motion) -> ClipCheck {
         for j in 0..NUM_JOINTS {
             let s = rotation_step(&w[0].pose[j], &w[1].pose[j]).to_degrees();
             if s > FLIP_DEG {
-                let own = rotation_step(&m.source_local[k][j], &m.source_local[k + 1][j]).to_degrees();
+                let own =
+                    rotation_step(&m.source_local[k][j], &m.source_local[k + 1][j]).to_degrees();
                 if own >= s - FAST_MARGIN_DEG {
                     fast += 1;
                 } else {
@@ -97,7 +98,9 @@ pub fn check(model: &BodyModel, m: &Motion) -> ClipCheck {
         frames: m.frames.len(),
         bone_err_mean_deg: mean as f32,
         bone_err_p95_deg: errs.get(errs.len() * 95 / 100).copied().unwrap_or(0.0),
-        bone_err_per_bone_deg: std::array::from_fn(|j| (per_bone[j] / per_bone_n[j].max(1) as f64) as f32),
+        bone_err_per_bone_deg: std::array::from_fn(|j| {
+            (per_bone[j] / per_bone_n[j].max(1) as f64) as f32
+        }),
         feet_lowest_m: lows.first().copied().unwrap_or(0.0),
         feet_median_m: lows.get(lows.len() / 2).copied().unwrap_or(0.0),
         body_lowest_m: body_low,

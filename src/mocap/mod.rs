@@ -28,10 +28,17 @@ pub fn retarget_file(path: &Path, model: &BodyModel, fps: f64) -> Result<Motion,
 }
 
 /// [`retarget_file`], also returning how many BVH joint-frames were repaired as glitches.
-pub fn retarget_file_counted(path: &Path, model: &BodyModel, fps: f64) -> Result<(Motion, usize), String> {
+pub fn retarget_file_counted(
+    path: &Path,
+    model: &BodyModel,
+    fps: f64,
+) -> Result<(Motion, usize), String> {
     let mut bvh = Bvh::load(path).map_err(|e| e.to_string())?;
     // The CMU conversion's T-pose frame 0 is no reference for what comes after it.
-    let start = skeleton::Mapping::detect(&bvh).map(|m| m.skip_frames).unwrap_or(0);
+    let skip = skeleton::Mapping::detect(&bvh)
+        .map(|m| m.skip_frames)
+        .unwrap_or(0);
+    let (start, _) = bvh.trim_blank(skip);
     let fixed = bvh.repair_glitches(start, GLITCH_DEG_PER_S, GLITCH_RUN_S);
     let r = Retargeter::new(&bvh, model).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((r.run(fps), fixed))

@@ -23,7 +23,11 @@ struct Canvas {
 
 impl Canvas {
     fn new(w: usize, h: usize) -> Canvas {
-        Canvas { w, h, rgb: vec![255; w * h * 3] }
+        Canvas {
+            w,
+            h,
+            rgb: vec![255; w * h * 3],
+        }
     }
 
     fn put(&mut self, x: i64, y: i64, c: [u8; 3]) {
@@ -35,30 +39,47 @@ impl Canvas {
 
     /// A line of `width` pixels (1 or more), clipped to the canvas.
     fn line(&mut self, a: (f32, f32), b: (f32, f32), c: [u8; 3], width: i64) {
-        let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().clamp(1.0, 10_000.0) as i64;
+        let steps = (b.0 - a.0)
+            .abs()
+            .max((b.1 - a.1).abs())
+            .ceil()
+            .clamp(1.0, 10_000.0) as i64;
         for s in 0..=steps {
             let t = s as f32 / steps as f32;
             let (x, y) = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
             for dx in 0..width {
                 for dy in 0..width {
-                    self.put(x.round() as i64 + dx - width / 2, y.round() as i64 + dy - width / 2, c);
+                    self.put(
+                        x.round() as i64 + dx - width / 2,
+                        y.round() as i64 + dy - width / 2,
+                        c,
+                    );
                 }
             }
         }
     }
 
     fn save(&self, path: &Path) -> Result<(), String> {
-        let file = std::fs::File::create(path).map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
+        let file = std::fs::File::create(path)
+            .map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
         let mut enc = png::Encoder::new(BufWriter::new(file), self.w as u32, self.h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc.write_header().map_err(|e| format!("{}: {e}", path.display()))?;
-        w.write_image_data(&self.rgb).map_err(|e| format!("{}: {e}", path.display()))
+        let mut w = enc
+            .write_header()
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        w.write_image_data(&self.rgb)
+            .map_err(|e| format!("{}: {e}", path.display()))
     }
 }
 
 /// Draws `columns` evenly spaced frames of `motion` and writes a PNG to `path`.
-pub fn contact_sheet(model: &BodyModel, motion: &Motion, columns: usize, path: &Path) -> Result<(), String> {
+pub fn contact_sheet(
+    model: &BodyModel,
+    motion: &Motion,
+    columns: usize,
+    path: &Path,
+) -> Result<(), String> {
     let n = motion.frames.len();
     if n == 0 {
         return Err("the clip has no frames".into());
@@ -74,7 +95,11 @@ pub fn contact_sheet(model: &BodyModel, motion: &Motion, columns: usize, path: &
     let left = [-fwd[1], fwd[0], 0.0];
     let mut out = model.new_output(true);
     for col in 0..columns {
-        let f = if columns == 1 { 0 } else { col * (n - 1) / (columns - 1) };
+        let f = if columns == 1 {
+            0
+        } else {
+            col * (n - 1) / (columns - 1)
+        };
         let fr = &motion.frames[f];
         model.forward(&fr.pose, &motion.betas, fr.trans, &mut out);
         // Row 0: front view (the body's left on the right); row 1: seen from its left side.
@@ -82,12 +107,22 @@ pub fn contact_sheet(model: &BodyModel, motion: &Motion, columns: usize, path: &
             let x0 = (col * CELL_W) as f32 + CELL_W as f32 / 2.0;
             let y0 = ((row + 1) * CELL_H - GROUND_PX) as f32;
             let centre = out.joints[0][0] * axis[0] + out.joints[0][1] * axis[1];
-            let px = |p: [f32; 3]| (x0 + (p[0] * axis[0] + p[1] * axis[1] - centre) * SCALE, y0 - p[2] * SCALE);
+            let px = |p: [f32; 3]| {
+                (
+                    x0 + (p[0] * axis[0] + p[1] * axis[1] - centre) * SCALE,
+                    y0 - p[2] * SCALE,
+                )
+            };
             for v in &out.vertices {
                 let (x, y) = px(*v);
                 cv.put(x as i64, y as i64, [170, 170, 190]);
             }
-            cv.line((x0 - CELL_W as f32 / 2.0, y0), (x0 + CELL_W as f32 / 2.0 - 1.0, y0), [120, 120, 120], 1);
+            cv.line(
+                (x0 - CELL_W as f32 / 2.0, y0),
+                (x0 + CELL_W as f32 / 2.0 - 1.0, y0),
+                [120, 120, 120],
+                1,
+            );
             for j in 1..NUM_JOINTS {
                 let p = SMPL_PARENTS[j] as usize;
                 cv.line(px(out.joints[p]), px(out.joints[j]), [220, 30, 30], 3);
@@ -102,6 +137,11 @@ pub fn contact_sheet(model: &BodyModel, motion: &Motion, columns: usize, path: &
         let x = (col * CELL_W) as f32;
         cv.line((x, 0.0), (x, (2 * CELL_H) as f32), [200, 200, 200], 1);
     }
-    cv.line((0.0, CELL_H as f32), ((columns * CELL_W) as f32, CELL_H as f32), [200, 200, 200], 1);
+    cv.line(
+        (0.0, CELL_H as f32),
+        ((columns * CELL_W) as f32, CELL_H as f32),
+        [200, 200, 200],
+        1,
+    );
     cv.save(path)
 }

@@ -10,6 +10,7 @@
 //! - the pelvis and spine3 (three child bones each): the frame spanned by the spine direction
 //!   and the left-right hip (shoulder) axis, BVH's now against the model's rest;
 //! - leaf joints (feet, head, hands): the BVH's rotation relative to the parent's source.
+
 //!
 //! The body's shape: beta0 is fitted so that the model's leg (hip-knee-ankle) is as long as
 //! the BVH actor's, the other betas are 0. The pelvis follows the BVH hips, scaled by the
@@ -20,8 +21,8 @@
 use super::bvh::{Bvh, BvhPose};
 use super::skeleton::Mapping;
 use crate::body::rotation::{
-    IDENTITY, Mat3, angle_between, cross, dot, mat_mul, mat_vec, matrix_to_quaternion, quaternion_to_matrix,
-    transpose,
+    IDENTITY, Mat3, angle_between, cross, dot, mat_mul, mat_vec, matrix_to_quaternion,
+    quaternion_to_matrix, transpose,
 };
 use crate::body::{BodyModel, NUM_BETAS, NUM_JOINTS, SMPL_PARENTS};
 
@@ -85,16 +86,32 @@ pub fn shortest_arc(a: [f32; 3], b: [f32; 3]) -> Mat3 {
     let c = dot(a, b);
     if c < -0.999_999 {
         // Any axis perpendicular to a.
-        let p = if a[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+        let p = if a[0].abs() < 0.9 {
+            [1.0, 0.0, 0.0]
+        } else {
+            [0.0, 1.0, 0.0]
+        };
         let ax = unit(cross(a, p));
         return quaternion_to_matrix([0.0, ax[0], ax[1], ax[2]]);
     }
     let v = cross(a, b);
     let k = 1.0 / (1.0 + c);
     [
-        [c + k * v[0] * v[0], k * v[0] * v[1] - v[2], k * v[0] * v[2] + v[1]],
-        [k * v[0] * v[1] + v[2], c + k * v[1] * v[1], k * v[1] * v[2] - v[0]],
-        [k * v[0] * v[2] - v[1], k * v[1] * v[2] + v[0], c + k * v[2] * v[2]],
+        [
+            c + k * v[0] * v[0],
+            k * v[0] * v[1] - v[2],
+            k * v[0] * v[2] + v[1],
+        ],
+        [
+            k * v[0] * v[1] + v[2],
+            c + k * v[1] * v[1],
+            k * v[1] * v[2] - v[0],
+        ],
+        [
+            k * v[0] * v[2] - v[1],
+            k * v[1] * v[2] + v[0],
+            c + k * v[2] * v[2],
+        ],
     ]
 }
 
@@ -117,7 +134,10 @@ fn children(j: usize) -> impl Iterator<Item = usize> {
 
 /// Global rotation of framed joint `j` for joint positions `p`.
 fn framed(j: usize, p: &[[f32; 3]; NUM_JOINTS]) -> Option<Mat3> {
-    FRAMED.iter().find(|f| f.0 == j).map(|&(_, r, l, u)| frame(sub(p[l], p[r]), sub(p[u], p[j])))
+    FRAMED
+        .iter()
+        .find(|f| f.0 == j)
+        .map(|&(_, r, l, u)| frame(sub(p[l], p[r]), sub(p[u], p[j])))
 }
 
 /// A retargeted source frame: the frame, the reference positions, the BVH source rotations.
@@ -127,6 +147,9 @@ pub type Computed = (Frame, [[f32; 3]; NUM_JOINTS], [Mat3; NUM_JOINTS]);
 pub struct Retargeter<'a> {
     bvh: &'a Bvh,
     map: Mapping,
+    /// Source frames used: `first..end` (the CMU T-pose and blank frames left out).
+    first: usize,
+    end: usize,
     model: &'a BodyModel,
     betas: [f32; NUM_BETAS],
     /// Model rest joints (shaped).
@@ -146,15 +169,27 @@ fn leg_length(p: &[[f32; 3]; NUM_JOINTS]) -> f32 {
 impl<'a> Retargeter<'a> {
     pub fn new(bvh: &'a Bvh, model: &'a BodyModel) -> Result<Self, String> {
         let map = Mapping::detect(bvh)?;
-        if bvh.num_frames() <= map.skip_frames {
-            return Err(format!("no motion frames (the file has {})", bvh.num_frames()));
+        let first = map.skip_frames;
+        let mut end = bvh.num_frames();
+        while end > first && bvh.blank_root(end - 1) {
+            end -= 1;
+        }
+        let first = (first..end).find(|&f| !bvh.blank_root(f)).unwrap_or(end);
+        if end <= first {
+            return Err(format!(
+                "no motion frames (the file has {}, none with root data after the first {})",
+                bvh.num_frames(),
+                map.skip_frames
+            ));
         }
         let mut pose = BvhPose::default();
         bvh.pose(None, &mut pose);
         let bvh_rest: [[f32; 3]; NUM_JOINTS] = map.positions(bvh, &pose).map(v3);
         let target = leg_length(&bvh_rest);
         if !(target > 0.2) {
-            return Err(format!("the rest skeleton's legs are {target:.3} m long (expected metres after unit scaling)"));
+            return Err(format!(
+                "the rest skeleton's legs are {target:.3} m long (expected metres after unit scaling)"
+            ));
         }
         // beta0 by bisection: leg length grows with beta0 in the shipped model and in SMPL.
         let leg = |b0: f32| {
@@ -189,21 +224,33 @@ impl<'a> Retargeter<'a> {
                 correction[SMPL_PARENTS[j] as usize]
             };
         }
-        Ok(Retargeter { bvh, map, model, betas, rest, correction, scale, pose })
+        Ok(Retargeter {
+            bvh,
+            map,
+            first,
+            end,
+            model,
+            betas,
+            rest,
+            correction,
+            scale,
+            pose,
+        })
     }
 
-    /// Source frames after the skipped ones, and their rate.
+    /// Source frames used.
     pub fn source_frames(&self) -> usize {
-        self.bvh.num_frames() - self.map.skip_frames
+        self.end - self.first
     }
 
-    /// Retargets source frame `i` (after the skipped ones). Returns the frame in the world
+    /// Retargets used source frame `i` (counted from the first used). Returns the frame in the world
     /// frame before the ground offset, and the reference positions likewise.
     pub fn frame(&mut self, i: usize) -> Computed {
-        self.bvh.pose(Some(i + self.map.skip_frames), &mut self.pose);
+        self.bvh.pose(Some(i + self.first), &mut self.pose);
         let p: [[f32; 3]; NUM_JOINTS] = self.map.positions(self.bvh, &self.pose).map(v3);
-        let src: [Mat3; NUM_JOINTS] =
-            std::array::from_fn(|j| self.pose.rotations[self.map.rotation[j]].map(|r| r.map(|x| x as f32)));
+        let src: [Mat3; NUM_JOINTS] = std::array::from_fn(|j| {
+            self.pose.rotations[self.map.rotation[j]].map(|r| r.map(|x| x as f32))
+        });
         let mut global = [IDENTITY; NUM_JOINTS];
         let mut first = [IDENTITY; NUM_JOINTS];
         for j in 0..NUM_JOINTS {
@@ -243,7 +290,8 @@ impl<'a> Retargeter<'a> {
         let src_dt = self.bvh.frame_time;
         let n_src = self.source_frames();
         let duration = (n_src - 1) as f64 * src_dt;
-        let n = (duration * fps + 1e-6).floor() as usize + 1;
+        // Frame times like .0333333 are not exactly 1/30 s: allow a thousandth of a frame.
+        let n = (duration * fps + 1e-3).floor() as usize + 1;
         let mut frames = Vec::with_capacity(n);
         let mut reference = Vec::with_capacity(n);
         let mut source_local = Vec::with_capacity(n);
@@ -276,10 +324,19 @@ impl<'a> Retargeter<'a> {
             let pose = std::array::from_fn(|j| slerp(&f0.pose[j], &f1.pose[j], a));
             let trans = std::array::from_fn(|c| f0.trans[c] + a * (f1.trans[c] - f0.trans[c]));
             frames.push(Frame { pose, trans });
-            reference.push(std::array::from_fn(|j| std::array::from_fn(|c| r0[j][c] + a * (r1[j][c] - r0[j][c]))));
+            reference.push(std::array::from_fn(|j| {
+                std::array::from_fn(|c| r0[j][c] + a * (r1[j][c] - r0[j][c]))
+            }));
         }
-        let mut motion =
-            Motion { fps, betas: self.betas, frames, reference, scale: self.scale, source_local, feet_support: true };
+        let mut motion = Motion {
+            fps,
+            betas: self.betas,
+            frames,
+            reference,
+            scale: self.scale,
+            source_local,
+            feet_support: true,
+        };
         ground(self.model, &mut motion);
         motion
     }
@@ -314,7 +371,13 @@ pub fn ground_vertices(model: &BodyModel) -> Vec<usize> {
 /// Vertices of the feet (skinned mostly to the ankles and feet).
 pub fn foot_vertices(model: &BodyModel) -> Vec<usize> {
     (0..model.num_vertices())
-        .filter(|&v| [7, 8, 10, 11].iter().map(|&j| model.weight(v, j)).sum::<f32>() > 0.5)
+        .filter(|&v| {
+            [7, 8, 10, 11]
+                .iter()
+                .map(|&j| model.weight(v, j))
+                .sum::<f32>()
+                > 0.5
+        })
         .collect()
 }
 
@@ -337,11 +400,19 @@ pub fn lowest(
 /// touch z = 0 at their lowest over the clip.
 fn ground(model: &BodyModel, motion: &mut Motion) {
     let low_of = |js: &[usize]| {
-        motion.reference.iter().flat_map(|r| js.iter().map(move |&j| r[j][2])).fold(f32::MAX, f32::min)
+        motion
+            .reference
+            .iter()
+            .flat_map(|r| js.iter().map(move |&j| r[j][2]))
+            .fold(f32::MAX, f32::min)
     };
     let all: Vec<usize> = (0..NUM_JOINTS).collect();
     motion.feet_support = low_of(&[7, 8, 10, 11]) - low_of(&all) <= FEET_SUPPORT_M;
-    let verts = if motion.feet_support { foot_vertices(model) } else { ground_vertices(model) };
+    let verts = if motion.feet_support {
+        foot_vertices(model)
+    } else {
+        ground_vertices(model)
+    };
     let mut out = model.new_output(false);
     let mut buf = vec![[0.0f32; 3]; verts.len()];
     let low = (0..motion.frames.len())

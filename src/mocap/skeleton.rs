@@ -147,12 +147,18 @@ impl Mapping {
         } else if bvh.joint("ToSpine").is_some() {
             (Family::Accad22, &ACCAD22, 0.01, 0)
         } else {
-            return Err("unknown skeleton: expected the CMU (cgspeed or 3dsMax release) or ACCAD \
+            return Err(
+                "unknown skeleton: expected the CMU (cgspeed or 3dsMax release) or ACCAD \
                         joint names (LeftHandIndex1, LFingers or ToSpine not found)"
-                .into());
+                    .into(),
+            );
         };
-        let find = |n: &str| bvh.joint(n).ok_or_else(|| format!("{family:?} skeleton without joint {n}"));
-        let mut position: [PosSource; NUM_JOINTS] = std::array::from_fn(|_| PosSource::Mix(vec![(0, 1.0)]));
+        let find = |n: &str| {
+            bvh.joint(n)
+                .ok_or_else(|| format!("{family:?} skeleton without joint {n}"))
+        };
+        let mut position: [PosSource; NUM_JOINTS] =
+            std::array::from_fn(|_| PosSource::Mix(vec![(0, 1.0)]));
         let mut rotation = [0; NUM_JOINTS];
         for (j, (pos, rot)) in names.iter().enumerate() {
             position[j] = if let Some((end, b)) = pos.split_once(".end@") {
@@ -188,7 +194,13 @@ impl Mapping {
             };
             rotation[j] = find(rot)?;
         }
-        Ok(Mapping { family, metres_per_unit: metres, skip_frames: skip, position, rotation })
+        Ok(Mapping {
+            family,
+            metres_per_unit: metres,
+            skip_frames: skip,
+            position,
+            rotation,
+        })
     }
 
     /// The 24 SMPL-joint positions of a posed BVH skeleton, in metres (the file's axes).
@@ -198,9 +210,13 @@ impl Mapping {
                 PosSource::EndSite(i) => bvh.end_site(*i, pose),
                 PosSource::Rigid(k, o) => {
                     let r = &pose.rotations[*k];
-                    std::array::from_fn(|c| pose.positions[*k][c] + r[c][0] * o[0] + r[c][1] * o[1] + r[c][2] * o[2])
+                    std::array::from_fn(|c| {
+                        pose.positions[*k][c] + r[c][0] * o[0] + r[c][1] * o[1] + r[c][2] * o[2]
+                    })
                 }
-                PosSource::Mix(mix) => std::array::from_fn(|c| mix.iter().map(|&(i, w)| w * pose.positions[i][c]).sum()),
+                PosSource::Mix(mix) => std::array::from_fn(|c| {
+                    mix.iter().map(|&(i, w)| w * pose.positions[i][c]).sum()
+                }),
             };
             p.map(|c| c * self.metres_per_unit)
         })
@@ -218,7 +234,10 @@ mod tests {
                 if pos.ends_with(".end") || !pos.contains('*') {
                     continue;
                 }
-                let sum: f64 = pos.split('+').map(|t| t.split_once('*').unwrap().1.parse::<f64>().unwrap()).sum();
+                let sum: f64 = pos
+                    .split('+')
+                    .map(|t| t.split_once('*').unwrap().1.parse::<f64>().unwrap())
+                    .sum();
                 assert!((sum - 1.0).abs() < 1e-9, "{pos}");
             }
         }

@@ -2,8 +2,9 @@
 //!
 //! Each pixel keeps the range of the static world behind it. A return is foreground when it
 //! is nearer than that by a margin that grows with range. The model is asymmetric on
-//! purpose: it moves *farther* after a few consecutive scans (whatever stood there has left,
-//! revealing what is behind), but *nearer* only after a long streak, counted separately for
+//! purpose: it moves *farther* after a few consecutive scans that read the same farther
+//! range (whatever stood there has left, revealing what is behind), but *nearer* only after
+//! a long streak, counted separately for
 //! pixels covered by a tracked person (minutes) and for uncovered ones (seconds), so a person
 //! standing still is never absorbed while a parked box eventually is. Missing returns carry
 //! no information and change nothing; a pixel that has never returned has an infinite
@@ -21,9 +22,12 @@ pub struct BackgroundModel {
     nearer: Vec<u16>,
     /// Consecutive scans reading nearer while covered by a track.
     nearer_tracked: Vec<u16>,
-    /// Agreeing observations (saturating): the pixel's confidence. A pixel seen only once
-    /// or twice gets a wider margin.
+    /// Consecutive observations agreeing with the background within the noise: the
+    /// pixel's confidence. Under `settle` the pixel is unsettled.
     hits: Vec<u16>,
+    /// The first range of the current farther streak.
+    farther_ref: Vec<f32>,
+    settle: u16,
     scans: u32,
     learn_scans: u32,
     margin: f32,
@@ -34,9 +38,6 @@ pub struct BackgroundModel {
     alpha: f32,
 }
 
-/// Hits under which a pixel's margin is doubled.
-const LOW_CONFIDENCE_HITS: u16 = 3;
-
 impl BackgroundModel {
     pub fn new(pixels: usize, cfg: &PerceptionConfig) -> BackgroundModel {
         BackgroundModel {
@@ -45,6 +46,8 @@ impl BackgroundModel {
             nearer: vec![0; pixels],
             nearer_tracked: vec![0; pixels],
             hits: vec![0; pixels],
+            farther_ref: vec![0.0; pixels],
+            settle: cfg.bg_settle_scans,
             scans: 0,
             learn_scans: cfg.bg_learn_scans,
             margin: cfg.bg_margin_m,
@@ -74,14 +77,23 @@ impl BackgroundModel {
             return;
         }
         for (i, (f, &r)) in fg.iter_mut().zip(range).enumerate() {
-            *f = r > 0.0 && r < self.range[i] - self.margin_at(i, self.range[i]);
+            let bg = self.range[i];
+            // An unsettled pixel (its background has not read the same for a while) cannot
+            // vouch for anything: a person walking straight away from the sensor during
+            // learning drags the background out with them. Its returns are candidates;
+            // ground removal and the person test sort them.
+            *f = r > 0.0 && (r < bg - self.margin_at(bg) || self.hits[i] < self.settle);
         }
     }
 
-    fn margin_at(&self, i: usize, bg: f32) -> f32 {
+    fn margin_at(&self, bg: f32) -> f32 {
         // An infinite background gets the zero-range margin: any return is nearer.
-        let m = self.margin + if bg.is_finite() { self.margin_per_m * bg } else { 0.0 };
-        if self.hits[i] < LOW_CONFIDENCE_HITS { 2.0 * m } else { m }
+        self.margin + if bg.is_finite() { self.margin_per_m * bg } else { 0.0 }
+    }
+
+    /// Range noise tolerance for "reads the same" (a third of the foreground margin).
+    fn agree_at(&self, bg: f32) -> f32 {
+        self.margin_at(bg) / 3.0
     }
 
     /// Learns from one scan. `tracked[i]` says the pixel belongs to a live person track this
@@ -95,19 +107,27 @@ impl BackgroundModel {
             }
             let bg = self.range[i];
             if !bg.is_finite() && learning {
-                self.range[i] = r;
-                self.hits[i] = 1;
+                self.adopt(i, r);
                 continue;
             }
-            let m = self.margin_at(i, bg.min(r));
-            if r > bg + m {
+            let (m, tol) = (self.margin_at(bg.min(r)), self.agree_at(bg.min(r)));
+            let d = r - bg;
+            if d > tol {
+                // Farther: adopted once it reads the same for `farther_scans` in a row, so a
+                // person receding along the ray (never the same range twice) is not.
                 self.nearer[i] = 0;
                 self.nearer_tracked[i] = 0;
-                self.farther[i] = self.farther[i].saturating_add(1);
+                self.hits[i] = 0;
+                if self.farther[i] > 0 && (r - self.farther_ref[i]).abs() <= tol {
+                    self.farther[i] = self.farther[i].saturating_add(1);
+                } else {
+                    self.farther[i] = 1;
+                    self.farther_ref[i] = r;
+                }
                 if self.farther[i] >= self.farther_scans {
                     self.adopt(i, r);
                 }
-            } else if r < bg - m {
+            } else if d < -m {
                 self.farther[i] = 0;
                 let absorb = if tracked[i] {
                     self.nearer_tracked[i] = self.nearer_tracked[i].saturating_add(1);
@@ -123,8 +143,14 @@ impl BackgroundModel {
                 self.farther[i] = 0;
                 self.nearer[i] = 0;
                 self.nearer_tracked[i] = 0;
-                self.range[i] = bg + self.alpha * (r - bg);
-                self.hits[i] = self.hits[i].saturating_add(1);
+                self.range[i] = bg + self.alpha * d;
+                // Only a reading within the noise counts as agreement; the band between
+                // noise and margin (something moving slowly along the ray) does not.
+                if d.abs() <= tol {
+                    self.hits[i] = self.hits[i].saturating_add(1);
+                } else {
+                    self.hits[i] = 0;
+                }
             }
         }
         self.scans = self.scans.saturating_add(1);
@@ -132,7 +158,7 @@ impl BackgroundModel {
 
     fn adopt(&mut self, i: usize, r: f32) {
         self.range[i] = r;
-        self.hits[i] = 1;
+        self.hits[i] = 0;
         self.farther[i] = 0;
         self.nearer[i] = 0;
         self.nearer_tracked[i] = 0;
@@ -156,9 +182,9 @@ mod tests {
 
     #[test]
     fn person_nearer_than_wall_is_foreground_with_range_margin() {
-        let mut m = model(5);
+        let mut m = model(8);
         let wall = [10.0, 10.0, 30.0, 0.0];
-        for _ in 0..5 {
+        for _ in 0..8 {
             m.update(&wall, &[false; 4]);
         }
         // 10 m wall: margin 0.2 + 0.1 = 0.3 m; 30 m: 0.5 m. Pixel 3 never returned.
@@ -181,8 +207,8 @@ mod tests {
 
     #[test]
     fn tracked_person_standing_a_minute_is_not_absorbed_but_a_box_is() {
-        let mut m = model(2);
-        for _ in 0..2 {
+        let mut m = model(8);
+        for _ in 0..8 {
             m.update(&[10.0; 4], &[false; 4]);
         }
         // 60 s at 10 Hz: pixel 0 a tracked person, pixel 1 an untracked box.
@@ -190,19 +216,39 @@ mod tests {
             m.update(&[5.0, 5.0, 10.0, 10.0], &[true, false, false, false]);
         }
         assert_eq!(fg(&m, &[5.0, 5.0, 10.0, 10.0]), vec![true, false, false, false]);
-        // The person leaves: the wall reappears and is background again at once.
+        // The person leaves: the wall reappears and is background again at once (pixel 1,
+        // where the box was absorbed, re-learns the wall within a second).
         m.update(&[10.0; 4], &[false; 4]);
+        assert!(!fg(&m, &[10.0; 4])[0]);
+        for _ in 0..10 {
+            m.update(&[10.0; 4], &[false; 4]);
+        }
         assert_eq!(fg(&m, &[10.0; 4]), vec![false; 4]);
     }
 
     #[test]
     fn a_single_far_outlier_does_not_move_the_background() {
-        let mut m = model(2);
-        for _ in 0..2 {
+        let mut m = model(8);
+        for _ in 0..8 {
             m.update(&[10.0; 4], &[false; 4]);
         }
         m.update(&[50.0, 10.0, 10.0, 10.0], &[false; 4]);
         m.update(&[10.0; 4], &[false; 4]);
         assert!((m.range(0) - 10.0).abs() < 0.01);
+    }
+
+    #[test]
+    fn a_person_walking_away_along_the_ray_from_the_start_is_not_learned() {
+        // Pixel 0 sees a person receding at 1.3 m/s from 5 m for the whole learning time
+        // and after; the wall behind is never seen. The other pixels see a wall at 20 m.
+        let mut m = model(20);
+        for k in 0..40 {
+            let r = 5.0 + 0.13 * k as f32;
+            let f = fg(&m, &[r, 20.0, 20.0, 20.0]);
+            if k >= 20 {
+                assert_eq!(f, vec![true, false, false, false], "scan {k}");
+            }
+            m.update(&[r, 20.0, 20.0, 20.0], &[k >= 20, false, false, false]);
+        }
     }
 }

@@ -22,6 +22,9 @@ pub struct PerceptionConfig {
     /// background moves out to it (a person who stood there during learning has left). More
     /// than one so that a single spurious far return does not punch a hole.
     pub bg_farther_scans: u16,
+    /// Consecutive agreeing scans before a pixel's background is trusted; until then every
+    /// return of that pixel is a foreground candidate.
+    pub bg_settle_scans: u16,
     /// Consecutive scans a nearer return, not covered by any track, must persist before it
     /// becomes background (a parked box, a moved chair). Pixels of tracked people never
     /// count, so a person standing still is never absorbed.
@@ -66,7 +69,8 @@ pub struct PerceptionConfig {
     /// The cluster's bottom must be at most this far above the local ground (people stand;
     /// leaves and signs float).
     pub person_max_bottom_m: f32,
-    /// Footprint: the long side of the cluster on the ground plane, after splitting.
+    /// Footprint: the long side of the cluster on the ground plane, after splitting. A
+    /// runner's stride with swinging arms reaches about 1.5 m.
     pub person_max_length_m: f32,
     /// Footprint: the short side.
     pub person_max_width_m: f32,
@@ -126,6 +130,7 @@ impl Default for PerceptionConfig {
             bg_margin_m: 0.2,
             bg_margin_per_m: 0.01,
             bg_farther_scans: 3,
+            bg_settle_scans: 5,
             bg_absorb_untracked_scans: 100,
             bg_absorb_tracked_scans: 6000,
             bg_alpha: 0.1,
@@ -142,7 +147,7 @@ impl Default for PerceptionConfig {
             person_min_height_m: 0.9,
             person_max_height_m: 2.3,
             person_max_bottom_m: 0.6,
-            person_max_length_m: 1.3,
+            person_max_length_m: 1.8,
             person_max_width_m: 1.0,
             split_length_m: 1.1,
             person_width_m: 0.55,

@@ -25,6 +25,8 @@ const VIEW_FLOOR_TOLERANCE_M: f32 = 0.15;
 /// to nothing), within this half-width of their boundary.
 const HEAD_DIP_M: f32 = 0.15;
 const DIP_BAND_M: f32 = 0.08;
+/// Closest two people's point centroids come on the ground plane.
+const MIN_SEPARATION_M: f32 = 0.4;
 
 /// One person candidate: its pixels are `members[start..start + len]` (image order).
 #[derive(Debug, Clone, Copy, Default)]
@@ -262,6 +264,18 @@ impl PersonDetector {
         let people = ok.iter().filter(|o| o.is_some()).count();
         if people < 2 {
             return false;
+        }
+        // Two people's centres are never closer than their bodies allow: parts closer than
+        // that are halves of one person (two tracks that drifted onto the same body).
+        for a in 0..k {
+            for b in a + 1..k {
+                if let (Some(sa), Some(sb), Some(_), Some(_)) = (shapes[a], shapes[b], ok[a], ok[b]) {
+                    let d2 = (sa.mean[0] - sb.mean[0]).powi(2) + (sa.mean[1] - sb.mean[1]).powi(2);
+                    if d2 < MIN_SEPARATION_M * MIN_SEPARATION_M {
+                        return false;
+                    }
+                }
+            }
         }
         if let Some(whole) = dip_along {
             if !heads_apart(g, px, &shapes[..k], whole) {

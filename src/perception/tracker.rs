@@ -41,6 +41,10 @@ pub struct Track {
     pub slot: u16,
 }
 
+/// Extra assignment cost per missed scan, up to a few scans.
+const COAST_PENALTY_M: f32 = 0.05;
+const COAST_PENALTY_MAX_SCANS: u16 = 5;
+
 pub struct Tracker {
     pub tracks: Vec<Track>,
     free_slots: Vec<u16>,
@@ -117,7 +121,10 @@ impl Tracker {
                 }
                 let d = dets[c].centroid;
                 let dist = ((d[0] - t.kf.pos[0]).powi(2) + (d[1] - t.kf.pos[1]).powi(2)).sqrt();
-                if dist <= gate(t, dt, cfg) { dist } else { FORBIDDEN }
+                // A track seen last scan is preferred over one coasting at the same
+                // distance, so a stale duplicate does not take over a person.
+                let stale = COAST_PENALTY_M * t.misses.min(COAST_PENALTY_MAX_SCANS) as f32;
+                if dist <= gate(t, dt, cfg) { dist + stale } else { FORBIDDEN }
             });
             for (r, &c) in assignment.iter().enumerate() {
                 if c != usize::MAX {

@@ -85,8 +85,8 @@ pub struct SceneSim {
     pub w2s: Rigid,
     pub seed: u64,
     pub frames: usize,
-    world: Mesh,
-    world_bvh: Bvh,
+    /// Static objects, one mesh and tree each, so that each is cast only where it can be seen.
+    world: Vec<(u32, Mesh, Bvh)>,
     albedo: Vec<f32>,
     ground: Option<(V3, f32, f32)>,
     pub people: Vec<Person>,
@@ -122,10 +122,15 @@ impl SceneSim {
         let s = &spec.sensor;
         let s2w = Rigid::from_ypr(s.position, s.yaw_deg.to_radians(), s.pitch_deg.to_radians(), s.roll_deg.to_radians());
         let w2s = s2w.inverse();
-        let mut world = Mesh::default();
+        let mut world = Vec::new();
         let mut albedo = vec![spec.ground.albedo];
         for (i, o) in spec.objects.iter().enumerate() {
-            world.add_object(o, 1 + i as u32);
+            let id = 1 + i as u32;
+            let mut m = Mesh::default();
+            m.add_object(o, id);
+            m.transform(&w2s);
+            let bvh = m.build_bvh();
+            world.push((id, m, bvh));
             albedo.push(match *o {
                 ObjectSpec::Box { albedo, .. }
                 | ObjectSpec::Wall { albedo, .. }
@@ -133,8 +138,6 @@ impl SceneSim {
                 | ObjectSpec::Bench { albedo, .. } => albedo,
             });
         }
-        world.transform(&w2s);
-        let world_bvh = world.build_bvh();
         // The ground z = 0 in the sensor frame: n . x = d with n = R e_z, d = n . t.
         let ground = spec.ground.enabled.then(|| {
             let n = w2s.rotate([0.0, 0.0, 1.0]);
@@ -157,7 +160,6 @@ impl SceneSim {
             seed: spec.seed,
             frames,
             world,
-            world_bvh,
             albedo,
             ground,
             people,
@@ -184,9 +186,10 @@ impl SceneSim {
         if let Some((n, d, _)) = self.ground {
             self.rays.cast_plane(n, d, GROUND, &mut self.hits);
         }
-        let wm = MeshRef { vertices: &self.world.vertices, faces: &self.world.faces, bvh: &self.world_bvh };
-        // Static objects: per-triangle object ids, so cast with a marker and fix up below.
-        cast_static(&self.rays, &wm, &self.world.tri_obj, &mut self.hits);
+        for (id, mesh, bvh) in &self.world {
+            let m = MeshRef { vertices: &mesh.vertices, faces: &mesh.faces, bvh };
+            self.rays.cast_mesh(&m, *id, &mut self.hits);
+        }
         let mut persons = Vec::new();
         for (i, p) in self.people.iter_mut().enumerate() {
             let Some(truth) = p.update(&self.body, t, &self.w2s) else { continue };
@@ -242,14 +245,4 @@ impl SceneSim {
         }
         FrameTruth { frame_id: k as u32, timestamp_ns: T0_NS + (k as f64 * 1e9 / fps) as u64, persons }
     }
-}
-
-/// Casts the whole static mesh; each hit is labelled with its triangle's object.
-fn cast_static(rays: &RayTable, m: &MeshRef<'_>, tri_obj: &[u32], hits: &mut HitBuffer) {
-    if m.faces.is_empty() {
-        return;
-    }
-    rays.for_each_pixel_in(&m.bvh.bounds(), |p| {
-        rays.cast_labelled(m, |tri| tri_obj.get(tri as usize).copied().unwrap_or(NONE - 1), p, hits)
-    });
 }

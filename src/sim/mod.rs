@@ -22,3 +22,4 @@ pub mod world;
 pub mod dataset;
 pub mod emulate;
 pub mod http;
+pub mod render;

@@ -67,6 +67,16 @@ impl Rng {
         ((-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()) as f32
     }
 
+    /// Approximately standard normal, from one draw: the sum of four 16-bit uniforms
+    /// (Irwin-Hall), scaled to unit variance. Bounded at +-3.46; about 5x cheaper than
+    /// [`Rng::normal`], which matters at a million draws per frame (sensor noise).
+    #[inline]
+    pub fn normal_fast(&mut self) -> f32 {
+        let x = self.next_u64();
+        let s = (x & 0xffff) + ((x >> 16) & 0xffff) + ((x >> 32) & 0xffff) + (x >> 48);
+        (s as f32 * (1.0 / 65536.0) - 2.0) * 1.732_050_8
+    }
+
     pub fn chance(&mut self, p: f32) -> bool {
         self.f32() < p
     }
@@ -88,5 +98,9 @@ mod tests {
         let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n as f32;
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "mean {mean} var {var}");
         assert!((0..1000).all(|_| a.below(5) < 5));
+        let ys: Vec<f32> = (0..n).map(|_| a.normal_fast()).collect();
+        let mean = ys.iter().sum::<f32>() / n as f32;
+        let var = ys.iter().map(|x| (x - mean) * (x - mean)).sum::<f32>() / n as f32;
+        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "fast: mean {mean} var {var}");
     }
 }

@@ -95,16 +95,16 @@ impl SensorModel {
         if t > reach || t < self.min_range_m || rng.chance(self.dropout) {
             return None;
         }
-        let measured = t + self.range_noise_m * rng.normal();
+        let measured = t + self.range_noise_m * rng.normal_fast();
         let range_mm = code.quantise(measured)?;
         // Lambertian return: photons ~ albedo cos / r^2, with shot noise. The constant puts a
         // 50 % target at 10 m near 300 counts, as OS1 captures show.
         let r = measured.max(0.3);
         let photons = 60_000.0 * albedo * cos.max(0.05) / (r * r);
-        let signal = (photons + photons.sqrt() * rng.normal()).clamp(1.0, 65_535.0);
+        let signal = (photons + photons.sqrt() * rng.normal_fast()).clamp(1.0, 65_535.0);
         // Calibrated reflectivity: about albedo in percent for diffuse targets.
-        let refl = (albedo * 100.0 * (1.0 + 0.05 * rng.normal())).clamp(1.0, 255.0);
-        let nir = (self.ambient * albedo * (1.0 + 0.1 * rng.normal())).clamp(0.0, 65_535.0);
+        let refl = (albedo * 100.0 * (1.0 + 0.05 * rng.normal_fast())).clamp(1.0, 255.0);
+        let nir = (self.ambient * albedo * (1.0 + 0.1 * rng.normal_fast())).clamp(0.0, 65_535.0);
         Some(Return {
             range_mm,
             repr: PixelRepr {
@@ -119,7 +119,7 @@ impl SensorModel {
 
     /// NIR of a pixel with no return (sky or beyond range): ambient light only.
     pub fn sky(&self, rng: &mut Rng) -> PixelRepr {
-        let nir = (self.ambient * 0.3 * (1.0 + 0.2 * rng.normal())).clamp(0.0, 65_535.0);
+        let nir = (self.ambient * 0.3 * (1.0 + 0.2 * rng.normal_fast())).clamp(0.0, 65_535.0);
         PixelRepr { near_ir: nir as u32, ..PixelRepr::default() }
     }
 }

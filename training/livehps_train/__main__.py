@@ -20,6 +20,7 @@ def main(argv=None) -> int:
     t.add_argument("--epochs", type=int, default=30)
     t.add_argument("--steps", type=int, default=0, help="exact optimizer steps (overrides --epochs)")
     t.add_argument("--vad-epochs", type=int, default=3)
+    t.add_argument("--epoch-steps", type=int, default=0, help="steps per epoch (0: one pass over the data)")
     t.add_argument("--batch", type=int, default=8)
     t.add_argument("--lr", type=float, default=1e-3)
     t.add_argument("--seed", type=int, default=0)
@@ -29,7 +30,7 @@ def main(argv=None) -> int:
     t.add_argument("--T", type=int, default=0, help="window length (0: the preset's)")
     t.add_argument("--no-augment", action="store_true")
     t.add_argument("--no-eval", action="store_true", help="skip the final test-subject tables")
-    t.add_argument("--eval-limit", type=int, default=256,
+    t.add_argument("--eval-limit", type=int, default=128,
                    help="test sequences in the final tables (0: all; full-mesh metrics cost ~3 ms per frame and variant)")
     t.add_argument("--resume", action="store_true")
 
@@ -72,7 +73,7 @@ def main(argv=None) -> int:
             from .train import TrainConfig, load_model, train
 
             tc = TrainConfig(data=a.data, out=a.out, preset=a.preset, variant=a.variant, epochs=a.epochs, steps=a.steps,
-                             vad_epochs=a.vad_epochs, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
+                             vad_epochs=a.vad_epochs, epoch_steps=a.epoch_steps, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
                              max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T)
             out = train(tc, resume=a.resume)
             if not a.no_eval:

@@ -21,7 +21,11 @@ class Windows:
         self.seq_len = split["points"].shape[1]
         if self.seq_len < T:
             raise ValueError(f"sequences have {self.seq_len} frames, the model needs windows of {T}")
-        self.n = len(split["betas"])
+        # Sequences without a single point carry no input to learn from or score (the daemon
+        # never runs the model on an empty track); they are skipped everywhere, counted here.
+        self.keep = np.flatnonzero((split["num_points"] > 0).any(axis=1))
+        self.skipped = len(split["betas"]) - len(self.keep)
+        self.n = len(self.keep)
 
     def _gather(self, seq: np.ndarray, start: np.ndarray, T: int) -> dict[str, torch.Tensor]:
         frames = start[:, None] + np.arange(T)[None]
@@ -32,13 +36,13 @@ class Windows:
         return b
 
     def random_batch(self, rng: np.random.Generator, batch: int) -> dict[str, torch.Tensor]:
-        seq = rng.integers(0, self.n, batch)
+        seq = self.keep[rng.integers(0, self.n, batch)]
         start = rng.integers(0, self.seq_len - self.T + 1, batch)
         return self._gather(seq, start, self.T)
 
     def epoch_batches(self, rng: np.random.Generator, batch: int):
         """Every sequence once per epoch, in a seeded random order, at a random offset."""
-        order = rng.permutation(self.n)
+        order = self.keep[rng.permutation(self.n)]
         for s in range(0, self.n - batch + 1 if self.n >= batch else 1, batch):
             seq = order[s:s + batch]
             start = rng.integers(0, self.seq_len - self.T + 1, len(seq))
@@ -51,7 +55,7 @@ class Windows:
         """Non-overlapping windows from frame 0, in order (deterministic evaluation)."""
         T = T or self.T
         per = self.seq_len // T
-        items = [(i, k * T) for i in range(self.n) for k in range(per)]
+        items = [(i, k * T) for i in self.keep for k in range(per)]
         if limit:
             items = items[:limit]
         for s in range(0, len(items), batch):

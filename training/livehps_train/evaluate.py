@@ -89,11 +89,13 @@ def evaluate_run(model, body, data_dir, split="test", limit=None, tables=True) -
     T = model.cfg.T
     w = Windows(d, T)
     fps = float(d["fps"])
-    res = {"split": split, "main": full_metrics(model, body, w, raw, fps)}
+    res = {"split": split, "main": full_metrics(model, body, w, raw, fps), "skipped_empty_sequences": w.skipped}
     if tables:
         # An exported model has T fixed in its graph: only the torch model runs shorter windows.
         lengths = [L for L in LENGTHS if L <= T] if isinstance(model, torch.nn.Module) else [T]
-        res["lengths"] = {str(L): full_metrics(model, body, w, raw, fps, T=L) for L in lengths}
+        # Shorter windows tile the same frames; 64 sequences keep this table to minutes on CPU.
+        short = Windows({k: v[:64] if np.ndim(v) else v for k, v in d.items()}, T)
+        res["lengths"] = {str(L): full_metrics(model, body, short, raw, fps, T=L) for L in lengths}
         res["points"] = points_table(model, body, w, raw)
     return res
 

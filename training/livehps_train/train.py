@@ -35,6 +35,9 @@ class TrainConfig:
     epochs: int = 30
     steps: int = 0  # >0: train exactly this many optimizer steps (overrides epochs)
     vad_epochs: int = 3
+    # >0: an "epoch" is this many steps of seeded random windows (with replacement) instead of
+    # one pass: on a big dataset it bounds the work lost to a kill (checkpoint per epoch).
+    epoch_steps: int = 0
     batch: int = 8
     lr: float = 1e-3
     weight_decay: float = 1e-4
@@ -96,13 +99,20 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     train_w = Windows(load_split(tc.data, "train", limit=tc.limit or None), cfg.T)
     val_w = Windows(load_split(tc.data, "val"), cfg.T)
     log(f"data: {train_w.n} train / {val_w.n} val sequences of {train_w.seq_len} frames "
+        f"({train_w.skipped} / {val_w.skipped} without any point skipped) "
         f"(preprocessed in {time.time() - t0:.0f} s)")
 
     model = build_model(cfg)
     vtrack = BodyTracker(cfg) if use_vad else None
     log(f"model {tc.preset}/{tc.variant}: {count_parameters(model)} parameters")
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
-    steps_per_epoch = train_w.steps_per_epoch(tc.batch)
+    steps_per_epoch = tc.epoch_steps or train_w.steps_per_epoch(tc.batch)
+
+    def batches():
+        if tc.epoch_steps:
+            return (train_w.random_batch(rng, tc.batch) for _ in range(tc.epoch_steps))
+        return train_w.epoch_batches(rng, tc.batch)
+
     total_steps = tc.steps or tc.epochs * steps_per_epoch
     epochs = -(-total_steps // steps_per_epoch)
     log(f"{total_steps} steps: {epochs} epochs of {steps_per_epoch} steps, batch {tc.batch}")
@@ -143,7 +153,7 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     while vtrack is not None and vepoch < tc.vad_epochs and not out_of_time():
         vtrack.train()
         te, losses = time.time(), []
-        for b in train_w.epoch_batches(rng, tc.batch):
+        for b in batches():
             loss = vertex_tracker_loss(vtrack, prep(b))
             vopt.zero_grad()
             loss.backward()
@@ -164,7 +174,7 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
             return out
         model.train()
         te, terms = time.time(), {}
-        for b in train_w.epoch_batches(rng, tc.batch):
+        for b in batches():
             b = prep(b)
             fv = vertex_features(vtrack, b) if vtrack is not None else None
             loss, parts = livehps_loss(model(b["points"]), b, loss_body, weights, fv)

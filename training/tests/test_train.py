@@ -47,17 +47,19 @@ def test_tiny_preset_loss_falls(fixture_dir, arch):
     assert losses[-1] < 0.5 * losses[0], losses
 
 
-def _tc(fixture_dir, out):
+def _tc(fixture_dir, out, epoch_steps=0):
     return TrainConfig(data=str(fixture_dir), out=str(out), preset="tiny", epochs=2, vad_epochs=1,
-                       batch=4, threads=1, val_windows=4, loss_vertices=200)
+                       batch=4, threads=1, val_windows=4, loss_vertices=200, epoch_steps=epoch_steps,
+                       steps=4 if epoch_steps else 0)
 
 
-def test_resume_continues_the_same_run(fixture_dir, tmp_path):
-    a = train(_tc(fixture_dir, tmp_path / "a"), log=lambda *_: None)
+@pytest.mark.parametrize("epoch_steps", [0, 2])
+def test_resume_continues_the_same_run(fixture_dir, tmp_path, epoch_steps):
+    a = train(_tc(fixture_dir, tmp_path / "a", epoch_steps), log=lambda *_: None)
     b = tmp_path / "b"
-    train(_tc(fixture_dir, b), log=lambda *_: None, stop_after=1)
+    train(_tc(fixture_dir, b, epoch_steps), log=lambda *_: None, stop_after=1)
     assert torch.load(b / "checkpoint.pt", weights_only=False)["epoch"] == 1
-    train(_tc(fixture_dir, b), resume=True, log=lambda *_: None)
+    train(_tc(fixture_dir, b, epoch_steps), resume=True, log=lambda *_: None)
     wa = torch.load(a / "model.pt", weights_only=False)["model"]
     wb = torch.load(b / "model.pt", weights_only=False)["model"]
     for k in wa:

@@ -1,0 +1,98 @@
+//! `livehps run` on loopback against the sensor emulator (`livehps emulate`, replaying a
+//! simulated capture with its HTTP API): start, first frames published, SIGHUP reload (a live
+//! change applied, a bad file rejected while publishing goes on), SIGTERM exit 0 in under 2 s
+//! with the shared memory released.
+#![cfg(all(feature = "ipc", feature = "inference"))]
+
+mod daemon_support;
+
+use daemon_support::proc::Proc;
+use daemon_support::*;
+use livehps::ipc::HumanSubscriber;
+use std::time::{Duration, Instant};
+
+/// Frames (and stats samples) received within `timeout`.
+fn receive(sub: &HumanSubscriber, timeout: Duration) -> (u64, Option<livehps::ipc::Stats>) {
+    let (mut frames, mut stats) = (0, None);
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        sub.wait(Duration::from_millis(100), |_| frames += 1, |s| stats = Some(*s)).expect("subscriber");
+    }
+    (frames, stats)
+}
+
+#[test]
+fn daemon_starts_publishes_reloads_and_stops_cleanly() {
+    let Some(model) = model() else {
+        eprintln!("skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)");
+        return;
+    };
+    let (pcap, meta) = capture();
+    let (lp, ip) = free_port_pair();
+    let http = free_tcp_port();
+    let name = unique_name("run");
+    let dir = work_dir().join(&name);
+    let mut emu = Proc::spawn(
+        "emulator",
+        &[
+            "emulate", "--pcap", pcap.to_str().unwrap(), "--meta", meta.to_str().unwrap(), "--loop",
+            "--dest", &format!("127.0.0.1:{lp}"), "--imu-port", &ip.to_string(), "--http", &format!("127.0.0.1:{http}"),
+        ],
+    );
+    emu.wait_for("HTTP API on", 1, Duration::from_secs(30));
+    let q = |s: &str| format!("{s:?}");
+    let mut edits = vec![
+        ("sensor.host", q(&format!("127.0.0.1:{http}"))),
+        ("sensor.metadata", q("http")),
+        ("input.bind", q("127.0.0.1")),
+        ("input.lidar_port", lp.to_string()),
+        ("input.imu_port", ip.to_string()),
+        ("pipeline.model", q(model.to_str().unwrap())),
+        ("pipeline.body_model", q(root().join("models/body/open-body.npz").to_str().unwrap())),
+        ("ipc.sensor_name", q(&name)),
+        ("health.log_interval_s", "1.0".into()),
+        ("pipeline.perception.bg_learn_scans", "5".into()),
+    ];
+    let cfg = config_from_example(&dir, "livehps.toml", &edits);
+    let mut d = Proc::daemon(&cfg);
+    // Debug builds load the network in seconds; the first scan comes after that.
+    d.wait_for("first scan processed", 1, Duration::from_secs(180));
+    let sub = HumanSubscriber::new(&name).expect("subscribe");
+    let (frames, stats) = receive(&sub, Duration::from_secs(3));
+    assert!(frames >= 5, "only {frames} frames in 3 s at 10 Hz:\n{}", d.lines().join("\n"));
+    let s = stats.expect("a stats sample within 3 s");
+    assert!(s.lidar_packets > 0 && s.frames_published > 0 && s.scans_complete > 0, "{s:?}");
+
+    // SIGHUP with live changes: the log level and a perception threshold.
+    edits.push(("log.level", q("debug")));
+    edits.push(("pipeline.perception.gate_m", "1.5".into()));
+    config_from_example(&dir, "livehps.toml", &edits);
+    d.signal(libc::SIGHUP);
+    d.wait_for("applied log.level = \"debug\"", 1, Duration::from_secs(10));
+    d.wait_for("new pipeline tunables in effect", 1, Duration::from_secs(180));
+    let (frames, _) = receive(&sub, Duration::from_secs(2));
+    assert!(frames >= 3, "publishing stopped after the reload: {frames} frames in 2 s");
+
+    // SIGHUP with a bad file: rejected, the running config kept, publishing goes on.
+    std::fs::write(&cfg, "[input]\nlidar_prot = 7502\n").unwrap();
+    d.signal(libc::SIGHUP);
+    d.wait_for("config rejected, keeping the running one", 1, Duration::from_secs(10));
+    assert!(d.lines().iter().any(|l| l.contains("lidar_prot")), "the rejection names the bad key");
+    let (frames, _) = receive(&sub, Duration::from_secs(2));
+    assert!(frames >= 3, "publishing stopped after a rejected reload: {frames} frames in 2 s");
+    drop(sub);
+
+    // SIGTERM: exit 0 within 2 s, our services gone from shared memory.
+    d.signal(libc::SIGTERM);
+    let (status, took) = d.wait_exit(Duration::from_secs(10));
+    let status = status.expect("daemon still running 10 s after SIGTERM");
+    eprintln!("SIGTERM -> exit in {:.0} ms", took.as_secs_f64() * 1e3);
+    assert!(status.success(), "exit status {status}:\n{}", d.lines().join("\n"));
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    for svc in ["humans", "points", "stats"] {
+        let n = format!("livehps/{name}/{svc}");
+        assert!(!service_exists(&n), "{n} still in shared memory after exit");
+    }
+    emu.signal(libc::SIGTERM);
+    let _ = emu.wait_exit(Duration::from_secs(5));
+}

@@ -1,0 +1,145 @@
+//! Shared by the tests/daemon_*.rs loopback tests: the test model and capture, a config made
+//! from config/livehps.example.toml, the daemon as a child process (its log collected), a UDP
+//! feeder that stands in for a sensor (restart with a new init_id, packet loss, a foreign
+//! flood, faster than real time), and a tiny HTTP server for the sensor's metadata.
+//!
+//! The model: tests need an ONNX file with the deploy interface. The trained one
+//! (models/livehps-edge-f32.onnx) is used when present; otherwise a tiny untrained one is
+//! exported once into target/daemon-test/tiny.onnx with the training code:
+//!   cd training && ../.venv-anny/bin/python -c "import torch; torch.manual_seed(0);
+//!   from livehps_train.model import LiveHPS; from livehps_train.config import preset;
+//!   from livehps_train.export import export_onnx;
+//!   export_onnx(LiveHPS(preset('tiny')).eval(), '../target/daemon-test/tiny.onnx')"
+//! Without torch the tests say so and skip (it is never committed).
+#![allow(dead_code)]
+
+pub mod feeder;
+pub mod proc;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+pub fn work_dir() -> PathBuf {
+    let d = root().join("target/daemon-test");
+    std::fs::create_dir_all(&d).expect("create target/daemon-test");
+    d
+}
+
+/// The ONNX model for the tests, exported if needed; None (test skips) without torch.
+pub fn model() -> Option<PathBuf> {
+    let shipped = root().join("models/livehps-edge-f32.onnx");
+    if shipped.is_file() {
+        return Some(shipped);
+    }
+    let tiny = work_dir().join("tiny.onnx");
+    if tiny.is_file() {
+        return Some(tiny);
+    }
+    let py = [root().join(".venv-anny/bin/python"), PathBuf::from("python3")]
+        .into_iter()
+        .find(|p| p.is_file() || p.as_os_str() == "python3")?;
+    let script = format!(
+        "import torch; torch.manual_seed(0)\nfrom livehps_train.model import LiveHPS\nfrom livehps_train.config import preset\n\
+         from livehps_train.export import export_onnx\nexport_onnx(LiveHPS(preset('tiny')).eval(), {:?})\n",
+        tiny.display().to_string()
+    );
+    let ok = Command::new(py).arg("-c").arg(script).current_dir(root().join("training")).status().is_ok_and(|s| s.success());
+    if ok && tiny.is_file() { Some(tiny) } else { None }
+}
+
+/// A short simulated capture (scenes/test-small.toml: OS1-32 512x10, two people):
+/// (capture.pcap, metadata.json), made once with `livehps simulate`.
+pub fn capture() -> (PathBuf, PathBuf) {
+    let dir = work_dir().join("sim");
+    let (pcap, meta) = (dir.join("capture.pcap"), dir.join("metadata.json"));
+    if !(pcap.is_file() && meta.is_file()) {
+        let st = Command::new(env!("CARGO_BIN_EXE_livehps"))
+            .args(["simulate", "--scene"])
+            .arg(root().join("scenes/test-small.toml"))
+            .arg("--out")
+            .arg(&dir)
+            .status()
+            .expect("run livehps simulate");
+        assert!(st.success(), "livehps simulate failed");
+    }
+    (pcap, meta)
+}
+
+/// A UDP port free right now on 127.0.0.1 (and the next one, for the IMU).
+pub fn free_port_pair() -> (u16, u16) {
+    for _ in 0..50 {
+        let a = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let p = a.local_addr().expect("addr").port();
+        if p < 65535 && std::net::UdpSocket::bind(("127.0.0.1", p + 1)).is_ok() {
+            return (p, p + 1);
+        }
+    }
+    panic!("no free UDP port pair");
+}
+
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
+}
+
+/// The example config with `edits` applied: ("table.key", TOML value text).
+pub fn config_from_example(dir: &Path, name: &str, edits: &[(&str, String)]) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("config/livehps.example.toml")).expect("example config");
+    let mut doc: toml::Table = toml::from_str(&text).expect("example config parses");
+    for (key, value) in edits {
+        let parts: Vec<&str> = key.split('.').collect();
+        let (last, tables) = parts.split_last().expect("key");
+        let mut t = &mut doc;
+        for p in tables {
+            t = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().expect("table");
+        }
+        let v: toml::Table = toml::from_str(&format!("v = {value}")).expect("edit value");
+        t.insert(last.to_string(), v["v"].clone());
+    }
+    std::fs::create_dir_all(dir).expect("dir");
+    let path = dir.join(name);
+    let mut out = String::new();
+    write_table(&doc, "", &mut out);
+    std::fs::write(&path, out).expect("write config");
+    path
+}
+
+/// TOML text of a table (the crate is built without toml's serializer).
+fn write_table(t: &toml::Table, prefix: &str, out: &mut String) {
+    fn value(v: &toml::Value) -> String {
+        match v {
+            toml::Value::String(s) => format!("{s:?}"),
+            toml::Value::Integer(i) => i.to_string(),
+            toml::Value::Float(f) => format!("{f:?}"),
+            toml::Value::Boolean(b) => b.to_string(),
+            toml::Value::Array(a) => format!("[{}]", a.iter().map(value).collect::<Vec<_>>().join(", ")),
+            other => panic!("unsupported TOML value {other:?}"),
+        }
+    }
+    for (k, v) in t.iter().filter(|(_, v)| !v.is_table()) {
+        out.push_str(&format!("{k} = {}\n", value(v)));
+    }
+    for (k, v) in t.iter() {
+        if let toml::Value::Table(sub) = v {
+            let name = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            out.push_str(&format!("\n[{name}]\n"));
+            write_table(sub, &name, out);
+        }
+    }
+}
+
+/// A unique sensor name per test run, so parallel tests do not share services.
+pub fn unique_name(tag: &str) -> String {
+    format!("{tag}{}", std::process::id())
+}
+
+/// Does an iceoryx2 publish-subscribe service of this name exist (its shared memory)?
+pub fn service_exists(name: &str) -> bool {
+    use iceoryx2::prelude::*;
+    use iceoryx2::service::Service as _;
+    let Ok(n) = ServiceName::new(name) else { return false };
+    ipc::Service::does_exist(&n, Config::global_config(), MessagingPattern::PublishSubscribe).unwrap_or(false)
+}

@@ -10,7 +10,8 @@ VENV=.venv
 if [ ! -x "$VENV/bin/python" ]; then
     "$PY" -m venv "$VENV"
 fi
-"$VENV/bin/pip" install --quiet --disable-pip-version-check -r tests/reference/requirements.txt
+"$VENV/bin/pip" install --quiet --disable-pip-version-check -r tests/reference/requirements.txt \
+    -r clients/python/requirements.txt
 if [ -f training/pyproject.toml ]; then
     "$VENV/bin/pip" install --quiet --disable-pip-version-check -e "training[test]"
 fi
@@ -24,9 +25,13 @@ else
     echo "note: ../shared/captures/ouster-sdk not found; SDK comparison tests will skip" >&2
 fi
 
+# A small exported network, its training-side preprocessing and onnxruntime's outputs: the
+# reference for tract (tests/inference_tract.rs) and the model of the end-to-end tests.
+"$VENV/bin/python" training/tools/inference_reference.py --out target/inference-ref
+
 export LIVEHPS_PYTHON="$PWD/$VENV/bin/python"
 # Unit, integration and doc tests (benchmarks are run separately: cargo bench).
-cargo test
+cargo test --all-features
 
 if [ -d training/tests ]; then
     "$VENV/bin/python" -m pytest -q training/tests

@@ -7,6 +7,7 @@
 pub mod body;
 pub mod capture;
 pub mod cli;
+pub mod eval;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod daemon;
 #[cfg(feature = "ipc")]

@@ -139,7 +139,6 @@ pub fn unique_name(tag: &str) -> String {
 /// Does an iceoryx2 publish-subscribe service of this name exist (its shared memory)?
 pub fn service_exists(name: &str) -> bool {
     use iceoryx2::prelude::*;
-    use iceoryx2::service::Service as _;
     let Ok(n) = ServiceName::new(name) else { return false };
     ipc::Service::does_exist(&n, Config::global_config(), MessagingPattern::PublishSubscribe).unwrap_or(false)
 }

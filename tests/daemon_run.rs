@@ -62,6 +62,11 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     assert!(frames >= 5, "only {frames} frames in 3 s at 10 Hz:\n{}", d.lines().join("\n"));
     let s = stats.expect("a stats sample within 3 s");
     assert!(s.lidar_packets > 0 && s.frames_published > 0 && s.scans_complete > 0, "{s:?}");
+    // `livehps status` reads the same service.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_livehps")).args(["status", "--sensor", &name]).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && text.contains("frames published") && text.contains("p99 ms"), "{text}");
+    assert!(!text.contains("frames published 0"), "{text}");
 
     // SIGHUP with live changes: the log level and a perception threshold.
     edits.push(("log.level", q("debug")));

@@ -2,7 +2,9 @@
 //! streets without anyone walking). Each capture holds one to three scans, so they are
 //! replayed in a loop for 10 s of scans (new frame ids and timestamps each pass): the
 //! background is learned over the first 2 s, and for the remaining 8 s nothing may be
-//! confirmed as a person.
+//! confirmed as a person. One of them (OS-1-128 lb_n3) is of a moving sensor: about 18% of
+//! its pixels change by more than 30 cm from scan to scan, which the stage must recognise as
+//! a changed view (it relearns) rather than report clutter as people.
 
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::{DatagramSource, Next};
@@ -86,7 +88,7 @@ fn static_real_captures_have_no_person_tracks() {
         let (most, detections) = max_people(&info, &scans, PerceptionConfig::default());
         // Without the background model only ground removal and the person test stand
         // between the clutter of a real scene and a false person: reported, not asserted.
-        let no_bg = PerceptionConfig { bg_learn_scans: 0, ..PerceptionConfig::default() };
+        let no_bg = PerceptionConfig { bg_learn_scans: 0, bg_relearn_fraction: 0.0, ..PerceptionConfig::default() };
         let (most_no_bg, _) = max_people(&info, &scans, no_bg);
         eprintln!(
             "{pcap}: {} scans {}x{}: people {most} (detections {detections}); without background model: {most_no_bg}",

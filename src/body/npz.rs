@@ -89,7 +89,7 @@ impl<W: std::io::Write + std::io::Seek> NpzWriter<W> {
     ) -> std::io::Result<()> {
         let opts = zip::write::SimpleFileOptions::default()
             .compression_method(zip::CompressionMethod::Deflated)
-            .large_file(data.len() * std::mem::size_of::<E>() > u32::MAX as usize / 2);
+            .large_file(std::mem::size_of_val(data) > u32::MAX as usize / 2);
         self.zip
             .start_file(format!("{key}.npy"), opts)
             .map_err(std::io::Error::other)?;

@@ -10,6 +10,9 @@ pub mod mocap;
 pub mod replay;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod run;
+pub mod sensor;
+#[cfg(feature = "ipc")]
+pub mod status;
 pub mod segment;
 pub mod simulate;
 pub mod emulate;
@@ -41,6 +44,11 @@ pub enum Command {
     /// The daemon: live sensor in, humans out over shared memory (config: /etc/livehps/livehps.toml).
     #[cfg(all(feature = "ipc", feature = "inference"))]
     Run(run::RunArgs),
+    /// Print the running daemon's latest counters and stage latencies (its stats service).
+    #[cfg(feature = "ipc")]
+    Status(status::StatusArgs),
+    /// Sensor setup over its HTTP API: fetch metadata, apply a firmware-config preset.
+    Sensor(sensor::SensorArgs),
     /// Subscribe to the daemon's shared-memory services and print each frame's persons.
     #[cfg(feature = "ipc")]
     Echo(echo::EchoArgs),
@@ -91,6 +99,9 @@ pub fn main() -> ExitCode {
         Command::Replay(args) => replay::run(args),
         #[cfg(all(feature = "ipc", feature = "inference"))]
         Command::Run(args) => run::run(args),
+        #[cfg(feature = "ipc")]
+        Command::Status(args) => status::run(args),
+        Command::Sensor(args) => sensor::run(args),
         Command::Mocap(args) => mocap::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Emulate(args) => emulate::run(args),

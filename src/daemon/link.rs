@@ -72,6 +72,8 @@ pub struct Link {
     /// A pipeline being built off the pipeline thread (loading the network can take
     /// seconds): signals, the watchdog and the stream go on meanwhile.
     building: Option<Build>,
+    /// Decoders installed: the first, then one per resync.
+    pub installs: u64,
 }
 
 struct Build {
@@ -123,6 +125,7 @@ impl Link {
             next_attempt: now,
             quiet: false,
             building: None,
+            installs: 0,
         }
     }
 
@@ -334,6 +337,7 @@ impl Link {
         self.retire_decoder();
         let opts = DecodeOptions { check_init_id: true, ..DecodeOptions::default() };
         self.decoder = Some(SensorDecoder::new(info.clone(), opts));
+        self.installs += 1;
         self.info = Some(info);
         self.rejected = 0;
         self.observed_init_id = None;

@@ -154,7 +154,9 @@ impl Worker {
     }
 
     pub fn snapshot(&self) -> Snapshot {
-        Snapshot::take(&self.reader.counters, self.link.stats(), self.out.counters)
+        let mut c = self.out.counters;
+        c.resyncs = self.link.installs.saturating_sub(1);
+        Snapshot::take(&self.reader.counters, self.link.stats(), c)
     }
 
     /// SIGHUP: re-read the config; apply what can change live, keep everything if it is bad.

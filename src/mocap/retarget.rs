@@ -186,6 +186,8 @@ impl<'a> Retargeter<'a> {
         bvh.pose(None, &mut pose);
         let bvh_rest: [[f32; 3]; NUM_JOINTS] = map.positions(bvh, &pose).map(v3);
         let target = leg_length(&bvh_rest);
+        // Written so that NaN (a degenerate skeleton) fails too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(target > 0.2) {
             return Err(format!(
                 "the rest skeleton's legs are {target:.3} m long (expected metres after unit scaling)"

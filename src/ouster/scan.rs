@@ -368,40 +368,48 @@ fn rows<L: Layout>(bytes: &[u8], g: &BlockGeometry, cols: &[(usize, usize)], s: 
     // One pixel iterator per valid column, advanced together row by row.
     let mut its: heapless::Vec<(core::slice::ChunksExact<'_, u8>, usize), MAX_COLUMNS_PER_PACKET> =
         heapless::Vec::new();
+    let h = s.h;
     for &(ci, m) in cols {
         let start = g.first_pixel + ci * g.col_size;
-        if let Some(px) = bytes.get(start..start + s.h * L::SIZE) {
+        if let Some(px) = bytes.get(start..start + h * L::SIZE) {
             let _ = its.push((px.chunks_exact(L::SIZE), m));
         }
     }
-    for row in 0..s.h {
+    // Images as local slices: their pointers and lengths stay in registers across the loop.
+    let range = &mut s.range[..];
+    let range2 = &mut s.range2[..];
+    let signal = &mut s.signal[..];
+    let signal2 = &mut s.signal2[..];
+    let refl = &mut s.reflectivity[..];
+    let refl2 = &mut s.reflectivity2[..];
+    let nir = &mut s.near_ir[..];
+    for row in 0..h {
         let base = row * g.w;
         for (it, m) in its.iter_mut() {
             let Some(chunk) = it.next() else { continue };
             let mut p = [0u8; 16];
             p[..L::SIZE].copy_from_slice(chunk);
-            let p = &p;
             let i = base + *m;
             if let Some(l) = L::RANGE {
-                s.range[i] = l.read_padded(p);
+                range[i] = l.read_padded(&p);
             }
             if let Some(l) = L::RANGE2 {
-                s.range2[i] = l.read_padded(p);
+                range2[i] = l.read_padded(&p);
             }
             if let Some(l) = L::SIGNAL {
-                s.signal[i] = l.read_padded(p) as u16;
+                signal[i] = l.read_padded(&p) as u16;
             }
             if let Some(l) = L::SIGNAL2 {
-                s.signal2[i] = l.read_padded(p) as u16;
+                signal2[i] = l.read_padded(&p) as u16;
             }
             if let Some(l) = L::REFL {
-                s.reflectivity[i] = l.read_padded(p) as u16;
+                refl[i] = l.read_padded(&p) as u16;
             }
             if let Some(l) = L::REFL2 {
-                s.reflectivity2[i] = l.read_padded(p) as u16;
+                refl2[i] = l.read_padded(&p) as u16;
             }
             if let Some(l) = L::NIR {
-                s.near_ir[i] = l.read_padded(p) as u16;
+                nir[i] = l.read_padded(&p) as u16;
             }
         }
     }

@@ -59,6 +59,16 @@ impl BackgroundModel {
         }
     }
 
+    /// Forgets everything and learns again from the next scan.
+    pub fn relearn(&mut self) {
+        self.range.fill(f32::INFINITY);
+        self.farther.fill(0);
+        self.nearer.fill(0);
+        self.nearer_tracked.fill(0);
+        self.hits.fill(0);
+        self.scans = 0;
+    }
+
     /// Still in the initial learning period (no foreground is reported).
     pub fn learning(&self) -> bool {
         self.scans < self.learn_scans

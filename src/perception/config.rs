@@ -33,6 +33,10 @@ pub struct PerceptionConfig {
     /// "stands still for a minute" requirement; only a track that never moves for this long
     /// (a mannequin) fades into the background.
     pub bg_absorb_tracked_scans: u16,
+    /// When more than this fraction of a scan's returns is foreground, the view itself has
+    /// changed (sensor moved or bumped, or a capture of a moving sensor): the background
+    /// is learned afresh and nothing is detected until it is. 0 disables.
+    pub bg_relearn_fraction: f32,
     /// Weight of a new agreeing observation in the background's running mean.
     pub bg_alpha: f32,
 
@@ -133,6 +137,7 @@ impl Default for PerceptionConfig {
             bg_settle_scans: 5,
             bg_absorb_untracked_scans: 100,
             bg_absorb_tracked_scans: 6000,
+            bg_relearn_fraction: 0.3,
             bg_alpha: 0.1,
             ground_max_slope_deg: 20.0,
             ground_clearance_m: 0.05,

@@ -43,6 +43,8 @@ pub struct ScanStats {
     pub timestamp_ns: u64,
     /// Still learning the background (nothing is detected).
     pub learning: bool,
+    /// The view changed wholesale this scan and the background is learned afresh.
+    pub relearned: bool,
     pub returns: u32,
     pub foreground: u32,
     pub ground_removed: u32,
@@ -116,6 +118,17 @@ impl Perception {
         self.geom.project(&scan.range);
         let learning = self.background.learning();
         self.background.foreground(&self.geom.range, &mut self.fg);
+        let returns = self.geom.range.iter().filter(|r| **r > 0.0).count() as u32;
+        let foreground = self.fg.iter().filter(|f| **f).count() as u32;
+        let relearn = !learning
+            && self.cfg.bg_learn_scans > 0
+            && self.cfg.bg_relearn_fraction > 0.0
+            && foreground as f32 > self.cfg.bg_relearn_fraction * returns as f32;
+        if relearn {
+            // The whole view changed: no detection can be trusted this scan.
+            self.background.relearn();
+            self.fg.fill(false);
+        }
         // Without a background model (no learning) nothing is known to be static, so every
         // ground point may feed the map.
         let keep_out = (self.cfg.bg_learn_scans > 0).then_some(&self.fg[..]);
@@ -149,9 +162,10 @@ impl Perception {
         self.stats = ScanStats {
             frame_id: scan.frame_id,
             timestamp_ns: time_ns,
-            learning,
-            returns: self.geom.range.iter().filter(|r| **r > 0.0).count() as u32,
-            foreground: self.fg.iter().filter(|f| **f).count() as u32,
+            learning: learning || relearn,
+            relearned: relearn,
+            returns,
+            foreground,
             ground_removed,
             clusters: self.clusterer.clusters.len() as u32,
             clusters_dropped: self.clusterer.dropped,

@@ -234,10 +234,10 @@ impl SceneSim {
             slot[pf.track_id as usize - 1] = k;
         }
         for (px, l) in self.returns.label.iter().enumerate() {
-            if (PERSON_BASE..CARRIED_BASE).contains(l) {
-                if let Some(pf) = slot.get((l - PERSON_BASE) as usize).and_then(|&k| persons.get_mut(k)) {
-                    pf.pixels.push(px as u32);
-                }
+            if (PERSON_BASE..CARRIED_BASE).contains(l)
+                && let Some(pf) = slot.get((l - PERSON_BASE) as usize).and_then(|&k| persons.get_mut(k))
+            {
+                pf.pixels.push(px as u32);
             }
         }
         for pf in &mut persons {

@@ -263,16 +263,16 @@ impl SceneSpec {
             msg: e.to_string().trim().replace('\n', " "),
         })?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        if let Some(b) = &spec.body_model {
-            if b.is_relative() {
-                spec.body_model = Some(dir.join(b));
-            }
+        if let Some(b) = &spec.body_model
+            && b.is_relative()
+        {
+            spec.body_model = Some(dir.join(b));
         }
         for p in &mut spec.people {
-            if let Some(c) = &p.clip {
-                if c.is_relative() {
-                    p.clip = Some(dir.join(c));
-                }
+            if let Some(c) = &p.clip
+                && c.is_relative()
+            {
+                p.clip = Some(dir.join(c));
             }
         }
         spec.validate(path)?;

@@ -64,7 +64,7 @@ impl RangeCode {
     #[inline]
     pub fn quantise(&self, metres: f32) -> Option<u32> {
         let mm = (metres as f64 * 1000.0 / self.step_mm as f64).round();
-        if !(mm >= 1.0) {
+        if mm.is_nan() || mm < 1.0 {
             return None;
         }
         let v = mm as u64 * self.step_mm as u64;

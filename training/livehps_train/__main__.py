@@ -30,9 +30,10 @@ def main(argv=None) -> int:
     t.add_argument("--T", type=int, default=0, help="window length (0: the preset's)")
     t.add_argument("--no-augment", action="store_true")
     t.add_argument("--no-eval", action="store_true", help="skip the final test-subject tables")
-    t.add_argument("--eval-limit", type=int, default=128,
+    t.add_argument("--eval-limit", type=int, default=64,
                    help="test sequences in the final tables (0: all; full-mesh metrics cost ~3 ms per frame and variant)")
     t.add_argument("--resume", action="store_true")
+    t.add_argument("--device", default="cpu", help="cpu, or cuda for the paper preset")
 
     e = sub.add_parser("evaluate", help="the paper's tables for a run on the test subjects")
     e.add_argument("run")
@@ -74,7 +75,7 @@ def main(argv=None) -> int:
 
             tc = TrainConfig(data=a.data, out=a.out, preset=a.preset, variant=a.variant, epochs=a.epochs, steps=a.steps,
                              vad_epochs=a.vad_epochs, epoch_steps=a.epoch_steps, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
-                             max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T)
+                             max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T, device=a.device)
             out = train(tc, resume=a.resume)
             if not a.no_eval:
                 res = evaluate_run(load_model(out), load_body(), a.data, limit=a.eval_limit or None)

@@ -21,6 +21,7 @@ import numpy as np
 
 NUM_FPS = 256
 FORMAT = "livehps-seq-v1"
+PREPROCESS_VERSION = 2  # part of the cache file name: bump when preprocessing changes
 
 
 class DatasetError(ValueError):
@@ -30,7 +31,9 @@ class DatasetError(ValueError):
 def centre(points: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """(P,3) points with n valid -> (centred valid points (n,3) f32, mean (3,) f32)."""
     p = points[:n].astype(np.float32)
-    mean = (p.astype(np.float64).sum(0) / n).astype(np.float32)
+    # Sequential float64 sum (cumsum), not numpy's pairwise sum(): the Rust side adds in
+    # index order, and the two orders can round differently.
+    mean = (np.cumsum(p.astype(np.float64), axis=0)[-1] / n).astype(np.float32)
     return (p - mean).astype(np.float32), mean
 
 
@@ -156,7 +159,7 @@ def load_split(root: str | Path, split: str, cache: bool = True, limit: int | No
         if not src.exists():
             raise DatasetError(f"{src}: listed in manifest.json but missing")
         st = src.stat()
-        cpath = root / ".fps-cache" / f"{src.stem}-{st.st_size}-{int(st.st_mtime)}.npz"
+        cpath = root / ".fps-cache" / f"{src.stem}-{st.st_size}-{int(st.st_mtime)}-v{PREPROCESS_VERSION}.npz"
         if cache and cpath.exists():
             parts.append(dict(np.load(cpath)))
         else:

@@ -26,10 +26,11 @@ def predict(model, windows: Windows, T: int | None = None, batch: int = 16, limi
     (flattened over windows and frames), the (seq, start) of each window and window length."""
     model.eval()
     P = {"rotmats": [], "betas": [], "trans": [], "joints_global": []}
-    G = {"rotmats": [], "betas": [], "trans": [], "num_points": []}
+    G = {"rotmats": [], "betas": [], "trans": [], "num_points": [], "true_points": []}
     items = []
+    dev = next(model.parameters()).device if isinstance(model, torch.nn.Module) else torch.device("cpu")
     for b, chunk in windows.eval_windows(batch, T, limit):
-        out = model(b["points"])
+        out = {k: v.cpu() for k, v in model(b["points"].to(dev)).items()}
         B, t = b["trans"].shape[:2]
         P["rotmats"].append(sixd_to_matrix(out["pose6d"]).reshape(B * t, 24, 3, 3))
         P["betas"].append(out["betas"][:, None].expand(B, t, -1).reshape(B * t, -1))
@@ -40,6 +41,7 @@ def predict(model, windows: Windows, T: int | None = None, batch: int = 16, limi
         G["betas"].append(b["betas"][:, None].expand(B, t, -1).reshape(B * t, -1))
         G["trans"].append(b["trans"].reshape(B * t, 3))
         G["num_points"].append(b["num_points"].reshape(B * t))
+        G["true_points"].append(b["true_points"].reshape(B * t))
         items.append(chunk)
     cat = lambda d: {k: torch.cat(v) for k, v in d.items()}  # noqa: E731
     return cat(P), cat(G), np.concatenate(items), t
@@ -52,7 +54,7 @@ def _frames_points(raw_pts, raw_num, items, t):
 
 
 def _select(d: dict, mask: torch.Tensor) -> dict:
-    return {k: v[mask] for k, v in d.items() if v.shape[0] == mask.shape[0]}
+    return {k: d[k][mask] for k in ("rotmats", "betas", "trans")}
 
 
 def full_metrics(model, body: BodyModel, windows: Windows, raw, fps: float, T=None, limit=None) -> dict:
@@ -68,11 +70,14 @@ def points_table(model, body, windows, raw, limit=None) -> dict:
     pred, true, items, t = predict(model, windows, limit=limit)
     pts, num = _frames_points(*raw, items, t)
     out = {}
+    # Binned by the returns on the person (simulator's true_points: after occlusion, before the
+    # subsample to max_points), as the paper's "points on human"; frames with no stored point
+    # are left out (the model saw nothing).
+    stored = true["num_points"] > 0
     for lo, hi in POINT_BINS:
-        n = true["num_points"]
+        n = true["true_points"]
         m = (n >= lo) & (n < hi) if hi is not None else (n >= lo)
-        if lo == 0:
-            m = m & (n > 0)
+        m = m & stored
         name = f"{lo}-{hi}" if hi is not None else f">{lo}"
         if int(m.sum()) == 0:
             out[name] = {"frames": 0}
@@ -93,8 +98,8 @@ def evaluate_run(model, body, data_dir, split="test", limit=None, tables=True) -
     if tables:
         # An exported model has T fixed in its graph: only the torch model runs shorter windows.
         lengths = [L for L in LENGTHS if L <= T] if isinstance(model, torch.nn.Module) else [T]
-        # Shorter windows tile the same frames; 64 sequences keep this table to minutes on CPU.
-        short = Windows({k: v[:64] if np.ndim(v) else v for k, v in d.items()}, T)
+        # Shorter windows tile the same frames; 32 sequences keep this table to minutes on CPU.
+        short = Windows({k: v[:32] if np.ndim(v) else v for k, v in d.items()}, T)
         res["lengths"] = {str(L): full_metrics(model, body, short, raw, fps, T=L) for L in lengths}
         res["points"] = points_table(model, body, w, raw)
     return res

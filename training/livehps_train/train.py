@@ -49,6 +49,7 @@ class TrainConfig:
     limit: int = 0  # use only the first N training sequences (0: all)
     augment: bool = True
     T: int = 0  # 0: the preset's
+    device: str = "cpu"  # "cuda" for the paper preset (untested here: no GPU was lent)
 
     def model_config(self) -> ModelConfig:
         over, _ = VARIANTS[self.variant]
@@ -82,7 +83,7 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     manifest = read_manifest(tc.data)
 
     ckpt_path = out / "checkpoint.pt"
-    state = torch.load(ckpt_path, weights_only=False) if resume and ckpt_path.exists() else None
+    state = torch.load(ckpt_path, weights_only=False, map_location="cpu") if resume and ckpt_path.exists() else None
     if resume and state is None:
         log(f"{ckpt_path}: no checkpoint, starting fresh")
     if state is None:
@@ -102,8 +103,10 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
         f"({train_w.skipped} / {val_w.skipped} without any point skipped) "
         f"(preprocessed in {time.time() - t0:.0f} s)")
 
-    model = build_model(cfg)
-    vtrack = BodyTracker(cfg) if use_vad else None
+    dev = torch.device(tc.device)
+    model = build_model(cfg).to(dev)
+    vtrack = BodyTracker(cfg).to(dev) if use_vad else None
+    loss_body = loss_body.to(dev)
     log(f"model {tc.preset}/{tc.variant}: {count_parameters(model)} parameters")
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     steps_per_epoch = tc.epoch_steps or train_w.steps_per_epoch(tc.batch)
@@ -147,7 +150,8 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
         return tc.max_minutes > 0 and time.time() - start > tc.max_minutes * 60
 
     def prep(b):
-        return augment_heading(augment_mirror(b, body, rng), body, rng) if tc.augment else b
+        b = augment_heading(augment_mirror(b, body, rng), body, rng) if tc.augment else b
+        return {k: v.to(dev) for k, v in b.items()}
 
     # Stage 1: the vertex tracker.
     while vtrack is not None and vepoch < tc.vad_epochs and not out_of_time():

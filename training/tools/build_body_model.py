@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Builds models/body/open-body.npz, an open body model in SMPL's data layout, from Anny.
 
-Dev-only: needs the `anny` package (and torch, roma, warp-lang), installed in the separate
+Dev-only: needs the `anny` package (and torch, roma, warp-lang) and scipy, installed in the separate
 venv .venv-anny (see models/body/README.md). The output file is committed, so neither CI
 nor the daemon needs any of this.
 

@@ -12,6 +12,12 @@ pub struct VertexGrid {
     items: Vec<u32>,
 }
 
+impl Default for VertexGrid {
+    fn default() -> Self {
+        VertexGrid::new()
+    }
+}
+
 impl VertexGrid {
     pub fn new() -> VertexGrid {
         VertexGrid { cell: 0.05, origin: [0.0; 3], dims: [1; 3], start: Vec::new(), items: Vec::new() }

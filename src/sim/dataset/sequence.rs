@@ -184,7 +184,7 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
         let (bx, by) = (target[0] * f - side * bearing.sin(), target[1] * f + side * bearing.cos());
         let size = [rng.range(0.3, 1.2), rng.range(0.3, 1.2), rng.range(0.5, 1.6)];
         let mut m = Mesh::default();
-        let pose = Rigid { r: rot_z(rng.range(0.0, 3.14)), t: [bx, by, size[2] / 2.0] };
+        let pose = Rigid { r: rot_z(rng.range(0.0, std::f32::consts::PI)), t: [bx, by, size[2] / 2.0] };
         m.add_box(&pose, size.map(|x| x / 2.0), OCCLUDER);
         m.transform(&w2s);
         let bvh = m.build_bvh();
@@ -221,10 +221,10 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
             let m = ret.range_mm as f32 * 1e-3;
             let (d, o) = (s.rays.dir[p], s.rays.origin[p]);
             let q = [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]];
-            if let Some((c, r2)) = crop_at {
-                if dist2(q, c) < r2 {
-                    continue;
-                }
+            if let Some((c, r2)) = crop_at
+                && dist2(q, c) < r2
+            {
+                continue;
             }
             ws.cand.push((q, false));
         }

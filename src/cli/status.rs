@@ -1,0 +1,75 @@
+//! `livehps status [--sensor NAME] [--json]`: the latest counters and stage latencies of the
+//! running daemon, read from its `livehps/<sensor>/stats` service.
+
+use super::CliError;
+use crate::ipc::{HumanSubscriber, Stats, types::STAGES};
+use std::time::{Duration, Instant};
+
+#[derive(clap::Args, Debug)]
+pub struct StatusArgs {
+    /// The sensor name in the service names (`ipc.sensor_name` of the daemon's config).
+    #[arg(long, default_value = "default")]
+    pub sensor: String,
+    /// How long to wait for a stats sample (the daemon publishes about once a second).
+    #[arg(long, default_value_t = 3.0)]
+    pub timeout: f64,
+    /// Print the sample as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn json(s: &Stats) -> serde_json::Value {
+    let lat: serde_json::Map<String, serde_json::Value> = STAGES
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.to_string(), serde_json::json!({"p50_us": s.latency_p50_us[i], "p99_us": s.latency_p99_us[i]})))
+        .collect();
+    serde_json::json!({
+        "sensor_id": s.sensor_id, "uptime_s": s.uptime_ns as f64 / 1e9,
+        "lidar_packets": s.lidar_packets, "imu_packets": s.imu_packets,
+        "scans_complete": s.scans_complete, "scans_partial": s.scans_partial,
+        "people": s.people, "frames_published": s.frames_published,
+        "dropped": {
+            "queue_overflow": s.queue_overflows, "kernel": s.kernel_drops, "foreign": s.dropped_foreign,
+            "wrong_size": s.dropped_wrong_size, "bad_crc": s.dropped_bad_crc, "unknown_type": s.dropped_unknown_type,
+            "serial": s.dropped_serial, "init_id": s.dropped_init_id, "late": s.dropped_late,
+        },
+        "latency": lat,
+    })
+}
+
+pub fn run(args: StatusArgs) -> Result<(), CliError> {
+    if !(args.timeout > 0.0 && args.timeout.is_finite()) {
+        return Err(CliError(format!("--timeout {}: expected a positive number of seconds", args.timeout)));
+    }
+    let sub = HumanSubscriber::new(&args.sensor)?;
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
+    let mut latest: Option<Stats> = None;
+    while latest.is_none() && Instant::now() < deadline {
+        sub.wait(Duration::from_millis(100), |_| {}, |s| latest = Some(*s))?;
+    }
+    let Some(s) = latest else {
+        return Err(CliError(format!(
+            "no stats on livehps/{}/stats within {} s: is the daemon running with ipc.sensor_name = {:?}?",
+            args.sensor, args.timeout, args.sensor
+        )));
+    };
+    if args.json {
+        println!("{}", json(&s));
+        return Ok(());
+    }
+    println!("sensor {} (serial {}), up {:.0} s", args.sensor, s.sensor_id, s.uptime_ns as f64 / 1e9);
+    println!("packets      lidar {}  imu {}", s.lidar_packets, s.imu_packets);
+    println!("scans        complete {}  partial {}", s.scans_complete, s.scans_partial);
+    println!("people       {} now; frames published {}", s.people, s.frames_published);
+    println!(
+        "dropped      queue {}  kernel {}  foreign {}  wrong_size {}  bad_crc {}  unknown_type {}  serial {}  init_id {}  late {}",
+        s.queue_overflows, s.kernel_drops, s.dropped_foreign, s.dropped_wrong_size, s.dropped_bad_crc,
+        s.dropped_unknown_type, s.dropped_serial, s.dropped_init_id, s.dropped_late
+    );
+    println!("{:<10} {:>9} {:>9}", "stage", "p50 ms", "p99 ms");
+    for (i, n) in STAGES.iter().enumerate() {
+        println!("{n:<10} {:>9.2} {:>9.2}", s.latency_p50_us[i] / 1e3, s.latency_p99_us[i] / 1e3);
+    }
+    Ok(())
+}

@@ -1,0 +1,85 @@
+//! Steady state of the pipeline: scans with nobody to estimate allocate nothing at all, and
+//! scans with people allocate only inside tract, the same amount on every pass over the same
+//! scans (so an hour of replay holds as much memory as a minute).
+#![cfg(all(feature = "ipc", feature = "inference"))]
+
+use livehps::capture::pcap::PcapReader;
+use livehps::capture::{DatagramSource, Next};
+use livehps::ouster::decoder::DecodeOptions;
+use livehps::ouster::metadata::SensorInfo;
+use livehps::ouster::sensors::{SensorEvent, SensorSet};
+use livehps::pipeline::{Pipeline, PipelineConfig};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+static LIVE: AtomicU64 = AtomicU64::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        LIVE.fetch_add(l.size() as u64, Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        LIVE.fetch_sub(l.size() as u64, Ordering::Relaxed);
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        LIVE.fetch_add(n as u64, Ordering::Relaxed);
+        LIVE.fetch_sub(l.size() as u64, Ordering::Relaxed);
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn pipeline_allocations_are_zero_or_constant() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let model = root.join("target/inference-ref/model.onnx");
+    if !model.exists() {
+        assert!(std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_none(), "{} missing", model.display());
+        eprintln!("skipping: no model at {}", model.display());
+        return;
+    }
+    let cap = root.join("data/demo/walkway/capture.pcap");
+    let info = SensorInfo::from_file(&cap.with_file_name("metadata.json")).unwrap();
+    let mut set = SensorSet::new(vec![info.clone()], DecodeOptions::default()).unwrap();
+    let mut reader = PcapReader::open(&cap).unwrap();
+    let mut scans = Vec::new();
+    while let Next::Datagram(d) = reader.next().unwrap() {
+        set.push(&d, |_, ev| {
+            if let SensorEvent::Scan(s) = ev {
+                scans.push(s.clone())
+            }
+        });
+    }
+    let cfg = PipelineConfig { model, ..PipelineConfig::default() };
+    let mut p = Pipeline::new(&info, &cfg).unwrap();
+    // The background needs the first seconds; run the capture once to learn it and warm up.
+    let mut pass = |p: &mut Pipeline| -> Vec<(u32, u64)> {
+        scans
+            .iter()
+            .map(|s| {
+                let before = ALLOCS.load(Ordering::Relaxed);
+                let n = p.process(s).unwrap().n_persons;
+                (n, ALLOCS.load(Ordering::Relaxed) - before)
+            })
+            .collect()
+    };
+    let _warm = pass(&mut p);
+    let live_after_warmup = LIVE.load(Ordering::Relaxed);
+    let a = pass(&mut p);
+    let b = pass(&mut p);
+    let empty: Vec<u64> = a.iter().filter(|x| x.0 == 0).map(|x| x.1).collect();
+    assert!(!empty.is_empty() && empty.iter().all(|&n| n == 0), "scans without people allocated: {empty:?}");
+    assert!(a.iter().any(|x| x.0 > 0), "the demo has people");
+    assert_eq!(a, b, "allocations per scan must not change from pass to pass");
+    let live = LIVE.load(Ordering::Relaxed);
+    assert!(live <= live_after_warmup + 64 * 1024, "memory grew from {live_after_warmup} to {live} bytes");
+}

@@ -22,7 +22,31 @@ use livehps::ouster::packet::{LidarProfile, PixelRepr};
 use livehps::ouster::sensors::{SensorEvent, SensorSet};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+
+/// CPU time of this thread: rates per CPU-second are what "on one core" means, and they stay
+/// meaningful when other processes share the machine (wall time would not).
+#[derive(Clone, Copy)]
+struct Instant(f64);
+
+impl Instant {
+    fn now() -> Instant {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: a valid timespec pointer for the duration of the call.
+        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+        Instant(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
+    }
+    fn elapsed(&self) -> Elapsed {
+        Elapsed(Instant::now().0 - self.0)
+    }
+}
+
+struct Elapsed(f64);
+
+impl Elapsed {
+    fn as_secs_f64(&self) -> f64 {
+        self.0
+    }
+}
 
 const FRAMES: u32 = 16;
 const LINE_RATE: f64 = 1280.0; // packets/s of an OS1-128 at 2048x10
@@ -211,16 +235,8 @@ fn main() {
         "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates are best of 5"
     );
     println!(
-        "{:<28} {:>12} {:>9} {:>12} {:>12} {:>7} {:>13} {:>13} {:>7}",
-        "profile",
-        "decode pkt/s",
-        "x line",
-        "pcap pkt/s",
-        "sdk pkt/s",
-        "ratio",
-        "xyz pts/s",
-        "sdk pts/s",
-        "ratio"
+        "{:<28} {:>11} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
+        "profile", "decode p/s", "x line", "sdk p/s", "ratio", "pcap p/s", "sdk pcap", "ratio", "xyz pt/s", "sdk pt/s", "ratio"
     );
     for profile in LidarProfile::ALL {
         let p = prepare(profile, &dir);
@@ -229,49 +245,30 @@ fn main() {
         assert_eq!(scans, FRAMES as usize, "{profile:?}: every frame decodes");
         let xyz = xyz_rate(&p);
         let sdk = sdk_rate(&p, cpu);
-        let (sp, sx) = match &sdk {
-            Some(v) => (
-                v["packets_per_s"].as_f64().unwrap_or(0.0),
-                v["points_per_s_with_xyz"].as_f64().unwrap_or(0.0),
-            ),
-            None => (0.0, 0.0),
-        };
-        let ratio = |a: f64, b: f64| {
-            if b > 0.0 {
-                format!("{:.1}x", a / b)
-            } else {
-                "-".into()
-            }
-        };
-        // Points/s of ours with XYZ included: decode time plus projection time per scan.
+        let get = |k: &str| sdk.as_ref().and_then(|v| v[k].as_f64()).unwrap_or(0.0);
+        let (sd, sp, sx) = (get("decode_packets_per_s"), get("packets_per_s"), get("points_per_s_with_xyz"));
+        let ratio = |a: f64, b: f64| if b > 0.0 { format!("{:.1}x", a / b) } else { "-".into() };
+        let num = |v: f64| if v > 0.0 { format!("{v:.3e}") } else { "n/a".into() };
+        // Points/s with XYZ included: file -> scans plus projection, per scan.
         let pts_per_scan = (p.info.columns_per_frame * p.info.pixels_per_column) as f64;
         let pkts_per_scan = p.frames[0].len() as f64;
         let ours_pts = 1.0 / (pkts_per_scan / pcap / pts_per_scan + 1.0 / xyz);
         println!(
-            "{:<28} {:>12.0} {:>8.0}x {:>12.0} {:>12} {:>7} {:>13.3e} {:>13} {:>7}",
+            "{:<28} {:>11.0} {:>6.0}x {:>11} {:>6} {:>10.0} {:>10} {:>6} {:>10.3e} {:>10} {:>6}",
             profile.name(),
             dec,
             dec / LINE_RATE,
+            num(sd),
+            ratio(dec, sd),
             pcap,
-            if sp > 0.0 {
-                format!("{sp:.0}")
-            } else {
-                "n/a".into()
-            },
+            num(sp),
             ratio(pcap, sp),
             ours_pts,
-            if sx > 0.0 {
-                format!("{sx:.3e}")
-            } else {
-                "n/a".into()
-            },
+            num(sx),
             ratio(ours_pts, sx),
         );
     }
-    println!(
-        "decode: packets in memory -> scans; pcap: file -> scans (both ours, with CRC where the profile has one)"
-    );
-    println!(
-        "xyz pts/s: file -> scans -> points, ours vs ouster-sdk's open_source + XYZLut; x line = decode rate / 1280 packets/s"
-    );
+    println!("decode: packets in memory -> scans (ours checks CRCs where the profile has one; sdk: ScanBatcher, no CRC)");
+    println!("pcap: file -> scans (ours vs open_source); xyz: file -> scans -> points (vs open_source + XYZLut)");
+    println!("x line = decode rate / 1280 packets/s (an OS1-128 at 2048x10)");
 }

@@ -62,6 +62,14 @@ def main(argv=None) -> int:
     lt.add_argument("--preset", default="edge")
     lt.add_argument("--onnx", help="time this file instead of a fresh export")
 
+    cd = sub.add_parser("card", help="write models/README.md from measured runs")
+    cd.add_argument("run")
+    cd.add_argument("--out", required=True)
+    cd.add_argument("--f32-eval", help="final.json of `evaluate --onnx` on the f32 file")
+    cd.add_argument("--int8-eval", help="final.json of `evaluate --onnx` on the int8 file")
+    cd.add_argument("--other", nargs="*", default=[], help="NAME=RUN_DIR rows (baselines, ablations)")
+    cd.add_argument("--file", nargs="*", default=[], help="NAME=DESCRIPTION of shipped files")
+
     a = ap.parse_args(argv)
     import torch
 
@@ -126,6 +134,13 @@ def main(argv=None) -> int:
             from .latency import main as latency
 
             print(latency(a.preset, a.onnx))
+        elif a.cmd == "card":
+            from .card import write_card
+
+            opt = lambda v: Path(v) if v else None  # noqa: E731
+            others = {k: Path(v) for k, _, v in (o.partition("=") for o in a.other)}
+            files = {k: v for k, _, v in (f.partition("=") for f in a.file)}
+            print(write_card(Path(a.run), Path(a.out), opt(a.f32_eval), opt(a.int8_eval), others, files))
         elif a.cmd == "fixture":
             from .fixtures import write_fixture
 

@@ -232,7 +232,7 @@ fn main() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/bench-decode");
     std::fs::create_dir_all(&dir).expect("bench dir");
     println!(
-        "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates are best of 5"
+        "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates per CPU-second, best of 5"
     );
     println!(
         "{:<28} {:>11} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",

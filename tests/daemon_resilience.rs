@@ -1,26 +1,22 @@
-//! The daemon against a misbehaving sensor, on loopback with the test feeder
-//! (tests/daemon_support/feeder.rs) standing in for it:
-//! - a sensor restart mid-stream (silence, then packets with a new init_id and frame ids from
-//!   0, and the HTTP metadata reporting the new init_id): the daemon notices, re-reads the
-//!   metadata, says so, and publishes again, without exiting;
-//! - 10% packet loss plus a flood of foreign datagrams, 10 minutes of sensor time sent faster
-//!   than real time: it keeps publishing, every datagram is accounted for by reason, and its
-//!   resident memory stays flat.
+//! The daemon against a misbehaving sensor, on loopback with the sensor emulator
+//! (`livehps emulate`) standing in for it:
+//! - a sensor restart mid-stream (the emulator stopped, silence, then a new emulator with a
+//!   new `--init-id` whose HTTP metadata reports it, frame ids from the capture's start
+//!   again): the daemon notices, re-reads the metadata, says so, and publishes again, without
+//!   exiting;
+//! - 10% packet loss (`--drop-rate`) plus a flood of foreign datagrams (`--foreign-flood`
+//!   from 127.0.0.2), 10 minutes of sensor time sent at 10x: it keeps publishing, every
+//!   datagram the emulator sent is accounted for by reason, and its resident memory stays
+//!   flat.
 #![cfg(all(feature = "ipc", feature = "inference"))]
 
 mod daemon_support;
 
-use daemon_support::feeder::{FeedOptions, Feeder, MetaServer};
+use daemon_support::emu::Emulator;
 use daemon_support::proc::Proc;
 use daemon_support::*;
 use livehps::ouster::metadata::SensorInfo;
 use std::time::{Duration, Instant};
-
-fn meta_json(meta: &std::path::Path, init_id: u32) -> String {
-    let mut info = SensorInfo::from_file(meta).expect("metadata");
-    info.init_id = init_id;
-    info.to_json()
-}
 
 fn base_edits(lp: u16, ip: u16, model: &std::path::Path, name: &str) -> Vec<(&'static str, String)> {
     let q = |s: &str| format!("{s:?}");
@@ -58,29 +54,36 @@ fn sensor_restart_with_a_new_init_id_is_followed() {
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
     let name = unique_name("restart");
-    let server = MetaServer::start(meta_json(&meta, 111));
+    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop", "--init-id", "111"]);
+    let http = emu.http.clone().expect("the emulator printed its HTTP address");
     let mut edits = base_edits(lp, ip, &model, &name);
-    edits.push(("sensor.host", format!("{:?}", server.addr)));
+    edits.push(("sensor.host", format!("{http:?}")));
     edits.push(("sensor.metadata", "\"http\"".into()));
     let cfg = config_from_example(&work_dir().join(&name), "livehps.toml", &edits);
-    let opts = FeedOptions { lidar_port: lp, imu_port: ip, init_id: 111, drop_rate: 0.0, flood_per_packet: 0, speed: 1.0, frames: None, first_frame: 0 };
-    let mut feed = Feeder::start(&pcap, &meta, opts.clone());
     let mut d = Proc::daemon(&cfg);
     d.wait_for("first scan processed", 1, Duration::from_secs(180));
-    let before = wait_counter(&d, "published", 5, Duration::from_secs(20));
+    wait_counter(&d, "published", 5, Duration::from_secs(20));
 
-    // The sensor reboots: 3 s of silence, then a new init_id (and the API says so).
-    feed.stop();
-    *server.body.lock().unwrap() = meta_json(&meta, 222);
+    // The sensor reboots: the emulator goes away (its SIGTERM exit is clean and counted),
+    // the daemon hears nothing, then a new one comes up on the same HTTP address with a new
+    // init_id in its packets and its metadata.
+    let first = emu.stop();
+    assert!(first["lidar_sent"] > 0 && first["send_errors"] == 0, "{first:?}");
     d.wait_for("no data from the sensor", 1, Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(1));
-    let mut feed = Feeder::start(&pcap, &meta, FeedOptions { init_id: 222, ..opts });
+    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some(&http), &["--loop", "--init-id", "222"]);
+    let served = SensorInfo::fetch(&http, Duration::from_secs(2)).expect("metadata from the restarted emulator");
+    assert_eq!(served.init_id, 222, "the HTTP metadata reports the new init_id");
     d.wait_for("sensor restarted: init_id 111 -> 222", 1, Duration::from_secs(15));
-    wait_counter(&d, "published", before + 10, Duration::from_secs(20));
+    // Counter lines come once a second, and a loaded daemon may still be publishing the old
+    // stream's backlog: count publications from the first line that shows the resync.
+    wait_counter(&d, "resyncs", 1, Duration::from_secs(10));
+    let resumed = d.counters("published=").get("published").copied().unwrap_or(0);
+    wait_counter(&d, "published", resumed + 10, Duration::from_secs(20));
     let c = d.counters("published=");
     assert!(c["init_id"] > 0 && c["resyncs"] == 1 && c["silences"] >= 1, "counted by reason: {c:?}");
     assert!(matches!(d.child.try_wait(), Ok(None)), "the daemon exited");
-    feed.stop();
+    emu.stop();
     d.signal(libc::SIGTERM);
     let (st, _) = d.wait_exit(Duration::from_secs(5));
     assert!(st.is_some_and(|s| s.success()));
@@ -105,41 +108,73 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
     let cfg = config_from_example(&work_dir().join(&name), "livehps.toml", &edits);
     let mut d = Proc::daemon(&cfg);
     d.wait_for("sensor OS-1-32", 1, Duration::from_secs(60));
-    // 10 minutes of sensor time (6000 scans at 10 Hz), sent at 5x.
-    let frames: u64 = std::env::var("LIVEHPS_SOAK_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(6000);
-    let init_id = SensorInfo::from_file(&meta).expect("metadata").init_id;
-    let opts = FeedOptions { lidar_port: lp, imu_port: ip, init_id, drop_rate: 0.10, flood_per_packet: 1, speed: 5.0, frames: Some(frames), first_frame: 0 };
-    let mut feed = Feeder::start(&pcap, &meta, opts);
+    // 10 minutes of sensor time (6000 scans at 10 Hz) at 10x; the flood is about three
+    // garbage datagrams per lidar packet (320 packets/s of sensor time).
+    let frames = std::env::var("LIVEHPS_SOAK_FRAMES").unwrap_or_else(|_| "6000".into());
+    let mut emu = Emulator::start(
+        &pcap,
+        &meta,
+        lp,
+        ip,
+        None,
+        &["--loop", "--frames", &frames, "--speed", "10", "--drop-rate", "0.10", "--seed", "7", "--foreign-flood", "1000", "--foreign-src", "127.0.0.2"],
+    );
     d.wait_for("first scan processed", 1, Duration::from_secs(180));
-    let mut samples: Vec<(u64, u64, u64)> = Vec::new(); // (frames sent, rss KiB, published)
-    while !feed.finished() {
+    let mut samples: Vec<(u64, u64, u64)> = Vec::new(); // (lidar packets, VmRSS KiB, published)
+    while matches!(emu.proc.child.try_wait(), Ok(None)) {
         std::thread::sleep(Duration::from_secs(2));
-        let sent = feed.counts.frames.load(std::sync::atomic::Ordering::Relaxed);
-        let published = d.counters("published=").get("published").copied().unwrap_or(0);
-        samples.push((sent, d.rss_kib().unwrap_or(0), published));
+        let c = d.counters("published=");
+        let at = |k: &str| c.get(k).copied().unwrap_or(0);
+        samples.push((at("lidar"), d.rss_kib().unwrap_or(0), at("published")));
     }
-    feed.stop();
-    std::thread::sleep(Duration::from_millis(500));
+    let e = emu.wait_summary(Duration::from_secs(5));
+    let sent = e["lidar_sent"] + e["imu_sent"] + e["foreign_sent"];
+    // A debug build on shared cores does not keep up with 10x: it sheds load at its queue
+    // (counted) and may still hold a backlog. Its shutdown drain is bounded, so let it catch
+    // up first: until its counters account for every datagram sent (the assertions below
+    // say what is missing if that never happens).
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(60) {
+        let c = d.counters("published=");
+        let at = |k: &str| c.get(k).copied().unwrap_or(0);
+        let read = at("datagrams");
+        if read + at("kernel") == sent && ["foreign", "queue", "lidar", "imu", "resync"].iter().map(|k| at(k)).sum::<u64>() == read {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
     d.signal(libc::SIGTERM);
     let (st, took) = d.wait_exit(Duration::from_secs(5));
     assert!(st.is_some_and(|s| s.success()), "{}", d.lines().join("\n"));
     let c = d.counters("stopping after");
-    let fc = &feed.counts;
-    let ld = |a: &std::sync::atomic::AtomicU64| a.load(std::sync::atomic::Ordering::Relaxed);
-    let sent = ld(&fc.lidar_sent) + ld(&fc.imu_sent) + ld(&fc.foreign_sent);
-    eprintln!("feeder: {fc:?}");
+    eprintln!("emulator: {e:?}");
     eprintln!("daemon: {c:?}; exit after SIGTERM in {took:?}");
-    eprintln!("samples (frames sent, VmRSS KiB, published): {samples:?}");
+    eprintln!("samples (lidar packets, VmRSS KiB, published): {samples:?}");
 
+    // The emulator did what was asked: every frame, 10% of lidar packets held back.
+    assert_eq!(e["frames"].to_string(), frames, "{e:?}");
+    assert_eq!(e["send_errors"], 0, "{e:?}");
+    let lidar_total = (e["lidar_sent"] + e["dropped"]) as f64;
+    let loss = e["dropped"] as f64 / lidar_total;
+    assert!((loss - 0.10).abs() < 0.01, "drop rate {loss:.4} of {lidar_total} lidar packets");
     // Every datagram sent is read or counted as a kernel drop, and every one read is counted
     // once: foreign, queue overflow, decoded (lidar/imu), or dropped while resyncing.
     assert_eq!(c["datagrams"] + c["kernel"], sent, "sent vs received + kernel drops");
     assert_eq!(c["datagrams"], c["foreign"] + c["queue"] + c["lidar"] + c["imu"] + c["resync"], "{c:?}");
-    assert!(c["foreign"] <= ld(&fc.foreign_sent) && c["foreign"] + c["kernel"] >= ld(&fc.foreign_sent), "{c:?}");
-    // Lost packets show as partial scans; nothing from the flood reached the decoder.
-    assert!(c["partial"] > 0, "{c:?}");
+    assert!(c["foreign"] <= e["foreign_sent"] && c["foreign"] + c["kernel"] >= e["foreign_sent"], "{c:?}");
+    let lost_on_the_way = c["kernel"] + c["queue"];
+    assert!(c["lidar"] <= e["lidar_sent"] && c["lidar"] + lost_on_the_way >= e["lidar_sent"], "{c:?} vs {e:?}");
+    if lost_on_the_way == 0 {
+        // Nothing lost between the sockets: the counts match the emulator's exactly.
+        assert_eq!((c["lidar"], c["imu"], c["foreign"]), (e["lidar_sent"], e["imu_sent"], e["foreign_sent"]));
+    }
+    // Lost packets show as partial scans (at 10% loss of 32 packets a scan, nearly all);
+    // nothing from the flood reached the decoder.
+    assert!(c["partial"] > c["complete"], "{c:?}");
     assert_eq!(c["wrong_size"] + c["bad_crc"] + c["unknown_type"] + c["init_id"] + c["serial"], 0, "{c:?}");
+    // Frame ids and timestamps went on across the capture's loops: one stream, no resync.
     assert_eq!(c["resyncs"], 0, "{c:?}");
+    assert_eq!(c["late"], 0, "{c:?}");
 
     // Publishing went on through the whole run: every sample after the first shows progress.
     let tail: Vec<_> = samples.iter().skip(1).collect();
@@ -150,6 +185,6 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
     // within 2 MiB.
     let warm: Vec<u64> = samples.iter().skip(samples.len() / 4).map(|s| s.1).collect();
     let (lo, hi) = (warm.iter().min().copied().unwrap_or(0), warm.iter().max().copied().unwrap_or(0));
-    eprintln!("VmRSS after warm-up: {lo}..{hi} KiB");
+    eprintln!("VmRSS after warm-up: {lo}..{hi} KiB over {} samples", warm.len());
     assert!(hi - lo <= 2048, "VmRSS grew from {lo} to {hi} KiB");
 }

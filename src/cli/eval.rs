@@ -12,7 +12,7 @@ use super::CliError;
 use crate::perception::metrics::{EvalOptions, HypPerson, MotAccumulator, TrackingReport, TruthPerson};
 use serde_json::Value;
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
@@ -42,6 +42,12 @@ pub struct EvalArgs {
     /// Print the full report as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Body model for the pose metrics (results only).
+    #[arg(long, default_value = "models/body/open-body.npz")]
+    pub body_model: PathBuf,
+    /// Frame rate of the capture, for jitter (m/s^3).
+    #[arg(long, default_value_t = 10.0)]
+    pub fps: f64,
 }
 
 /// The simulator's person label range in labels.npy (see `sim::frame`): label
@@ -57,6 +63,8 @@ pub struct EvalReport {
     pub frames_learning_skipped: u64,
     pub options: EvalOptions,
     pub tracking: TrackingReport,
+    /// The paper's pose metrics, when the hypotheses are pipeline results.
+    pub pose: Option<crate::eval::pose::PoseReport>,
 }
 
 fn open_lines(p: &Path) -> Result<impl Iterator<Item = (usize, Result<String, std::io::Error>)>, CliError> {
@@ -76,7 +84,8 @@ fn xy(v: &Value) -> Option<[f32; 2]> {
     Some([v.get(0)?.as_f64()? as f32, v.get(1)?.as_f64()? as f32])
 }
 
-/// One reported frame: who, where, which pixels; and whether the segmenter was learning.
+/// One reported frame: who, where, which pixels; and whether the segmenter was blind
+/// (`learning`: it looked for nobody this scan).
 struct HypFrame {
     learning: bool,
     persons: Vec<HypPerson>,
@@ -88,7 +97,14 @@ fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
         let Some(v) = parse_line(p, n, line)? else { continue };
         let bad = |what: &str| CliError(format!("{}: line {}: {what}", p.display(), n + 1));
         let frame = v["frame_id"].as_u64().ok_or_else(|| bad("no frame_id"))? as u32;
-        let learning = v["stats"]["learning"].as_bool().unwrap_or(false);
+        // Scans where the segmenter did not look for people (a relearn, or a learning
+        // period spent only learning) are skipped. Older outputs have no `detecting` and
+        // detected nothing while learning.
+        let stats = &v["stats"];
+        let learning = match stats["detecting"].as_bool() {
+            Some(detecting) => !detecting,
+            None => stats["learning"].as_bool().unwrap_or(false),
+        };
         let mut persons = Vec::new();
         for q in v["persons"].as_array().map(|a| a.as_slice()).unwrap_or(&[]) {
             // Coasting tracks (no points this scan) are predictions, not detections.
@@ -219,7 +235,19 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
         mot.frame(&truth, &hyp.persons);
         evaluated += 1;
     }
+    let pose = match &args.results {
+        Some(res) => {
+            let body = crate::body::BodyModel::load(&args.body_model)?;
+            let results = crate::eval::pose::read_frames(res).map_err(CliError)?;
+            let truth = crate::eval::pose::read_frames(&args.truth).map_err(CliError)?;
+            let r = crate::eval::pose::evaluate(&results, &truth, &body, args.match_dist, args.min_points as u64, args.fps)
+                .map_err(CliError)?;
+            Some(r)
+        }
+        None => None,
+    };
     Ok(EvalReport {
+        pose,
         truth: args.truth.display().to_string(),
         hypotheses: hyp_path.display().to_string(),
         frames_evaluated: evaluated,
@@ -231,31 +259,53 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
 
 pub fn run(args: EvalArgs) -> Result<(), CliError> {
     let r = evaluate(&args)?;
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&r).map_err(|e| CliError(e.to_string()))?);
+    let text = if args.json { Some(serde_json::to_string_pretty(&r).map_err(|e| CliError(e.to_string()))?) } else { None };
+    let mut out = std::io::stdout().lock();
+    match write_report(&mut out, &r, text.as_deref()).and_then(|()| out.flush()) {
+        Ok(()) => Ok(()),
+        // A reader that stopped reading (`eval ... | head`) is not an error of the eval.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        Err(e) => Err(CliError(format!("writing the report: {e}"))),
+    }
+}
+
+/// The report as a table, or `json` when given, into `out`.
+fn write_report(out: &mut impl Write, r: &EvalReport, json: Option<&str>) -> std::io::Result<()> {
+    if let Some(j) = json {
+        writeln!(out, "{j}")?;
     } else {
         let t = &r.tracking;
         let opt = |x: Option<f64>| x.map_or("n/a".to_string(), |v| format!("{v:.4}"));
-        println!("frames {} (learning skipped {})", r.frames_evaluated, r.frames_learning_skipped);
-        println!(
+        writeln!(out, "frames {} (learning skipped {})", r.frames_evaluated, r.frames_learning_skipped)?;
+        writeln!(
+            out,
             "MOTA {:.4}  MOTP {:.3} m  id switches {} ({:.2} per 100 track-frames)  FP {}  misses {}  of {} person-frames",
             t.mota, t.motp_m, t.id_switches, t.id_switches_per_100_track_frames, t.false_positives, t.misses, t.gt
-        );
-        println!("people {}  mostly tracked (>= 80%) {}", t.people, t.mostly_tracked);
-        println!(
+        )?;
+        writeln!(out, "people {}  mostly tracked (>= 80%) {}", t.people, t.mostly_tracked)?;
+        writeln!(
+            out,
             "points within {} m: precision {}  recall {}  (worst person: precision {}  recall {})",
             r.options.seg_max_range_m,
             opt(t.point_precision),
             opt(t.point_recall),
             opt(t.min_person_precision),
             opt(t.min_person_recall)
-        );
-        println!("{:>6} {:>8} {:>8} {:>7} {:>4} {:>9} {:>9}", "person", "visible", "tracked", "frac", "ids", "precision", "recall");
+        )?;
+        writeln!(out, "{:>6} {:>8} {:>8} {:>7} {:>4} {:>9} {:>9}", "person", "visible", "tracked", "frac", "ids", "precision", "recall")?;
         for p in &t.per_person {
-            println!(
+            writeln!(
+                out,
                 "{:>6} {:>8} {:>8} {:>7.3} {:>4} {:>9} {:>9}",
                 p.id, p.visible_frames, p.tracked_frames, p.tracked_fraction, p.track_ids, opt(p.precision), opt(p.recall)
-            );
+            )?;
+        }
+        if let Some(p) = &r.pose {
+            writeln!(
+                out,
+                "pose ({} matched person-frames): J Err P/PS/PST {:.1} / {:.1} / {:.1} mm  V Err P/PS/PST {:.1} / {:.1} / {:.1} mm  Ang Err {:.1} deg  jitter {:.1} m/s^3",
+                p.matched, p.j_err_p_mm, p.j_err_ps_mm, p.j_err_pst_mm, p.v_err_p_mm, p.v_err_ps_mm, p.v_err_pst_mm, p.ang_err_deg, p.jitter_m_s3
+            )?;
         }
     }
     Ok(())

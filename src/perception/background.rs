@@ -28,6 +28,7 @@ pub struct BackgroundModel {
     /// The first range of the current farther streak.
     farther_ref: Vec<f32>,
     settle: u16,
+    detect_while_learning: bool,
     scans: u32,
     learn_scans: u32,
     margin: f32,
@@ -48,6 +49,7 @@ impl BackgroundModel {
             hits: vec![0; pixels],
             farther_ref: vec![0.0; pixels],
             settle: cfg.bg_settle_scans,
+            detect_while_learning: cfg.detect_while_learning,
             scans: 0,
             learn_scans: cfg.bg_learn_scans,
             margin: cfg.bg_margin_m,
@@ -79,21 +81,44 @@ impl BackgroundModel {
         self.range[i]
     }
 
-    /// Marks foreground pixels of `range` (m, 0 = no return) into `fg`. Nothing is foreground
-    /// while learning.
-    pub fn foreground(&self, range: &[f32], fg: &mut [bool]) {
-        if self.learning() {
+    /// Marks foreground pixels of `range` (m, 0 = no return) into `fg`, and into `backed`
+    /// those of them that are nearer than a settled background (evidence that something
+    /// moved into view, as opposed to a pixel whose background is not known yet). While
+    /// learning nothing is foreground unless `detect_while_learning` is set.
+    ///
+    /// Returns how much of the view changed: the fraction of the returns with a known
+    /// background that read more than the margin away from it (None when none has one, as
+    /// on the first scan). A fixed sensor watching people changes a few percent of its pixels
+    /// per scan; a moving one a fifth or more.
+    pub fn foreground(&self, range: &[f32], fg: &mut [bool], backed: &mut [bool]) -> Option<f32> {
+        if self.learning() && !self.detect_while_learning {
             fg.fill(false);
-            return;
+            backed.fill(false);
+            return None;
         }
-        for (i, (f, &r)) in fg.iter_mut().zip(range).enumerate() {
+        let (mut compared, mut changed) = (0u32, 0u32);
+        for (i, ((f, b), &r)) in fg.iter_mut().zip(backed.iter_mut()).zip(range).enumerate() {
             let bg = self.range[i];
+            let m = self.margin_at(bg);
+            let nearer = r > 0.0 && r < bg - m;
+            let settled = self.hits[i] >= self.settle;
+            if r > 0.0 && bg.is_finite() {
+                compared += 1;
+                changed += u32::from((r - bg).abs() > m);
+            }
             // An unsettled pixel (its background has not read the same for a while) cannot
             // vouch for anything: a person walking straight away from the sensor during
             // learning drags the background out with them. Its returns are candidates;
             // ground removal and the person test sort them.
-            *f = r > 0.0 && (r < bg - self.margin_at(bg) || self.hits[i] < self.settle);
+            *f = r > 0.0 && (nearer || !settled);
+            *b = nearer && settled;
         }
+        (compared > 0).then(|| changed as f32 / compared as f32)
+    }
+
+    /// Whether a pixel's background has read the same for `bg_settle_scans`.
+    pub fn settled(&self, i: usize) -> bool {
+        self.hits[i] >= self.settle
     }
 
     fn margin_at(&self, bg: f32) -> f32 {
@@ -117,7 +142,12 @@ impl BackgroundModel {
             }
             let bg = self.range[i];
             if !bg.is_finite() && learning {
-                self.adopt(i, r);
+                // A person tracked during learning hides what is behind them: adopting
+                // their range would learn them into the background (someone standing
+                // still from the first scan would never be found again).
+                if !tracked[i] {
+                    self.adopt(i, r);
+                }
                 continue;
             }
             let (m, tol) = (self.margin_at(bg.min(r)), self.agree_at(bg.min(r)));
@@ -156,8 +186,13 @@ impl BackgroundModel {
                 self.range[i] = bg + self.alpha * d;
                 // Only a reading within the noise counts as agreement; the band between
                 // noise and margin (something moving slowly along the ray) does not.
+                // A tracked person reading the same range as their pixel's (unsettled)
+                // background is a person standing still on a background learned from
+                // them, not evidence of a static world: it never settles the pixel.
                 if d.abs() <= tol {
-                    self.hits[i] = self.hits[i].saturating_add(1);
+                    if !tracked[i] {
+                        self.hits[i] = self.hits[i].saturating_add(1);
+                    }
                 } else {
                     self.hits[i] = 0;
                 }
@@ -186,7 +221,8 @@ mod tests {
 
     fn fg(m: &BackgroundModel, r: &[f32]) -> Vec<bool> {
         let mut f = vec![false; r.len()];
-        m.foreground(r, &mut f);
+        let mut b = vec![false; r.len()];
+        m.foreground(r, &mut f, &mut b);
         f
     }
 

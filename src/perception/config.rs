@@ -39,6 +39,18 @@ pub struct PerceptionConfig {
     pub bg_relearn_fraction: f32,
     /// Weight of a new agreeing observation in the background's running mean.
     pub bg_alpha: f32,
+    /// Detect and track people while the background is still being learned, so that people
+    /// in view from the first scan (someone standing still from t = 0 included) are tracked
+    /// from the first seconds instead of being learned into the background. During learning
+    /// a detection counts only when it is a strong person (see `strong_*`) or stands mostly
+    /// in front of already settled background; the pixels of tracked people are kept out of
+    /// the background statistics. False: the first `bg_learn_scans` only learn.
+    pub detect_while_learning: bool,
+    /// While learning, strong detections count only while at most this fraction of the
+    /// view changes from scan to scan (against the background learned so far): a fixed
+    /// sensor watching people changes a few percent, a moving sensor (where every post is
+    /// new each scan) a fifth or more.
+    pub learn_steady_fraction: f32,
 
     // ---- ground ----
     /// Largest slope between consecutive beams of a column still called ground (degrees).
@@ -90,6 +102,28 @@ pub struct PerceptionConfig {
     /// And at least this many points, whatever the range.
     pub person_min_points: u32,
 
+    // ---- strong person test ----
+    // A stricter test than the one above, for what has no background evidence: a cluster
+    // seen before its pixels' background is known (during learning, a person standing
+    // still from the first scan) can be told from static clutter only by its shape. Posts,
+    // bushes and furniture of real scenes pass the loose test; a strong person must also
+    // be body-sized, densely sampled and show a head narrower than the shoulders.
+    /// Fraction of the expected point count (`person_area_m2` at the range) required.
+    pub strong_min_point_fraction: f32,
+    /// Height range above the local ground.
+    pub strong_min_height_m: f32,
+    pub strong_max_height_m: f32,
+    /// Footprint limits (long and short side on the ground plane).
+    pub strong_max_length_m: f32,
+    pub strong_max_width_m: f32,
+    /// The head slice (top `strong_head_m`) must be at most this fraction as wide, seen
+    /// from the sensor, as the shoulder slice below it.
+    pub strong_head_m: f32,
+    pub strong_head_ratio: f32,
+    /// Hits that confirm a track whose detections were all strong (fewer than
+    /// `birth_hits`: a strong detection is less likely to be clutter).
+    pub strong_birth_hits: u16,
+
     // ---- tracker ----
     /// Most tracks alive at once (preallocated).
     pub max_tracks: usize,
@@ -139,6 +173,8 @@ impl Default for PerceptionConfig {
             bg_absorb_tracked_scans: 6000,
             bg_relearn_fraction: 0.3,
             bg_alpha: 0.1,
+            detect_while_learning: true,
+            learn_steady_fraction: 0.1,
             ground_max_slope_deg: 20.0,
             ground_clearance_m: 0.05,
             ground_sectors: 360,
@@ -159,6 +195,14 @@ impl Default for PerceptionConfig {
             person_area_m2: 0.5,
             person_min_point_fraction: 0.1,
             person_min_points: 8,
+            strong_min_point_fraction: 0.3,
+            strong_min_height_m: 1.2,
+            strong_max_height_m: 2.1,
+            strong_max_length_m: 1.0,
+            strong_max_width_m: 0.8,
+            strong_head_m: 0.25,
+            strong_head_ratio: 0.75,
+            strong_birth_hits: 2,
             max_tracks: 64,
             max_detections: 64,
             birth_hits: 3,
@@ -211,8 +255,8 @@ impl PerceptionConfig {
         if !(0.0..=1.0).contains(&self.bg_alpha) || !(0.0..=1.0).contains(&self.coast_velocity_decay) {
             return bad("bg_alpha/coast_velocity_decay", "must be within 0..=1");
         }
-        if self.birth_hits == 0 {
-            return bad("birth_hits", "must be at least 1");
+        if self.birth_hits == 0 || self.strong_birth_hits == 0 {
+            return bad("birth_hits/strong_birth_hits", "must be at least 1");
         }
         if self.default_dt_s <= 0.0 {
             return bad("default_dt_s", "must be positive");

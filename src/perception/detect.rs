@@ -27,6 +27,8 @@ const HEAD_DIP_M: f32 = 0.15;
 const DIP_BAND_M: f32 = 0.08;
 /// Closest two people's point centroids come on the ground plane.
 const MIN_SEPARATION_M: f32 = 0.4;
+/// Fewest returns in the head slice and in the shoulder slice for the head test.
+const HEAD_MIN_POINTS: u32 = 3;
 
 /// One person candidate: its pixels are `members[start..start + len]` (image order).
 #[derive(Debug, Clone, Copy, Default)]
@@ -38,6 +40,9 @@ pub struct Detection {
     /// Ground height under it, and its top above that ground.
     pub ground_z: f32,
     pub height: f32,
+    /// Passes the strong person test as well (body-sized, dense, a head narrower than the
+    /// shoulders): believable without background evidence.
+    pub strong: bool,
 }
 
 /// Shape of a set of points on the ground plane.
@@ -107,6 +112,7 @@ struct Test<'a> {
     cfg: &'a PerceptionConfig,
     /// Solid angle of one pixel (sr).
     pixel_sr: f32,
+    beam_step_rad: f32,
     lowest_beam_tan: f32,
 }
 
@@ -131,6 +137,53 @@ impl Test<'_> {
             && s.length <= c.person_max_length_m
             && s.width <= c.person_max_width_m;
         ok.then_some((gz, height))
+    }
+
+    /// The strong person test on a shape that passed `person` (ground `gz`): see the
+    /// `strong_*` config. `pixels` are the shape's own.
+    fn strong(&self, g: &ScanGeometry, pixels: impl Iterator<Item = u32> + Clone, s: &Shape, gz: f32) -> bool {
+        let c = self.cfg;
+        let height = s.max_z - gz;
+        let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
+        // Near the sensor the beams see only the upper body: expect points for the part
+        // above the lowest beam's reach only.
+        let rxy = (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt().max(1e-3);
+        let floor = gz.max(rxy * self.lowest_beam_tan);
+        let visible = ((s.max_z - floor) / height.max(1e-3)).clamp(0.0, 1.0);
+        let expected = visible * c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
+        // The head test needs at least two beams across the head slice; coarser sampling
+        // (far away, or a sensor with few beams) makes any post look like it has a head.
+        let beam_spacing = self.beam_step_rad * d2.sqrt();
+        if beam_spacing > 0.5 * c.strong_head_m {
+            return false;
+        }
+        if (s.n as f32) < c.strong_min_point_fraction * expected
+            || height < c.strong_min_height_m
+            || height > c.strong_max_height_m
+            || s.length > c.strong_max_length_m
+            || s.width > c.strong_max_width_m
+        {
+            return false;
+        }
+        // Widths across the line of sight (what the sensor resolves best) of the head
+        // slice and of the shoulder slice below it. Posts, bins and trunks are as wide at
+        // the top as below; a sign or a bush is wider.
+        let u = [-s.mean[1] / rxy, s.mean[0] / rxy];
+        let head_lo = s.max_z - c.strong_head_m;
+        let (sh_lo, sh_hi) = (s.max_z - 2.2 * c.strong_head_m, s.max_z - 1.2 * c.strong_head_m);
+        let (mut h0, mut h1, mut hn) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
+        let (mut s0, mut s1, mut sn) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
+        for i in pixels {
+            let p = g.points[i as usize];
+            let a = p[0] * u[0] + p[1] * u[1];
+            if p[2] >= head_lo {
+                (h0, h1, hn) = (h0.min(a), h1.max(a), hn + 1);
+            } else if p[2] >= sh_lo && p[2] <= sh_hi {
+                (s0, s1, sn) = (s0.min(a), s1.max(a), sn + 1);
+            }
+        }
+        // A head is several returns, and so are the shoulders.
+        hn >= HEAD_MIN_POINTS && sn >= HEAD_MIN_POINTS && (h1 - h0) <= c.strong_head_ratio * (s1 - s0)
     }
 }
 
@@ -160,7 +213,12 @@ impl PersonDetector {
         self.members.clear();
         self.rejected = 0;
         self.overflow = 0;
-        let test = Test { cfg, pixel_sr: g.beam_step_rad * g.col_step_rad, lowest_beam_tan: g.lowest_beam_tan };
+        let test = Test {
+            cfg,
+            pixel_sr: g.beam_step_rad * g.col_step_rad,
+            beam_step_rad: g.beam_step_rad,
+            lowest_beam_tan: g.lowest_beam_tan,
+        };
         for c in &clusters.clusters {
             // A person's top is at least min_height above the ground and the bottom at most
             // max_bottom: a cluster (or any part of it) shorter than the difference cannot
@@ -216,7 +274,7 @@ impl PersonDetector {
             return;
         }
         match test.person(&whole, ground) {
-            Some((gz, h)) => self.push(px.iter().copied(), &whole, gz, h),
+            Some((gz, h)) => self.push(g, test, px.iter().copied(), &whole, gz, h),
             None => self.rejected += 1,
         }
     }
@@ -304,22 +362,40 @@ impl PersonDetector {
                 let part = std::mem::take(&mut self.part);
                 let it = px.iter().zip(&part).filter(|(_, p)| **p as usize == q).map(|(i, _)| *i);
                 let s = shape(&g.points, it.clone());
-                self.push(it, &s, gz, h);
+                self.push(g, test, it, &s, gz, h);
                 self.part = part;
             }
         }
         true
     }
 
-    fn push(&mut self, px: impl Iterator<Item = u32>, s: &Shape, ground_z: f32, height: f32) {
+    fn push(
+        &mut self,
+        g: &ScanGeometry,
+        test: &Test<'_>,
+        px: impl Iterator<Item = u32> + Clone,
+        s: &Shape,
+        ground_z: f32,
+        height: f32,
+    ) {
         if self.detections.len() >= self.max_detections {
             self.overflow += 1;
             return;
         }
+        let strong = test.strong(g, px.clone(), s, ground_z);
         let start = self.members.len();
         self.members.extend(px);
         let len = self.members.len() - start;
-        self.detections.push(Detection { start: start as u32, len: len as u32, centroid: s.mean, ground_z, height });
+        self.detections.push(Detection { start: start as u32, len: len as u32, centroid: s.mean, ground_z, height, strong });
+    }
+
+    /// Keeps only the detections `keep` accepts (given the detection and its pixels);
+    /// their pixels stay where they are in `members`.
+    pub fn retain(&mut self, mut keep: impl FnMut(&Detection, &[u32]) -> bool) {
+        let members = &self.members;
+        let before = self.detections.len();
+        self.detections.retain(|d| keep(d, &members[d.start as usize..(d.start + d.len) as usize]));
+        self.rejected += (before - self.detections.len()) as u32;
     }
 
     /// The pixels of a detection.

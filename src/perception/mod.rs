@@ -8,6 +8,13 @@
 //! 5. person test, splitting merged people ([`detect`]);
 //! 6. Kalman + Hungarian tracking ([`tracker`]) and per-track point windows ([`window`]);
 //! 7. background update, with tracked pixels protected from absorption.
+//!
+//! Detection runs during the background's learning period too (`detect_while_learning`):
+//! people in view from the first scan are tracked from the first scan, and their pixels are
+//! kept out of the background, so someone standing still from t = 0 is never learned into
+//! it. Without a settled background a cluster's shape is the only evidence, so during
+//! learning a detection counts only when it passes the strong person test or stands mostly
+//! in front of settled background (see [`Perception::process`]).
 
 pub mod background;
 pub mod cluster;
@@ -41,8 +48,14 @@ use window::WindowPool;
 pub struct ScanStats {
     pub frame_id: u32,
     pub timestamp_ns: u64,
-    /// Still learning the background (nothing is detected).
+    /// Still learning the background.
     pub learning: bool,
+    /// People were looked for this scan (false on a relearn scan, and while learning when
+    /// `detect_while_learning` is off): evaluation skips scans without.
+    pub detecting: bool,
+    /// Fraction of the returns with a known background that read away from it (see
+    /// `BackgroundModel::foreground`); negative when none had one.
+    pub view_change: f32,
     /// The view changed wholesale this scan and the background is learned afresh.
     pub relearned: bool,
     pub returns: u32,
@@ -51,9 +64,19 @@ pub struct ScanStats {
     pub clusters: u32,
     pub clusters_dropped: u32,
     pub detections: u32,
+    /// Detections passing the strong person test.
+    pub strong_detections: u32,
     pub rejected: u32,
     pub confirmed_tracks: u32,
 }
+
+/// During learning, the fraction of a detection's pixels that must be in front of settled
+/// background for it to count without passing the strong test.
+const BACKED_FRACTION: f32 = 0.5;
+/// Consecutive steady scans (see `learn_steady_fraction`) before detections count while
+/// learning. One is not enough: a view that jumps between a few poses (a sensor swinging,
+/// or a looped capture of a moving one) reads the same as a pose seen before now and then.
+const LEARN_STEADY_SCANS: u32 = 2;
 
 pub struct Perception {
     cfg: PerceptionConfig,
@@ -65,9 +88,15 @@ pub struct Perception {
     tracker: Tracker,
     windows: WindowPool,
     fg: Vec<bool>,
+    /// Foreground nearer than a settled background (see `BackgroundModel::foreground`).
+    backed: Vec<bool>,
+    /// Pixels the ground map must not learn from this scan.
+    keep_out: Vec<bool>,
     is_ground: Vec<bool>,
     tracked: Vec<bool>,
     predicted: Vec<[f32; 2]>,
+    /// Consecutive scans whose view changed by at most `learn_steady_fraction`.
+    steady_scans: u32,
     stats: ScanStats,
 }
 
@@ -94,9 +123,12 @@ impl Perception {
             tracker: Tracker::new(&cfg),
             windows: WindowPool::new(cfg.max_tracks, cfg.window_frames, cfg.window_points, cfg.window_min_points),
             fg: vec![false; n],
+            backed: vec![false; n],
+            keep_out: vec![false; n],
             is_ground: vec![false; n],
             tracked: vec![false; n],
             predicted: Vec::with_capacity(cfg.max_tracks),
+            steady_scans: 0,
             stats: ScanStats::default(),
             geom,
             cfg,
@@ -117,7 +149,7 @@ impl Perception {
         let time_ns = scan_time(scan, self.stats.timestamp_ns, self.cfg.default_dt_s);
         self.geom.project(&scan.range);
         let learning = self.background.learning();
-        self.background.foreground(&self.geom.range, &mut self.fg);
+        let changed = self.background.foreground(&self.geom.range, &mut self.fg, &mut self.backed);
         let returns = self.geom.range.iter().filter(|r| **r > 0.0).count() as u32;
         let foreground = self.fg.iter().filter(|f| **f).count() as u32;
         let relearn = !learning
@@ -128,10 +160,28 @@ impl Perception {
             // The whole view changed: no detection can be trusted this scan.
             self.background.relearn();
             self.fg.fill(false);
+            self.backed.fill(false);
         }
+        self.steady_scans = match changed {
+            Some(c) if !relearn && c <= self.cfg.learn_steady_fraction => self.steady_scans.saturating_add(1),
+            _ => 0,
+        };
+        let detecting = !relearn && (!learning || self.cfg.detect_while_learning);
         // Without a background model (no learning) nothing is known to be static, so every
-        // ground point may feed the map.
-        let keep_out = (self.cfg.bg_learn_scans > 0).then_some(&self.fg[..]);
+        // ground point may feed the map. While learning, most pixels are unsettled (and so
+        // foreground) at first: keeping all of them out would leave the map empty for the
+        // whole period, so only what is known to stand in front of the background, and last
+        // scan's people (their feet), is kept out.
+        let keep_out = if self.cfg.bg_learn_scans == 0 {
+            None
+        } else if learning {
+            for ((k, b), t) in self.keep_out.iter_mut().zip(&self.backed).zip(&self.tracked) {
+                *k = *b || *t;
+            }
+            Some(&self.keep_out[..])
+        } else {
+            Some(&self.fg[..])
+        };
         self.ground.label(self.geom.w, self.geom.h, &self.geom.points, keep_out, &mut self.is_ground);
         let mut ground_removed = 0u32;
         for (f, g) in self.fg.iter_mut().zip(&self.is_ground) {
@@ -144,6 +194,22 @@ impl Perception {
         self.tracker.predict(time_ns, &self.cfg);
         self.tracker.predicted_confirmed(&mut self.predicted);
         self.detector.run(&self.geom, &self.clusterer, &self.ground, &self.predicted, &self.cfg);
+        if learning && self.cfg.bg_learn_scans > 0 {
+            // No settled background yet behind most pixels: a cluster is believed when its
+            // shape alone is convincing, or when it stands in front of background that has
+            // settled (something moved into view). Loose person-shaped clutter of the first
+            // scans is neither and is learned into the background like any static thing.
+            // And only in a steady view: with nothing to compare yet (the first scan) or a
+            // view that keeps changing (a moving sensor) every post and bush of the scene is
+            // new each scan, and "in front of settled background" means nothing either.
+            let steady = self.steady_scans >= LEARN_STEADY_SCANS;
+            let backed = &self.backed;
+            self.detector.retain(|d, px| {
+                steady
+                    && (d.strong
+                        || px.iter().filter(|&&i| backed[i as usize]).count() as f32 >= BACKED_FRACTION * px.len() as f32)
+            });
+        }
         let (detector, geom, windows) = (&self.detector, &self.geom, &mut self.windows);
         self.tracker.update(&detector.detections, &self.cfg, |slot| windows.reset(slot));
         // Windows, and the pixels the background must not absorb quickly.
@@ -163,6 +229,8 @@ impl Perception {
             frame_id: scan.frame_id,
             timestamp_ns: time_ns,
             learning: learning || relearn,
+            detecting,
+            view_change: changed.unwrap_or(-1.0),
             relearned: relearn,
             returns,
             foreground,
@@ -170,6 +238,7 @@ impl Perception {
             clusters: self.clusterer.clusters.len() as u32,
             clusters_dropped: self.clusterer.dropped,
             detections: self.detector.detections.len() as u32,
+            strong_detections: self.detector.detections.iter().filter(|d| d.strong).count() as u32,
             rejected: self.detector.rejected,
             confirmed_tracks: self.tracker.tracks.iter().filter(|t| t.state == TrackState::Confirmed).count() as u32,
         };

@@ -33,6 +33,9 @@ pub struct Track {
     pub centroid: [f32; 3],
     pub height: f32,
     pub hits: u32,
+    /// Whether every detection so far passed the strong person test (such a track is
+    /// confirmed after `strong_birth_hits`).
+    pub all_strong: bool,
     /// Consecutive scans without a detection.
     pub misses: u16,
     /// Scans since birth.
@@ -146,7 +149,9 @@ impl Tracker {
                     t.height = d.height;
                     t.hits += 1;
                     t.misses = 0;
-                    if t.state == TrackState::Tentative && t.hits >= cfg.birth_hits as u32 {
+                    t.all_strong &= d.strong;
+                    let need = if t.all_strong { cfg.strong_birth_hits.min(cfg.birth_hits) } else { cfg.birth_hits };
+                    if t.state == TrackState::Tentative && t.hits >= need as u32 {
                         t.state = TrackState::Confirmed;
                         t.id = self.next_id;
                         self.next_id = self.next_id.wrapping_add(1).max(1);
@@ -178,9 +183,11 @@ impl Tracker {
             }
             let Some(slot) = self.free_slots.pop() else { break };
             on_slot_reset(slot as usize);
+            let need = if d.strong { cfg.strong_birth_hits.min(cfg.birth_hits) } else { cfg.birth_hits };
             self.tracks.push(Track {
                 id: 0,
-                state: if cfg.birth_hits <= 1 { TrackState::Confirmed } else { TrackState::Tentative },
+                all_strong: d.strong,
+                state: if need <= 1 { TrackState::Confirmed } else { TrackState::Tentative },
                 detection: Some(c as u32),
                 kf: Kalman::new([d.centroid[0], d.centroid[1]], cfg.kf_meas_sigma),
                 num_points: d.len,
@@ -191,7 +198,7 @@ impl Tracker {
                 age: 0,
                 slot,
             });
-            if cfg.birth_hits <= 1 {
+            if need <= 1 {
                 if let Some(t) = self.tracks.last_mut() {
                     t.id = self.next_id;
                     self.next_id = self.next_id.wrapping_add(1).max(1);
@@ -212,7 +219,7 @@ mod tests {
     use super::*;
 
     fn det(x: f32, y: f32) -> Detection {
-        Detection { start: 0, len: 100, centroid: [x, y, 0.0], ground_z: -1.5, height: 1.7 }
+        Detection { start: 0, len: 100, centroid: [x, y, 0.0], ground_z: -1.5, height: 1.7, strong: false }
     }
 
     fn step(tr: &mut Tracker, k: u64, dets: &[Detection], cfg: &PerceptionConfig) {

@@ -2,11 +2,17 @@
 //! the sensor's real rate, IMU packets on their own port, and serves the HTTP API, so that
 //! the live path and `livehps sensor` can be tested with no hardware. Config POSTs take
 //! effect at the next frame: destination and ports, STANDBY/NORMAL, and for a scene also
-//! `lidar_mode` and `udp_profile_lidar` (the scene is rebuilt with the new sensor).
+//! `lidar_mode` and `udp_profile_lidar` (the scene is rebuilt with the new sensor). What a
+//! misbehaving network or sensor adds (an init_id, loss, a foreign flood, a frame limit) is
+//! in [`StreamOptions`], applied by [`outlet`].
+
+mod outlet;
 
 use super::frame::SceneSim;
 use super::http::{ApiState, serve};
 use super::packets::{PacketGen, Port};
+use outlet::{Flow, Outlet};
+pub use outlet::StreamOptions;
 use super::scene::SceneSpec;
 use crate::capture::pcap::PcapReader;
 use crate::capture::{DatagramSource, Next};
@@ -37,8 +43,14 @@ pub struct EmuOptions {
 /// Counters the sender keeps (read while it runs).
 #[derive(Debug, Default)]
 pub struct EmuStats {
+    /// Datagrams that left the socket (send errors are counted apart).
     pub lidar_packets: AtomicU64,
     pub imu_packets: AtomicU64,
+    /// Lidar packets held back by `StreamOptions::drop_rate`.
+    pub lidar_dropped: AtomicU64,
+    /// Garbage datagrams sent from `StreamOptions::foreign_src`.
+    pub foreign_packets: AtomicU64,
+    /// Frames begun (first lidar packet sent or dropped), across passes.
     pub frames: AtomicU64,
     /// Datagrams sent later than their due time by more than 5 ms (the source could not keep
     /// up with real time).
@@ -80,10 +92,13 @@ fn config_for(info: &SensorInfo, dest: IpAddr, lidar: u16, imu: u16) -> serde_js
     }
 }
 
-fn metadata_json(info: &SensorInfo, lidar: u16, imu: u16) -> Value {
+fn metadata_json(info: &SensorInfo, lidar: u16, imu: u16, init_id: Option<u32>) -> Value {
     let mut i = info.clone();
     i.udp_port_lidar = lidar;
     i.udp_port_imu = imu;
+    if let Some(id) = init_id {
+        i.init_id = id;
+    }
     serde_json::from_str(&i.to_json()).unwrap_or(Value::Null)
 }
 
@@ -118,12 +133,20 @@ fn pace(due: Instant, stats: &EmuStats) {
 impl Emulator {
     /// Starts sending (and serving HTTP on `http`, if given) in background threads.
     pub fn start(source: EmuSource, opts: EmuOptions, http: Option<SocketAddr>) -> Result<Emulator, String> {
+        Emulator::start_with(source, opts, StreamOptions::default(), http)
+    }
+
+    /// [`Emulator::start`] with an init_id, loss, a foreign flood or a frame limit.
+    pub fn start_with(source: EmuSource, opts: EmuOptions, stream: StreamOptions, http: Option<SocketAddr>) -> Result<Emulator, String> {
+        if !(0.0..=1.0).contains(&stream.drop_rate) {
+            return Err(format!("drop rate {}: must be in [0, 1]", stream.drop_rate));
+        }
         let (info, rebuildable) = match &source {
             EmuSource::Scene { spec, .. } => (super::frame::scene_sensor(spec).map_err(|e| e.to_string())?, true),
             EmuSource::Pcap { info, .. } => (info.clone(), false),
         };
         let state = Arc::new(Mutex::new(ApiState {
-            metadata: metadata_json(&info, opts.dest.port(), opts.imu_port),
+            metadata: metadata_json(&info, opts.dest.port(), opts.imu_port, stream.init_id),
             config: config_for(&info, opts.dest.ip(), opts.dest.port(), opts.imu_port),
             rebuildable,
             generation: 0,
@@ -139,10 +162,13 @@ impl Emulator {
             None => (None, None),
         };
         let sock = UdpSocket::bind(if opts.dest.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).map_err(|e| e.to_string())?;
+        // Built here so that a bad --foreign-src fails the start, not the sender thread.
+        let outlet = Outlet::new(sock, stats.clone(), info.packet_format(), info.fps, &stream)?;
         let (st, sp, ss) = (state.clone(), stop.clone(), stats.clone());
+        let init_id = stream.init_id;
         let sender = std::thread::spawn(move || match source {
-            EmuSource::Scene { spec, default_body } => send_scene(spec, &default_body, &opts, &sock, &st, &sp, &ss),
-            EmuSource::Pcap { path, info } => send_pcap(&path, &info, &opts, &sock, &st, &sp, &ss),
+            EmuSource::Scene { spec, default_body } => send_scene(spec, &default_body, &opts, init_id, outlet, &st, &sp, &ss),
+            EmuSource::Pcap { path, info } => send_pcap(&path, &info, &opts, outlet, &st, &sp, &ss),
         });
         Ok(Emulator { http_addr, state, stats, stop, sender: Some(sender), http: http_thread })
     }
@@ -166,21 +192,17 @@ impl Emulator {
     }
 }
 
-fn send(sock: &UdpSocket, to: SocketAddr, bytes: &[u8], stats: &EmuStats) {
-    if sock.send_to(bytes, to).is_err() {
-        stats.send_errors.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
 fn lock(state: &Mutex<ApiState>) -> std::sync::MutexGuard<'_, ApiState> {
     state.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn send_scene(
     mut spec: SceneSpec,
     default_body: &std::path::Path,
     opts: &EmuOptions,
-    sock: &UdpSocket,
+    init_id: Option<u32>,
+    mut outlet: Outlet,
     state: &Mutex<ApiState>,
     stop: &AtomicBool,
     stats: &EmuStats,
@@ -189,11 +211,11 @@ fn send_scene(
     let mut packets = PacketGen::new(&sim, spec.sensor.imu);
     let mut seen_gen = 0u64;
     let mut route = route_of(&lock(state).config, opts.dest.ip());
-    let start = Instant::now();
-    // Wall-clock offset of the current pass (the simulated clock restarts each pass).
+    let mut start = Instant::now();
+    // Sensor time at which the current pass began (the simulated clock restarts each pass).
     let mut pass_start_ns = 0u64;
     let mut k = 0usize;
-    while !stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) && !outlet.limit_reached() {
         if k >= sim.frames {
             if !opts.repeat {
                 break;
@@ -201,6 +223,8 @@ fn send_scene(
             pass_start_ns += (sim.frames as f64 * 1e9 / sim.info.fps.max(1) as f64) as u64;
             k = 0;
             packets = PacketGen::new(&sim, spec.sensor.imu);
+            // The scene's own frame count sets the pass length; the outlet's agrees.
+            let _ = outlet.next_pass();
         }
         // Apply config changes at frame boundaries.
         let cfg = {
@@ -217,53 +241,62 @@ fn send_scene(
                 spec.sensor.profile = profile;
                 sim = SceneSim::new(&spec, default_body).map_err(|e| e.to_string())?;
                 packets = PacketGen::new(&sim, spec.sensor.imu);
+                outlet.reinit(sim.info.packet_format(), sim.info.fps);
                 let mut st = lock(state);
-                st.metadata = metadata_json(&sim.info, route.lidar.port(), route.imu.port());
+                st.metadata = metadata_json(&sim.info, route.lidar.port(), route.imu.port(), init_id);
                 pass_start_ns = (start.elapsed().as_nanos() as f64 * opts.speed) as u64;
                 k = 0;
             }
         }
         let period = Duration::from_secs_f64(1.0 / sim.info.fps.max(1) as f64 / opts.speed);
         if route.standby {
+            // Sensor time stands still in standby (no frames): shift the schedule so that
+            // NORMAL resumes at the sensor's rate instead of catching up in a burst.
             std::thread::sleep(period);
+            start += period;
             continue;
         }
         let t0 = super::frame::T0_NS;
+        let mut done = false;
         packets.frame(&mut sim, k, |ts, port, bytes| {
-            let due = start + Duration::from_nanos(((pass_start_ns + ts.saturating_sub(t0)) as f64 / opts.speed) as u64);
-            pace(due, stats);
+            if done {
+                return;
+            }
+            let sensor_ns = pass_start_ns + ts.saturating_sub(t0);
+            pace(start + Duration::from_nanos((sensor_ns as f64 / opts.speed) as u64), stats);
             match port {
-                Port::Lidar => {
-                    send(sock, route.lidar, bytes, stats);
-                    stats.lidar_packets.fetch_add(1, Ordering::Relaxed);
-                }
-                Port::Imu => {
-                    send(sock, route.imu, bytes, stats);
-                    stats.imu_packets.fetch_add(1, Ordering::Relaxed);
-                }
+                Port::Lidar => done = outlet.lidar(sensor_ns, route.lidar, bytes) == Flow::Done,
+                Port::Imu => outlet.imu(sensor_ns, route.imu, route.lidar, bytes),
             }
         });
-        stats.frames.fetch_add(1, Ordering::Relaxed);
+        if done {
+            break;
+        }
         k += 1;
     }
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
 fn send_pcap(
     path: &std::path::Path,
     info: &SensorInfo,
     opts: &EmuOptions,
-    sock: &UdpSocket,
+    mut outlet: Outlet,
     state: &Mutex<ApiState>,
     stop: &AtomicBool,
     stats: &EmuStats,
 ) -> Result<(), String> {
+    let start = Instant::now();
+    let period_ns = 1_000_000_000 / info.fps.max(1) as u64;
+    // Sensor time at which the current pass began: passes follow one another as if the
+    // capture went on.
+    let mut pass_start_ns = 0u64;
+    let mut route = route_of(&lock(state).config, opts.dest.ip());
+    let mut seen_gen = 0;
     loop {
         let mut reader = PcapReader::open(path).map_err(|e| e.to_string())?;
-        let start = Instant::now();
-        let mut first_ts = None;
-        let mut route = route_of(&lock(state).config, opts.dest.ip());
-        let mut seen_gen = 0;
+        let (mut first_ts, mut last_rel) = (None, 0u64);
         loop {
             if stop.load(Ordering::Relaxed) {
                 return Ok(());
@@ -281,20 +314,31 @@ fn send_pcap(
                 }
             }
             let t0 = *first_ts.get_or_insert(d.timestamp_ns);
-            pace(start + Duration::from_nanos((d.timestamp_ns.saturating_sub(t0) as f64 / opts.speed) as u64), stats);
+            last_rel = d.timestamp_ns.saturating_sub(t0);
+            let sensor_ns = pass_start_ns + last_rel;
+            pace(start + Duration::from_nanos((sensor_ns as f64 / opts.speed) as u64), stats);
             if route.standby {
+                // The capture's time goes on unsent; the flood is not the sensor's and
+                // goes on too.
+                outlet.foreign_until(sensor_ns, route.lidar);
                 continue;
             }
             if d.dst.port() == info.udp_port_lidar {
-                send(sock, route.lidar, d.payload, stats);
-                stats.lidar_packets.fetch_add(1, Ordering::Relaxed);
+                if outlet.lidar(sensor_ns, route.lidar, d.payload) == Flow::Done {
+                    return Ok(());
+                }
             } else if d.dst.port() == info.udp_port_imu {
-                send(sock, route.imu, d.payload, stats);
-                stats.imu_packets.fetch_add(1, Ordering::Relaxed);
+                outlet.imu(sensor_ns, route.imu, route.lidar, d.payload);
             }
         }
         if !opts.repeat {
             return Ok(());
         }
+        if first_ts.is_none() {
+            return Err(format!("{}: no datagrams to loop over", path.display()));
+        }
+        // The next pass starts where the capture's next frame would have: the pass's length
+        // in frames (the record times end a frame early, at the last frame's last packet).
+        pass_start_ns += outlet.next_pass().unwrap_or(last_rel + period_ns);
     }
 }

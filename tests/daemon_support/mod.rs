@@ -1,7 +1,6 @@
 //! Shared by the tests/daemon_*.rs loopback tests: the test model and capture, a config made
-//! from config/livehps.example.toml, the daemon as a child process (its log collected), a UDP
-//! feeder that stands in for a sensor (restart with a new init_id, packet loss, a foreign
-//! flood, faster than real time), and a tiny HTTP server for the sensor's metadata.
+//! from config/livehps.example.toml, the daemon as a child process (its log collected), and
+//! the sensor emulator (`livehps emulate`) as the sensor, its exit summary parsed.
 //!
 //! The model: tests need an ONNX file with the deploy interface. The trained one
 //! (models/livehps-edge-f32.onnx) is used when present; otherwise a tiny untrained one is
@@ -13,7 +12,7 @@
 //! Without torch the tests say so and skip (it is never committed).
 #![allow(dead_code)]
 
-pub mod feeder;
+pub mod emu;
 pub mod proc;
 
 use std::path::{Path, PathBuf};

@@ -41,6 +41,7 @@ def main(argv=None) -> int:
     e.add_argument("--split", default="test")
     e.add_argument("--limit", type=int, default=0)
     e.add_argument("--onnx", help="evaluate this .onnx (f32 or int8) instead of the torch weights")
+    e.add_argument("--out", help="directory for final.json/final.md (default: the run, or ONNX_STEM-eval/ beside the .onnx)")
 
     c = sub.add_parser("compare", help="one table over several runs (ablations, baselines)")
     c.add_argument("runs", nargs="+", help="NAME=RUN_DIR or RUN_DIR (each with final.json)")
@@ -51,6 +52,8 @@ def main(argv=None) -> int:
     x.add_argument("--int8", help="also write a static-int8 (QDQ) model here")
     x.add_argument("--data", help="calibration data (train split) for --int8")
     x.add_argument("--calib", type=int, default=64, help="calibration windows")
+    x.add_argument("--split", nargs=2, metavar=("ENCODER", "HEAD"),
+                   help="also write the streaming pair: per-frame encoder and window head")
 
     f = sub.add_parser("fixture", help="write a tiny dataset in the simulator's format")
     f.add_argument("--out", required=True)
@@ -104,7 +107,9 @@ def main(argv=None) -> int:
             dest = Path(a.run) if Path(a.run).is_dir() and not a.onnx else Path(a.onnx or a.run).parent
             if a.onnx:
                 dest = dest / (Path(a.onnx).stem + "-eval")
-                dest.mkdir(exist_ok=True)
+            if a.out:
+                dest = Path(a.out)
+            dest.mkdir(parents=True, exist_ok=True)
             print(write_report(res, dest, name))
         elif a.cmd == "compare":
             from .evaluate import markdown_table
@@ -123,6 +128,11 @@ def main(argv=None) -> int:
             model = load_model(a.run)
             p = export_onnx(model, a.out)
             print(f"wrote {p} ({p.stat().st_size} bytes)")
+            if a.split:
+                from .export import export_split
+
+                for q in export_split(model, *a.split):
+                    print(f"wrote {q} ({q.stat().st_size} bytes)")
             if a.int8:
                 if not a.data:
                     raise SystemExit("export --int8 needs --data (calibration windows from the train split)")

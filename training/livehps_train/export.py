@@ -117,3 +117,60 @@ def calibration_windows(data_dir, T: int, n: int, seed: int = 0) -> list[np.ndar
     w = Windows(load_split(data_dir, "train"), T)
     b = w.random_batch(np.random.default_rng(seed), n)
     return [b["points"][i : i + 1].numpy() for i in range(n)]
+
+
+# ---------------------------------------------------------------- streaming split
+
+SPLIT_ENCODER_OUTPUTS = ["frame_feature", "point_tokens"]
+
+
+class _Encoder(nn.Module):
+    def __init__(self, model: LiveHPS):
+        super().__init__()
+        self.model = model
+
+    def forward(self, points: torch.Tensor):
+        return self.model.encode_frames(points)
+
+
+class _Head(nn.Module):
+    def __init__(self, model: LiveHPS):
+        super().__init__()
+        self.model = model
+
+    def forward(self, frame_feature: torch.Tensor, point_tokens: torch.Tensor):
+        out = self.model.head(frame_feature, point_tokens)
+        return tuple(out[k] for k in OUTPUTS)
+
+
+def export_split(model: LiveHPS, encoder_path: str | Path, head_path: str | Path) -> tuple[Path, Path]:
+    """The same network as two files for a streaming daemon: the per-frame encoder
+    (`points [N,256,3]` -> `frame_feature [N,C]`, `point_tokens [N,256,d]`), run once per new
+    frame and cached, and the window head (`frame_feature [B,T,C]`, `point_tokens
+    [B,T,256,d]` -> the four outputs of the one-file model). Only for the skeleton-aware
+    translation (the "average" variant has no point tokens)."""
+    import onnx
+
+    if model.trans is None:
+        raise ValueError("export_split needs the skeleton-aware translation solver")
+    model = model.eval()
+    enc_path, head_path = Path(encoder_path), Path(head_path)
+    pts = torch.zeros(1, 256, 3)
+    with torch.no_grad():
+        feat, tok = model.encode_frames(pts)
+        torch.onnx.export(_Encoder(model), (pts,), str(enc_path), input_names=[INPUT],
+                          output_names=SPLIT_ENCODER_OUTPUTS, opset_version=OPSET, dynamo=False,
+                          dynamic_axes={INPUT: {0: "N"}, **{k: {0: "N"} for k in SPLIT_ENCODER_OUTPUTS}})
+        T = model.cfg.T
+        f = feat[:, None].expand(1, T, feat.shape[-1]).contiguous()
+        k = tok[:, None].expand(1, T, *tok.shape[1:]).contiguous()
+        torch.onnx.export(_Head(model), (f, k), str(head_path), input_names=SPLIT_ENCODER_OUTPUTS,
+                          output_names=OUTPUTS, opset_version=OPSET, dynamo=False,
+                          dynamic_axes={**{n: {0: "B"} for n in SPLIT_ENCODER_OUTPUTS}, **{n: {0: "B"} for n in OUTPUTS}})
+    for p in (enc_path, head_path):
+        m = onnx.load(str(p))
+        onnx.checker.check_model(m)
+        meta = m.metadata_props.add()
+        meta.key, meta.value = "livehps_config", json.dumps(model.cfg.to_dict())
+        onnx.save(m, str(p), save_as_external_data=False)
+    return enc_path, head_path

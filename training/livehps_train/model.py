@@ -43,12 +43,19 @@ class BodyTracker(nn.Module):
         self.decoder = MLP([2 * cfg.gru_hidden] + cfg.tracker_mlp + [NUM_JOINTS * 3], last_act=False)
         self.feature_dim = 2 * cfg.gru_hidden
 
-    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        b, t = points.shape[:2]
-        per_frame = self.pointnet(points).amax(dim=2)  # [B,T,C]
+    def encode(self, points: torch.Tensor) -> torch.Tensor:
+        """The per-frame part (PointNet + max-pool): [..., 256, 3] -> [..., C]. A streaming
+        daemon computes it once per frame and caches it (export.export_split)."""
+        return self.pointnet(points).amax(dim=-2)
+
+    def from_frames(self, per_frame: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        b, t = per_frame.shape[:2]
         feat, _ = self.gru(per_frame)
         joints = self.decoder(feat).reshape(b, t, NUM_JOINTS, 3)
         return feat, joints
+
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.from_frames(self.encode(points))
 
 
 class STBlock(nn.Module):
@@ -100,12 +107,18 @@ class TranslationSolver(nn.Module):
         self.head = MLP([d, d, 3], last_act=False)
         nn.init.normal_(self.j_pos, std=0.02)
 
-    def forward(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
-        b, t, p = points.shape[:3]
+    def tokens(self, points: torch.Tensor) -> torch.Tensor:
+        """Per-frame point tokens [..., 256, 3] -> [..., 256, d] (cacheable per frame)."""
+        return self.kv_in(points)
+
+    def attend(self, tokens: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        b, t, p, d = tokens.shape
         q = self.q_in(joints.reshape(b * t, NUM_JOINTS, 3)) + self.j_pos
-        kv = self.kv_in(points.reshape(b * t, p, 3))
-        y = self.norm(q + self.att(q, kv))
+        y = self.norm(q + self.att(q, tokens.reshape(b * t, p, d)))
         return self.head(y.mean(dim=1)).reshape(b, t, 3)
+
+    def forward(self, points: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+        return self.attend(self.tokens(points), joints)
 
 
 class LiveHPS(nn.Module):
@@ -127,8 +140,15 @@ class LiveHPS(nn.Module):
                 nn.init.zeros_(head.weight)
                 nn.init.zeros_(head.bias)
 
-    def forward(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
-        feat, j_track = self.tracker(points)
+    def encode_frames(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Everything that depends on one frame only: [..., 256, 3] -> (PointNet feature
+        [..., C], point tokens [..., 256, d] or None for the "average" variant)."""
+        tok = self.trans.tokens(points) if self.trans is not None else None
+        return self.tracker.encode(points), tok
+
+    def head(self, per_frame: torch.Tensor, tokens: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        """The window part: [B,T,C] frame features (+ [B,T,256,d] point tokens) -> outputs."""
+        feat, j_track = self.tracker.from_frames(per_frame)
         if self.cpo is not None:
             j_ref = j_track + self.cpo_head(self.cpo(feat, j_track))
         else:
@@ -136,9 +156,9 @@ class LiveHPS(nn.Module):
         pose6d = self.pose_head(self.pose_block(feat, j_ref)) + self.identity6d
         betas = self.shape_head(self.shape_block(feat, j_ref).amax(dim=(1, 2)))
         if self.trans is not None:
-            bias = self.trans(points, j_ref)
+            bias = self.trans.attend(tokens, j_ref)
         else:  # "Average" baseline: translation = the point mean
-            bias = torch.zeros_like(points[:, :, 0, :])
+            bias = per_frame.new_zeros(per_frame.shape[0], per_frame.shape[1], 3)
         return {
             "joints": j_ref,
             "pose6d": pose6d,
@@ -147,6 +167,9 @@ class LiveHPS(nn.Module):
             "tracker_joints": j_track,
             "feature": feat,
         }
+
+    def forward(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
+        return self.head(*self.encode_frames(points))
 
 
 def count_parameters(model: nn.Module) -> int:

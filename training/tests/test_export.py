@@ -59,3 +59,21 @@ def test_int8_static_quantization_runs_close_to_f32(exported, tmp_path_factory):
     i8 = run_onnx(q, wins[0])
     err = np.linalg.norm(f32["joints"] - i8["joints"], axis=-1).mean()
     assert err < 0.02, err  # metres, on calibration-like input
+
+
+def test_split_encoder_and_head_reproduce_the_one_file_model(exported, tmp_path):
+    import onnxruntime as ort
+
+    from livehps_train.export import export_split
+
+    model, path = exported
+    enc, head = export_split(model, tmp_path / "enc.onnx", tmp_path / "head.onnx")
+    T = model.cfg.T
+    x = np.random.default_rng(3).normal(0, 0.3, (2, T, 256, 3)).astype(np.float32)
+    e = ort.InferenceSession(str(enc), providers=["CPUExecutionProvider"])
+    feat, tok = e.run(None, {"points": x.reshape(2 * T, 256, 3)})  # frame by frame, as cached
+    h = ort.InferenceSession(str(head), providers=["CPUExecutionProvider"])
+    outs = h.run(OUTPUTS, {"frame_feature": feat.reshape(2, T, -1), "point_tokens": tok.reshape(2, T, 256, -1)})
+    whole = run_onnx(path, x)
+    for k, v in zip(OUTPUTS, outs):
+        np.testing.assert_allclose(v, whole[k], atol=1e-4, rtol=0, err_msg=k)

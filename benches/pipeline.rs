@@ -75,10 +75,14 @@ fn ms(h: &Histogram, q: f64) -> f64 {
 }
 
 fn main() {
-    let models: Vec<(&str, PathBuf)> = [
-        ("f32", root().join("models/livehps-edge-f32.onnx")),
-        ("int8", root().join("models/livehps-edge-int8.onnx")),
-    ]
+    // LIVEHPS_BENCH_MODEL=FILE times another model (latency does not depend on the weights).
+    let models: Vec<(&str, PathBuf)> = match std::env::var_os("LIVEHPS_BENCH_MODEL") {
+        Some(p) => vec![("env", PathBuf::from(p))],
+        None => vec![
+            ("f32", root().join("models/livehps-edge-f32.onnx")),
+            ("int8", root().join("models/livehps-edge-int8.onnx")),
+        ],
+    }
     .into_iter()
     .filter(|(_, p)| p.exists())
     .collect();

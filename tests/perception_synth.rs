@@ -146,3 +146,32 @@ fn a_person_standing_still_for_over_a_minute_stays_tracked() {
     }
     assert!(ids.iter().all(|&i| i == ids[0]), "id changed while standing");
 }
+
+#[test]
+fn people_in_view_from_the_start_are_tracked_during_learning() {
+    // Two walkers in the yard from the first scan. Learning takes 2 s (20 scans); before,
+    // nobody was reported until three scans after it (scan 23). They must be confirmed in
+    // the first half of it (measured: scan 11, once the pixels ahead of them have settled
+    // for 5 scans and the track has 3 hits) and stay tracked under one id each.
+    let info = synthetic_sensor("OS-1-64", 64, "1024x10", LidarProfile::Legacy).unwrap();
+    let mut scene = SynthScene::yard(15.0);
+    scene.people = vec![person(1, [-6.0, -5.0], [1.2, 0.0]), person(2, [5.0, 6.0], [0.0, -1.0])];
+    let mut first_seen = [None; 2];
+    let r = run(&info, &scene, PerceptionConfig::default(), 40, 10, |k, p| {
+        for t in p.people().filter(|t| t.num_points > 0) {
+            for (j, sp) in scene.people.iter().enumerate() {
+                let at = sp.at(k as f32 * 0.1);
+                if (t.centroid[0] - at[0]).hypot(t.centroid[1] - at[1]) < 0.7 && first_seen[j].is_none() {
+                    first_seen[j] = Some(k);
+                }
+            }
+        }
+    });
+    eprintln!("first seen {first_seen:?}; {}", serde_json::to_string_pretty(&r).unwrap());
+    for (j, f) in first_seen.iter().enumerate() {
+        assert!(f.is_some_and(|k| k <= 12), "person {} first tracked at {f:?}", j + 1);
+    }
+    assert_eq!(r.false_positives, 0);
+    assert_eq!(r.id_switches, 0);
+    assert_eq!(r.mostly_tracked, 2);
+}

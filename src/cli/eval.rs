@@ -261,9 +261,14 @@ pub fn run(args: EvalArgs) -> Result<(), CliError> {
     let r = evaluate(&args)?;
     let text = if args.json { Some(serde_json::to_string_pretty(&r).map_err(|e| CliError(e.to_string()))?) } else { None };
     let mut out = std::io::stdout().lock();
-    match write_report(&mut out, &r, text.as_deref()).and_then(|()| out.flush()) {
+    written(write_report(&mut out, &r, text.as_deref()).and_then(|()| out.flush()))
+}
+
+/// The outcome of writing the report: a reader that stopped reading (`eval ... | head`) is
+/// not an error of the eval.
+fn written(res: std::io::Result<()>) -> Result<(), CliError> {
+    match res {
         Ok(()) => Ok(()),
-        // A reader that stopped reading (`eval ... | head`) is not an error of the eval.
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
         Err(e) => Err(CliError(format!("writing the report: {e}"))),
     }
@@ -309,4 +314,52 @@ fn write_report(out: &mut impl Write, r: &EvalReport, json: Option<&str>) -> std
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A pipe whose reader has gone after `left` bytes.
+    struct ClosedPipe {
+        left: usize,
+    }
+
+    impl Write for ClosedPipe {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.left == 0 {
+                return Err(std::io::Error::from(std::io::ErrorKind::BrokenPipe));
+            }
+            let n = buf.len().min(self.left);
+            self.left -= n;
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_closed_output_pipe_ends_the_report_cleanly() {
+        let mut tracking = TrackingReport::default();
+        tracking.per_person = vec![Default::default(); 3];
+        let r = EvalReport {
+            truth: "truth.jsonl".into(),
+            hypotheses: "seg.jsonl".into(),
+            frames_evaluated: 10,
+            frames_learning_skipped: 0,
+            options: EvalOptions::default(),
+            tracking,
+            pose: None,
+        };
+        // The reader takes the first line only (`| head -1`): writing stops with an
+        // error, which is a clean end, not a failure (println! panicked here).
+        let res = write_report(&mut ClosedPipe { left: 40 }, &r, None);
+        assert_eq!(res.as_ref().map_err(|e| e.kind()), Err(std::io::ErrorKind::BrokenPipe));
+        assert!(written(res).is_ok());
+        let full = write_report(&mut ClosedPipe { left: 0 }, &r, Some("{}"));
+        assert!(written(full).is_ok());
+        // Other write errors still fail the command.
+        assert!(written(Err(std::io::Error::other("disk full"))).is_err());
+    }
 }

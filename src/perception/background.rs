@@ -27,6 +27,8 @@ pub struct BackgroundModel {
     hits: Vec<u16>,
     /// The first range of the current farther streak.
     farther_ref: Vec<f32>,
+    /// Never learned because a tracked person covered it during learning.
+    held: Vec<bool>,
     settle: u16,
     detect_while_learning: bool,
     scans: u32,
@@ -48,6 +50,7 @@ impl BackgroundModel {
             nearer_tracked: vec![0; pixels],
             hits: vec![0; pixels],
             farther_ref: vec![0.0; pixels],
+            held: vec![false; pixels],
             settle: cfg.bg_settle_scans,
             detect_while_learning: cfg.detect_while_learning,
             scans: 0,
@@ -68,6 +71,7 @@ impl BackgroundModel {
         self.nearer.fill(0);
         self.nearer_tracked.fill(0);
         self.hits.fill(0);
+        self.held.fill(false);
         self.scans = 0;
     }
 
@@ -141,12 +145,30 @@ impl BackgroundModel {
                 continue;
             }
             let bg = self.range[i];
-            if !bg.is_finite() && learning {
-                // A person tracked during learning hides what is behind them: adopting
-                // their range would learn them into the background (someone standing
-                // still from the first scan would never be found again).
-                if !tracked[i] {
+            if !bg.is_finite() && (learning || self.held[i]) {
+                if tracked[i] {
+                    // A person tracked during learning hides what is behind them: adopting
+                    // their range would learn them into the background (someone standing
+                    // still from the first scan would never be found again). The pixel is
+                    // held, to be learned once they leave.
+                    self.held[i] |= learning;
+                } else if learning {
                     self.adopt(i, r);
+                } else {
+                    // Held and now uncovered: what reads the same for `farther_scans` is
+                    // what stood behind the person (unlike a never-seen pixel, where a
+                    // return is something new against the sky).
+                    let tol = self.agree_at(r);
+                    if self.farther[i] > 0 && (r - self.farther_ref[i]).abs() <= tol {
+                        self.farther[i] = self.farther[i].saturating_add(1);
+                    } else {
+                        self.farther[i] = 1;
+                        self.farther_ref[i] = r;
+                    }
+                    if self.farther[i] >= self.farther_scans {
+                        self.adopt(i, r);
+                        self.held[i] = false;
+                    }
                 }
                 continue;
             }
@@ -296,5 +318,23 @@ mod tests {
             }
             m.update(&[r, 20.0, 20.0, 20.0], &[k >= 20, false, false, false]);
         }
+    }
+
+    #[test]
+    fn a_person_tracked_from_the_first_scan_is_never_learned_into_the_background() {
+        // Pixel 0 holds someone standing still at 4 m from the first scan, tracked during
+        // learning (detection runs while learning); the rest is a wall at 10 m.
+        let mut m = model(20);
+        for _ in 0..200 {
+            m.update(&[4.0, 10.0, 10.0, 10.0], &[true, false, false, false]);
+        }
+        assert!(!m.learning());
+        assert_eq!(fg(&m, &[4.0, 10.0, 10.0, 10.0]), vec![true, false, false, false]);
+        // They walk off: the wall behind them is learned and settled within a second
+        // (3 scans to adopt it, 5 to settle), not the 10 s a new untracked object takes.
+        for _ in 0..10 {
+            m.update(&[10.0; 4], &[false; 4]);
+        }
+        assert!(!fg(&m, &[10.0; 4])[0]);
     }
 }

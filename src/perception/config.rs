@@ -51,6 +51,12 @@ pub struct PerceptionConfig {
     /// sensor watching people changes a few percent, a moving sensor (where every post is
     /// new each scan) a fifth or more.
     pub learn_steady_fraction: f32,
+    /// While learning, also believe strong detections with no settled background behind
+    /// them: this is what finds someone standing still from the first scan (the court
+    /// scene's coach). Off by default because shape alone is not enough on every real
+    /// scene: on the static OS-2-128 capture of ../shared/captures one person-shaped thing
+    /// passes the strong test and would be tracked.
+    pub trust_shape_while_learning: bool,
 
     // ---- ground ----
     /// Largest slope between consecutive beams of a column still called ground (degrees).
@@ -123,6 +129,10 @@ pub struct PerceptionConfig {
     /// Hits that confirm a track whose detections were all strong (fewer than
     /// `birth_hits`: a strong detection is less likely to be clutter).
     pub strong_birth_hits: u16,
+    /// Sensors whose mean beam spacing exceeds this (degrees) never give strong
+    /// detections: their heads are a couple of beams at any range (128-beam sensors are
+    /// about 0.35 degrees, 32-beam OS1 1.4).
+    pub strong_max_beam_step_deg: f32,
 
     // ---- tracker ----
     /// Most tracks alive at once (preallocated).
@@ -175,6 +185,7 @@ impl Default for PerceptionConfig {
             bg_alpha: 0.1,
             detect_while_learning: true,
             learn_steady_fraction: 0.1,
+            trust_shape_while_learning: false,
             ground_max_slope_deg: 20.0,
             ground_clearance_m: 0.05,
             ground_sectors: 360,
@@ -195,14 +206,15 @@ impl Default for PerceptionConfig {
             person_area_m2: 0.5,
             person_min_point_fraction: 0.1,
             person_min_points: 8,
-            strong_min_point_fraction: 0.3,
+            strong_min_point_fraction: 0.5,
             strong_min_height_m: 1.2,
             strong_max_height_m: 2.1,
             strong_max_length_m: 1.0,
             strong_max_width_m: 0.8,
             strong_head_m: 0.25,
-            strong_head_ratio: 0.75,
+            strong_head_ratio: 0.65,
             strong_birth_hits: 2,
+            strong_max_beam_step_deg: 0.5,
             max_tracks: 64,
             max_detections: 64,
             birth_hits: 3,

@@ -151,10 +151,15 @@ impl Test<'_> {
         let floor = gz.max(rxy * self.lowest_beam_tan);
         let visible = ((s.max_z - floor) / height.max(1e-3)).clamp(0.0, 1.0);
         let expected = visible * c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
-        // The head test needs at least two beams across the head slice; coarser sampling
-        // (far away, or a sensor with few beams) makes any post look like it has a head.
+        // The head test needs at least three beams across the head slice; coarser sampling
+        // (far away, or a sensor with few beams) makes posts and bushes of real scenes look
+        // like they had a head (measured on the static captures: with two beams, a 32-beam
+        // OS1 street scene shows three).
+        // Sensors with coarse beams are left out altogether: at the few metres where a
+        // 32-beam OS1 puts three beams on a head, its static street capture still shows two
+        // person-shaped things.
         let beam_spacing = self.beam_step_rad * d2.sqrt();
-        if beam_spacing > 0.5 * c.strong_head_m {
+        if beam_spacing > c.strong_head_m / 3.0 || self.beam_step_rad > c.strong_max_beam_step_deg.to_radians() {
             return false;
         }
         if (s.n as f32) < c.strong_min_point_fraction * expected

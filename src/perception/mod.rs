@@ -12,9 +12,9 @@
 //! Detection runs during the background's learning period too (`detect_while_learning`):
 //! people in view from the first scan are tracked from the first scan, and their pixels are
 //! kept out of the background, so someone standing still from t = 0 is never learned into
-//! it. Without a settled background a cluster's shape is the only evidence, so during
-//! learning a detection counts only when it passes the strong person test or stands mostly
-//! in front of settled background (see [`Perception::process`]).
+//! it. During learning a detection counts only in a steady view and when it stands mostly
+//! in front of settled background, or (`trust_shape_while_learning`) passes the strong
+//! person test, the only evidence for someone standing still since the first scan.
 
 pub mod background;
 pub mod cluster;
@@ -203,10 +203,10 @@ impl Perception {
             // view that keeps changing (a moving sensor) every post and bush of the scene is
             // new each scan, and "in front of settled background" means nothing either.
             let steady = self.steady_scans >= LEARN_STEADY_SCANS;
-            let backed = &self.backed;
+            let (backed, trust_shape) = (&self.backed, self.cfg.trust_shape_while_learning);
             self.detector.retain(|d, px| {
                 steady
-                    && (d.strong
+                    && ((d.strong && trust_shape)
                         || px.iter().filter(|&&i| backed[i as usize]).count() as f32 >= BACKED_FRACTION * px.len() as f32)
             });
         }

@@ -1,6 +1,6 @@
-//! Steady state of the pipeline: scans with nobody to estimate allocate nothing at all, and
-//! scans with people allocate only inside tract, the same amount on every pass over the same
-//! scans (so an hour of replay holds as much memory as a minute).
+//! Steady state of the pipeline: every allocation of a scan is tract's own (exactly what the
+//! network alone allocates for that many people), none is ours, and the count is the same on
+//! every pass over the same scans (so an hour of replay holds as much memory as a minute).
 #![cfg(all(feature = "ipc", feature = "inference"))]
 
 use livehps::capture::pcap::PcapReader;
@@ -59,6 +59,21 @@ fn pipeline_allocations_are_zero_or_constant() {
             }
         });
     }
+    // What tract alone allocates per run, by number of windows.
+    let mut net = livehps::inference::model::Network::load(&model, 8).unwrap();
+    let per = net.window() * livehps::inference::fps::NUM_FPS;
+    let mut tract_allocs = vec![0u64; 17];
+    for n in 1..=16usize {
+        let pts = vec![[0.1f32, 0.2, 0.3]; n * per];
+        let mut out = vec![livehps::inference::model::TrackEstimate::ZERO; n];
+        for _ in 0..2 {
+            net.run(&pts, n, &mut out).unwrap();
+        }
+        let before = ALLOCS.load(Ordering::Relaxed);
+        net.run(&pts, n, &mut out).unwrap();
+        tract_allocs[n] = ALLOCS.load(Ordering::Relaxed) - before;
+    }
+    drop(net);
     let cfg = PipelineConfig { model, ..PipelineConfig::default() };
     let mut p = Pipeline::new(&info, &cfg).unwrap();
     // The background needs the first seconds; run the capture once to learn it and warm up.
@@ -76,9 +91,10 @@ fn pipeline_allocations_are_zero_or_constant() {
     let live_after_warmup = LIVE.load(Ordering::Relaxed);
     let a = pass(&mut p);
     let b = pass(&mut p);
-    let empty: Vec<u64> = a.iter().filter(|x| x.0 == 0).map(|x| x.1).collect();
-    assert!(!empty.is_empty() && empty.iter().all(|&n| n == 0), "scans without people allocated: {empty:?}");
     assert!(a.iter().any(|x| x.0 > 0), "the demo has people");
+    for (i, &(n, allocs)) in a.iter().enumerate() {
+        assert_eq!(allocs, tract_allocs[n as usize], "scan {i} with {n} people: {allocs} allocations, tract alone makes {}", tract_allocs[n as usize]);
+    }
     assert_eq!(a, b, "allocations per scan must not change from pass to pass");
     let live = LIVE.load(Ordering::Relaxed);
     assert!(live <= live_after_warmup + 64 * 1024, "memory grew from {live_after_warmup} to {live} bytes");

@@ -2,6 +2,7 @@
 //! preprocessing -> the network -> body model -> one [`HumanFrame`]. Every buffer is sized at
 //! construction for the configured maximum of people; steady state allocates nothing here.
 
+pub mod heading;
 pub mod latency;
 
 use crate::body::rotation::{Mat3, matrix_to_axis_angle, sixd_to_matrix};
@@ -12,6 +13,7 @@ use crate::ipc::{HumanFrame, MAX_PERSONS, Person};
 use crate::ouster::metadata::SensorInfo;
 use crate::ouster::scan::LidarScan;
 use crate::perception::{Perception, PerceptionConfig};
+use heading::Heading;
 use latency::Histogram;
 use serde::Deserialize;
 use std::path::PathBuf;
@@ -89,6 +91,7 @@ pub struct Pipeline {
     input: Vec<[f32; 3]>,
     loc: Vec<[f32; 3]>,
     estimates: Vec<TrackEstimate>,
+    headings: Vec<Heading>,
     ids: Vec<(u32, u32, f32, u32)>,
     fused: heapless::Vec<FusedBetas, 64>,
     frame: HumanFrame,
@@ -115,6 +118,7 @@ impl Pipeline {
             input: vec![[0.0; 3]; n * t * NUM_FPS],
             loc: vec![[0.0; 3]; n * t],
             estimates: vec![TrackEstimate::ZERO; n],
+            headings: vec![Heading::IDENTITY; n],
             ids: Vec::with_capacity(n),
             fused: heapless::Vec::new(),
             frame: HumanFrame::EMPTY,
@@ -160,6 +164,12 @@ impl Pipeline {
             let pts = &mut self.input[k * t * NUM_FPS..(k + 1) * t * NUM_FPS];
             let loc = &mut self.loc[k * t..(k + 1) * t];
             sample_window(frames, &mut self.scratch, pts, loc);
+            // Into the window's canonical heading frame, as in training.
+            let h = Heading::of_window(loc);
+            for p in pts.iter_mut() {
+                *p = h.to_canonical(*p);
+            }
+            self.headings[k] = h;
         }
         if n > 0 {
             self.network.run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
@@ -176,7 +186,9 @@ impl Pipeline {
         frame.n_persons = n as u32;
         for k in 0..n {
             let (id, num_points, confidence, frames) = self.ids[k];
-            let est = self.estimates[k];
+            let mut est = self.estimates[k];
+            let rest_pelvis = self.body.rest_joints(&est.betas)[0];
+            self.headings[k].to_sensor(&mut est, rest_pelvis);
             let betas = self.fuse_betas(id, &est.betas, num_points.max(1) as f32 * confidence.max(0.05));
             let mut pose: [Mat3; NUM_JOINTS] = [[[0.0; 3]; 3]; NUM_JOINTS];
             for j in 0..NUM_JOINTS {

@@ -88,6 +88,58 @@ def augment_heading(b: dict[str, torch.Tensor], body: BodyModel, rng: np.random.
     return out
 
 
+def heading_rotation(loc: torch.Tensor) -> torch.Tensor:
+    """(B,T,3) window point means -> (B,3,3) rotations about the sensor's vertical axis that
+    bring the window's mean bearing onto +x. Centred points alone cannot tell the network
+    where the sensor is, hence which side of the person it sees; in this canonical frame the
+    sensor is always at -x. The daemon applies the same rotation (src/pipeline/heading.rs)."""
+    m = loc[..., :2].mean(1)
+    n = m.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    c, s = (m[:, 0:1] / n)[:, 0], (m[:, 1:2] / n)[:, 0]
+    z, o = torch.zeros_like(c), torch.ones_like(c)
+    return torch.stack([c, s, z, -s, c, z, z, z, o], -1).reshape(-1, 3, 3)
+
+
+def canonicalize(b: dict[str, torch.Tensor], body: BodyModel | None) -> dict[str, torch.Tensor]:
+    """Rotates each window (inputs and targets) into its canonical heading frame. Without a
+    body model only the inputs (points, loc, vertex_points) are rotated."""
+    R = heading_rotation(b["loc"])
+    rot = lambda x: torch.einsum("bij,b...j->b...i", R, x)  # noqa: E731
+    out = dict(b)
+    out["heading"] = R
+    for k in ("points", "loc", "vertex_points", "joints"):
+        if k in b:
+            out[k] = rot(b[k])
+    if body is not None:
+        j0 = body.rest_joints(b["betas"])[:, 0]
+        out["trans"] = rot(b["trans"] + j0[:, None]) - j0[:, None]
+        rm = b["rotmats"].clone()
+        rm[:, :, 0] = torch.einsum("bij,btjk->btik", R, b["rotmats"][:, :, 0])
+        out["rotmats"] = rm
+    return out
+
+
+def outputs_to_sensor(out: dict[str, torch.Tensor], R: torch.Tensor, body: BodyModel) -> dict[str, torch.Tensor]:
+    """Network outputs from the canonical heading frame back to the sensor frame: R^T on the
+    root-relative joints and the root rotation (6D = its first two rows; a rotation about z
+    mixes only those). SMPL's translation turns about the rest pelvis j0 (canonicalize), so
+    the sensor-frame bias is R^T b + (R^T - I) j0: then loc + bias is the SMPL translation."""
+    Rt = R.transpose(1, 2)
+    rot = lambda x: torch.einsum("bij,b...j->b...i", Rt, x)  # noqa: E731
+    o = dict(out)
+    o["joints"] = rot(out["joints"])
+    j0 = body.rest_joints(out["betas"])[:, 0]
+    o["trans_bias"] = rot(out["trans_bias"]) + (rot(j0) - j0)[:, None]
+    p6 = out["pose6d"].clone()
+    r0, r1 = out["pose6d"][:, :, 0, 0:3], out["pose6d"][:, :, 0, 3:6]
+    c, s = Rt[:, 0, 0][:, None, None], Rt[:, 1, 0][:, None, None]
+    # (Rt M) row0 = c*r0 - s*r1, row1 = s*r0 + c*r1 with Rt = [[c,-s,0],[s,c,0],[0,0,1]].
+    p6[:, :, 0, 0:3] = c * r0 - s * r1
+    p6[:, :, 0, 3:6] = s * r0 + c * r1
+    o["pose6d"] = p6
+    return o
+
+
 # SMPL joint order with left and right exchanged.
 LR_SWAP = [0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20, 23, 22]
 _M_WORLD = torch.diag(torch.tensor([1.0, -1.0, 1.0]))  # mirror y in the sensor frame

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .batches import Windows
+from .batches import canonicalize, outputs_to_sensor, Windows
 from .data import load_split, raw_split
 from .metrics import evaluate_frames, jitter
 from .smpl import BodyModel, sixd_to_matrix
@@ -21,7 +21,7 @@ POINT_BINS = [(0, 100), (100, 200), (200, 300), (300, 1000), (1000, None)]
 
 
 @torch.no_grad()
-def predict(model, windows: Windows, T: int | None = None, batch: int = 16, limit: int | None = None):
+def predict(model, body, windows: Windows, T: int | None = None, batch: int = 16, limit: int | None = None):
     """Runs the model over non-overlapping windows; returns per-frame predictions and truth
     (flattened over windows and frames), the (seq, start) of each window and window length."""
     model.eval()
@@ -30,7 +30,11 @@ def predict(model, windows: Windows, T: int | None = None, batch: int = 16, limi
     items = []
     dev = next(model.parameters()).device if isinstance(model, torch.nn.Module) else torch.device("cpu")
     for b, chunk in windows.eval_windows(batch, T, limit):
-        out = {k: v.cpu() for k, v in model(b["points"].to(dev)).items()}
+        # The network works in each window's canonical heading frame (batches.canonicalize);
+        # its outputs go back to the sensor frame, where the truth and raw points are.
+        cb = canonicalize(b, None)
+        out = {k: v.cpu() for k, v in model(cb["points"].to(dev)).items()}
+        out = outputs_to_sensor(out, cb["heading"], body)
         B, t = b["trans"].shape[:2]
         P["rotmats"].append(sixd_to_matrix(out["pose6d"]).reshape(B * t, 24, 3, 3))
         P["betas"].append(out["betas"][:, None].expand(B, t, -1).reshape(B * t, -1))
@@ -58,7 +62,7 @@ def _select(d: dict, mask: torch.Tensor) -> dict:
 
 
 def full_metrics(model, body: BodyModel, windows: Windows, raw, fps: float, T=None, limit=None) -> dict:
-    pred, true, items, t = predict(model, windows, T, limit=limit)
+    pred, true, items, t = predict(model, body, windows, T, limit=limit)
     pts, num = _frames_points(*raw, items, t) if raw is not None else (None, None)
     res = evaluate_frames(body, pred, true, pts, num)
     res["jitter"] = jitter(pred["joints_global"], fps)
@@ -67,7 +71,7 @@ def full_metrics(model, body: BodyModel, windows: Windows, raw, fps: float, T=No
 
 
 def points_table(model, body, windows, raw, limit=None) -> dict:
-    pred, true, items, t = predict(model, windows, limit=limit)
+    pred, true, items, t = predict(model, body, windows, limit=limit)
     pts, num = _frames_points(*raw, items, t)
     out = {}
     # Binned by the returns on the person (simulator's true_points: after occlusion, before the

@@ -114,8 +114,10 @@ def calibration_windows(data_dir, T: int, n: int, seed: int = 0) -> list[np.ndar
     from .batches import Windows
     from .data import load_split
 
+    from .batches import canonicalize
+
     w = Windows(load_split(data_dir, "train"), T)
-    b = w.random_batch(np.random.default_rng(seed), n)
+    b = canonicalize(w.random_batch(np.random.default_rng(seed), n), None)
     return [b["points"][i : i + 1].numpy() for i in range(n)]
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .baselines import VARIANTS, build_model
-from .batches import Windows, augment_heading, augment_mirror
+from .batches import Windows, augment_heading, augment_mirror, canonicalize
 from .config import ModelConfig, preset
 from .data import load_split, read_manifest
 from .evaluate import full_metrics
@@ -151,6 +151,7 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
 
     def prep(b):
         b = augment_heading(augment_mirror(b, body, rng), body, rng) if tc.augment else b
+        b = canonicalize(b, body)
         return {k: v.to(dev) for k, v in b.items()}
 
     # Stage 1: the vertex tracker.

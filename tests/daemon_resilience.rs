@@ -162,8 +162,14 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
     assert_eq!(c["datagrams"] + c["kernel"], sent, "sent vs received + kernel drops");
     assert_eq!(c["datagrams"], c["foreign"] + c["queue"] + c["lidar"] + c["imu"] + c["resync"], "{c:?}");
     assert!(c["foreign"] <= e["foreign_sent"] && c["foreign"] + c["kernel"] >= e["foreign_sent"], "{c:?}");
-    let lost_on_the_way = c["kernel"] + c["queue"];
-    assert!(c["lidar"] <= e["lidar_sent"] && c["lidar"] + lost_on_the_way >= e["lidar_sent"], "{c:?} vs {e:?}");
+    // Sensor datagrams that arrive while the first pipeline is still loading are counted as
+    // resync drops (lidar and IMU alike), so they close the balance with the emulator's count.
+    let lost_on_the_way = c["kernel"] + c["queue"] + c["resync"];
+    assert!(c["lidar"] <= e["lidar_sent"] && c["imu"] <= e["imu_sent"], "{c:?} vs {e:?}");
+    assert!(
+        c["lidar"] + c["imu"] + lost_on_the_way >= e["lidar_sent"] + e["imu_sent"],
+        "{c:?} vs {e:?}"
+    );
     if lost_on_the_way == 0 {
         // Nothing lost between the sockets: the counts match the emulator's exactly.
         assert_eq!((c["lidar"], c["imu"], c["foreign"]), (e["lidar_sent"], e["imu_sent"], e["foreign_sent"]));

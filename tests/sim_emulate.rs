@@ -31,7 +31,8 @@ fn emulated_sensor_streams_decodable_scans_at_the_real_rate() {
     let imu = UdpSocket::bind("127.0.0.1:0").unwrap();
     let other = UdpSocket::bind("127.0.0.1:0").unwrap();
     for s in [&lidar, &imu, &other] {
-        s.set_read_timeout(Some(Duration::from_secs(3))).unwrap();
+        // Generous: a debug build on a loaded machine takes seconds to build the scene first.
+        s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
         s.set_nonblocking(false).unwrap();
     }
     let opts = EmuOptions {

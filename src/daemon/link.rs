@@ -145,19 +145,30 @@ impl Link {
         self.decoder.is_some()
     }
 
-    /// Live-changeable perception tunables: a new pipeline is built in the background and
-    /// replaces the running one when ready (its background is learnt again, tracks restart);
-    /// until then the old one keeps publishing.
-    pub fn set_pipeline_config(&mut self, cfg: PipelineConfig) -> Result<(), String> {
+    /// Live-changeable perception tunables. Thresholds and rates go into the running
+    /// pipeline in place (background and tracks kept; returns true). A change of capacities
+    /// builds a new pipeline in the background that replaces the running one when ready (its
+    /// background is learnt again, tracks restart; returns false); until then the old one
+    /// keeps publishing.
+    pub fn set_pipeline_config(&mut self, cfg: PipelineConfig) -> Result<bool, String> {
         if self.building.is_some() {
             return Err("a pipeline is being built already; send SIGHUP again when it is done".into());
+        }
+        if let Some(p) = self.pipeline.as_mut() {
+            match p.set_perception_config(cfg.perception.clone()) {
+                Ok(()) => {
+                    self.pipeline_cfg = cfg;
+                    return Ok(true);
+                }
+                Err(e) => tracing::info!("SIGHUP: {e}; building a new pipeline"),
+            }
         }
         if let Some(info) = &self.info {
             let thread = spawn_build(info, &cfg)?;
             self.building = Some(Build { thread, info: info.clone(), new_sensor: false });
         }
         self.pipeline_cfg = cfg;
-        Ok(())
+        Ok(false)
     }
 
     /// Takes a finished background build. Fatal only if no pipeline was ever built.

@@ -184,8 +184,12 @@ impl Worker {
                     let mut p = self.cfg.pipeline.clone();
                     p.perception = new.pipeline.perception.clone();
                     match self.link.set_pipeline_config(p.clone()) {
-                        Ok(()) => {
-                            applied.push("pipeline.perception (background relearnt, tracks restarted)".into());
+                        Ok(true) => {
+                            applied.push("pipeline.perception (in place: background and tracks kept)".into());
+                            self.cfg.pipeline = p;
+                        }
+                        Ok(false) => {
+                            applied.push("pipeline.perception (capacities changed: new pipeline, background relearnt)".into());
                             self.cfg.pipeline = p;
                         }
                         Err(e) => tracing::error!("SIGHUP: pipeline.perception rejected, keeping the running one: {e}"),

@@ -33,7 +33,7 @@ pub struct BackgroundModel {
     detect_while_learning: bool,
     scans: u32,
     learn_scans: u32,
-    margin: f32,
+    pub(crate) margin: f32,
     margin_per_m: f32,
     farther_scans: u16,
     absorb_untracked: u16,
@@ -62,6 +62,19 @@ impl BackgroundModel {
             absorb_tracked: cfg.bg_absorb_tracked_scans.max(1),
             alpha: cfg.bg_alpha,
         }
+    }
+
+    /// Takes new thresholds and rates without forgetting what was learned (SIGHUP).
+    pub fn set_tunables(&mut self, cfg: &PerceptionConfig) {
+        self.settle = cfg.bg_settle_scans;
+        self.detect_while_learning = cfg.detect_while_learning;
+        self.learn_scans = cfg.bg_learn_scans;
+        self.margin = cfg.bg_margin_m;
+        self.margin_per_m = cfg.bg_margin_per_m;
+        self.farther_scans = cfg.bg_farther_scans.max(1);
+        self.absorb_untracked = cfg.bg_absorb_untracked_scans.max(1);
+        self.absorb_tracked = cfg.bg_absorb_tracked_scans.max(1);
+        self.alpha = cfg.bg_alpha;
     }
 
     /// Forgets everything and learns again from the next scan.

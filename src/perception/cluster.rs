@@ -23,7 +23,7 @@ pub struct Clusterer {
     /// Pixels of every kept cluster, grouped by cluster.
     pub members: Vec<u32>,
     pub clusters: Vec<Cluster>,
-    dist: f32,
+    pub(crate) dist: f32,
     dist_per_m: f32,
     reach: usize,
     min_points: u32,
@@ -33,6 +33,14 @@ pub struct Clusterer {
 }
 
 impl Clusterer {
+    /// Takes new distance and size thresholds (SIGHUP); capacities stay.
+    pub fn set_tunables(&mut self, cfg: &PerceptionConfig) {
+        self.dist = cfg.cluster_dist_m;
+        self.dist_per_m = cfg.cluster_dist_per_m;
+        self.reach = cfg.cluster_col_reach.max(1);
+        self.min_points = cfg.cluster_min_points;
+    }
+
     pub fn new(pixels: usize, cfg: &PerceptionConfig) -> Clusterer {
         Clusterer {
             labels: vec![0; pixels],

@@ -59,6 +59,12 @@ impl GroundModel {
         }
     }
 
+    /// Takes a new slope limit and clearance (SIGHUP); the grid stays.
+    pub fn set_tunables(&mut self, cfg: &PerceptionConfig) {
+        self.tan_max_slope = cfg.ground_max_slope_deg.to_radians().tan();
+        self.clearance = cfg.ground_clearance_m;
+    }
+
     fn cell(&self, x: f32, y: f32) -> Option<(usize, usize)> {
         let r = (x * x + y * y).sqrt();
         let bin = (r / self.bin_m) as usize;

@@ -139,6 +139,35 @@ impl Perception {
         &self.cfg
     }
 
+    /// Applies new tunables in place, keeping the learned background and the tracks (what
+    /// SIGHUP wants). Changes to sizes and capacities (tracks, windows, clusters, detections,
+    /// the ground grid) cannot be applied to a running stage: they are an error naming the
+    /// key, and the caller rebuilds the stage instead.
+    pub fn set_config(&mut self, cfg: PerceptionConfig) -> Result<(), ConfigError> {
+        cfg.validate()?;
+        let c = &self.cfg;
+        let fixed = [
+            ("max_tracks", c.max_tracks == cfg.max_tracks),
+            ("window_frames", c.window_frames == cfg.window_frames),
+            ("window_points", c.window_points == cfg.window_points),
+            ("window_min_points", c.window_min_points == cfg.window_min_points),
+            ("max_clusters", c.max_clusters == cfg.max_clusters),
+            ("max_detections", c.max_detections == cfg.max_detections),
+            ("ground_sectors", c.ground_sectors == cfg.ground_sectors),
+            ("ground_bin_m", c.ground_bin_m == cfg.ground_bin_m),
+            ("ground_max_range_m", c.ground_max_range_m == cfg.ground_max_range_m),
+        ];
+        if let Some((field, _)) = fixed.iter().find(|(_, same)| !same) {
+            return Err(ConfigError { field, problem: "changes a capacity: needs a rebuild of the stage".into() });
+        }
+        self.background.set_tunables(&cfg);
+        self.clusterer.set_tunables(&cfg);
+        self.ground.set_tunables(&cfg);
+        self.tracker.set_tunables(&cfg);
+        self.cfg = cfg;
+        Ok(())
+    }
+
     pub fn geometry(&self) -> &ScanGeometry {
         &self.geom
     }
@@ -317,4 +346,29 @@ fn scan_time(scan: &LidarScan, prev_ns: u64, dt_s: f32) -> u64 {
         .find(|(t, r)| **r && **t != 0)
         .map(|(t, _)| *t)
         .unwrap_or(prev_ns + (dt_s as f64 * 1e9) as u64)
+}
+
+#[cfg(test)]
+mod set_config_tests {
+    use super::*;
+    use crate::ouster::metadata::synthetic_sensor;
+    use crate::ouster::packet::LidarProfile;
+
+    #[test]
+    fn tunables_apply_in_place_and_capacity_changes_are_refused() {
+        let info = synthetic_sensor("OS-1-32", 32, "512x10", LidarProfile::RNG19_RFL8_SIG16_NIR16).unwrap();
+        let mut p = Perception::new(&info, PerceptionConfig::default()).unwrap();
+        let mut cfg = PerceptionConfig::default();
+        cfg.cluster_dist_m *= 1.5;
+        cfg.bg_margin_m += 0.05;
+        p.set_config(cfg.clone()).unwrap();
+        assert_eq!(p.config().cluster_dist_m, cfg.cluster_dist_m);
+        assert_eq!(p.background.margin, cfg.bg_margin_m);
+        assert_eq!(p.clusterer.dist, cfg.cluster_dist_m);
+        let mut bigger = cfg.clone();
+        bigger.max_tracks += 1;
+        let e = p.set_config(bigger).unwrap_err();
+        assert_eq!(e.field, "max_tracks");
+        assert_eq!(p.config().max_tracks, cfg.max_tracks, "a refused change leaves the running config");
+    }
 }

@@ -77,6 +77,12 @@ impl Tracker {
         }
     }
 
+    /// Takes a new default frame interval (SIGHUP); gates and counts are read from the config
+    /// on every scan.
+    pub fn set_tunables(&mut self, cfg: &PerceptionConfig) {
+        self.dt = cfg.default_dt_s;
+    }
+
     /// Moves every track to the scan time. Timestamps that go backwards, jump by more
     /// than a second or are missing fall back to the nominal scan period.
     pub fn predict(&mut self, time_ns: u64, cfg: &PerceptionConfig) {

@@ -134,6 +134,12 @@ impl Pipeline {
         &self.perception
     }
 
+    /// New perception tunables in place (tracks and background kept); an error when the change
+    /// needs a rebuild (capacities), which the caller then does.
+    pub fn set_perception_config(&mut self, cfg: PerceptionConfig) -> Result<(), PipelineError> {
+        Ok(self.perception.set_config(cfg)?)
+    }
+
     pub fn window(&self) -> usize {
         self.window
     }

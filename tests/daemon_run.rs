@@ -74,7 +74,8 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     config_from_example(&dir, "livehps.toml", &edits);
     d.signal(libc::SIGHUP);
     d.wait_for("applied log.level = \"debug\"", 1, Duration::from_secs(10));
-    d.wait_for("new pipeline tunables in effect", 1, Duration::from_secs(180));
+    // A threshold goes into the running pipeline: its background and tracks are kept.
+    d.wait_for("pipeline.perception (in place: background and tracks kept)", 1, Duration::from_secs(10));
     let (frames, _) = receive(&sub, Duration::from_secs(2));
     assert!(frames >= 3, "publishing stopped after the reload: {frames} frames in 2 s");
 

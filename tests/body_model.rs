@@ -98,7 +98,11 @@ fn toy() -> Toy {
 }
 
 fn write(t: &Toy, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("livehps-body-test-{}", std::process::id()));
+    // One file per call: tests run in parallel threads, and one must never read another's
+    // half-written file.
+    static SEQ: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = SEQ.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("livehps-body-test-{}-{n}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(name);
     let mut w = NpzWriter::create(&path).unwrap();

@@ -100,7 +100,13 @@ fn main() {
         let scans = decode(&pcap, &info);
         for (label, model) in &models {
             let cfg = PipelineConfig { model: model.clone(), max_people: 32, ..PipelineConfig::default() };
-            let mut p = Pipeline::new(&info, &cfg).expect("pipeline");
+            let mut p = match Pipeline::new(&info, &cfg) {
+                Ok(p) => p,
+                Err(e) => {
+                    println!("{scene:<8} {label:<5} cannot run: {e}");
+                    continue;
+                }
+            };
             let mut publisher = HumanPublisher::new(&format!("bench-{}", std::process::id()), false).expect("publisher");
             let mut people = 0u32;
             let mut busy = 0f64;

@@ -30,7 +30,10 @@ struct Instant(f64);
 
 impl Instant {
     fn now() -> Instant {
-        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
         // SAFETY: a valid timespec pointer for the duration of the call.
         unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
         Instant(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
@@ -236,7 +239,17 @@ fn main() {
     );
     println!(
         "{:<28} {:>11} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
-        "profile", "decode p/s", "x line", "sdk p/s", "ratio", "pcap p/s", "sdk pcap", "ratio", "xyz pt/s", "sdk pt/s", "ratio"
+        "profile",
+        "decode p/s",
+        "x line",
+        "sdk p/s",
+        "ratio",
+        "pcap p/s",
+        "sdk pcap",
+        "ratio",
+        "xyz pt/s",
+        "sdk pt/s",
+        "ratio"
     );
     for profile in LidarProfile::ALL {
         let p = prepare(profile, &dir);
@@ -246,9 +259,25 @@ fn main() {
         let xyz = xyz_rate(&p);
         let sdk = sdk_rate(&p, cpu);
         let get = |k: &str| sdk.as_ref().and_then(|v| v[k].as_f64()).unwrap_or(0.0);
-        let (sd, sp, sx) = (get("decode_packets_per_s"), get("packets_per_s"), get("points_per_s_with_xyz"));
-        let ratio = |a: f64, b: f64| if b > 0.0 { format!("{:.1}x", a / b) } else { "-".into() };
-        let num = |v: f64| if v > 0.0 { format!("{v:.3e}") } else { "n/a".into() };
+        let (sd, sp, sx) = (
+            get("decode_packets_per_s"),
+            get("packets_per_s"),
+            get("points_per_s_with_xyz"),
+        );
+        let ratio = |a: f64, b: f64| {
+            if b > 0.0 {
+                format!("{:.1}x", a / b)
+            } else {
+                "-".into()
+            }
+        };
+        let num = |v: f64| {
+            if v > 0.0 {
+                format!("{v:.3e}")
+            } else {
+                "n/a".into()
+            }
+        };
         // Points/s with XYZ included: file -> scans plus projection, per scan.
         let pts_per_scan = (p.info.columns_per_frame * p.info.pixels_per_column) as f64;
         let pkts_per_scan = p.frames[0].len() as f64;
@@ -268,7 +297,11 @@ fn main() {
             ratio(ours_pts, sx),
         );
     }
-    println!("decode: packets in memory -> scans (ours checks CRCs where the profile has one; sdk: ScanBatcher, no CRC)");
-    println!("pcap: file -> scans (ours vs open_source); xyz: file -> scans -> points (vs open_source + XYZLut)");
+    println!(
+        "decode: packets in memory -> scans (ours checks CRCs where the profile has one; sdk: ScanBatcher, no CRC)"
+    );
+    println!(
+        "pcap: file -> scans (ours vs open_source); xyz: file -> scans -> points (vs open_source + XYZLut)"
+    );
     println!("x line = decode rate / 1280 packets/s (an OS1-128 at 2048x10)");
 }

@@ -32,7 +32,8 @@ fn pin_to_one_cpu() -> Option<usize> {
             return None;
         }
         libc::CPU_SET(cpu as usize, &mut set);
-        (libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0).then_some(cpu as usize)
+        (libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0)
+            .then_some(cpu as usize)
     }
 }
 
@@ -46,7 +47,13 @@ fn crowd_scans(info: &SensorInfo, n: u32) -> Vec<LidarScan> {
         let pos = [r * a.cos(), r * a.sin()];
         let speed = 1.0 + (i % 4) as f32 * 0.2;
         let vel = [-(a + 0.7).cos() * speed, -(a + 0.7).sin() * speed];
-        scene.people.push(SynthPerson { id: i + 1, pos, vel, radius: 0.24, height: 1.6 + (i % 5) as f32 * 0.07 });
+        scene.people.push(SynthPerson {
+            id: i + 1,
+            pos,
+            vel,
+            radius: 0.24,
+            height: 1.6 + (i % 5) as f32 * 0.07,
+        });
     }
     let mut labels = vec![0u32; lut.w * lut.h];
     let mut s = LidarScan::new(lut.w, lut.h, LidarProfile::Legacy);
@@ -70,7 +77,8 @@ fn crowd_scans(info: &SensorInfo, n: u32) -> Vec<LidarScan> {
 
 fn capture_scans(dir: &Path) -> Result<(SensorInfo, Vec<LidarScan>), String> {
     let info = SensorInfo::from_file(&dir.join("metadata.json")).map_err(|e| e.to_string())?;
-    let mut set = SensorSet::new(vec![info.clone()], DecodeOptions::default()).map_err(|e| e.to_string())?;
+    let mut set =
+        SensorSet::new(vec![info.clone()], DecodeOptions::default()).map_err(|e| e.to_string())?;
     let mut reader = PcapReader::open(&dir.join("capture.pcap")).map_err(|e| e.to_string())?;
     let mut scans = Vec::new();
     loop {

@@ -92,14 +92,31 @@ fn main() {
     }
     println!(
         "{:<8} {:<5} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
-        "scene", "model", "scans", "people", "decode50", "percep50", "infer50", "infer99", "total50", "total99", "scans/s", "realtime"
+        "scene",
+        "model",
+        "scans",
+        "people",
+        "decode50",
+        "percep50",
+        "infer50",
+        "infer99",
+        "total50",
+        "total99",
+        "scans/s",
+        "realtime"
     );
     for scene in ["walkway", "court", "crowd"] {
-        let Some(pcap) = scene_capture(scene) else { continue };
+        let Some(pcap) = scene_capture(scene) else {
+            continue;
+        };
         let info = SensorInfo::from_file(&pcap.with_file_name("metadata.json")).expect("metadata");
         let scans = decode(&pcap, &info);
         for (label, model) in &models {
-            let cfg = PipelineConfig { model: model.clone(), max_people: 32, ..PipelineConfig::default() };
+            let cfg = PipelineConfig {
+                model: model.clone(),
+                max_people: 32,
+                ..PipelineConfig::default()
+            };
             let mut p = match Pipeline::new(&info, &cfg) {
                 Ok(p) => p,
                 Err(e) => {
@@ -107,7 +124,9 @@ fn main() {
                     continue;
                 }
             };
-            let mut publisher = HumanPublisher::new(&format!("bench-{}", std::process::id()), false).expect("publisher");
+            let mut publisher =
+                HumanPublisher::new(&format!("bench-{}", std::process::id()), false)
+                    .expect("publisher");
             let mut people = 0u32;
             let mut busy = 0f64;
             for (s, decode_ns) in &scans {
@@ -118,7 +137,9 @@ fn main() {
                 let t2 = Instant::now();
                 p.latency.decode.record(*decode_ns);
                 p.latency.publish.record((t2 - t1).as_nanos() as u64);
-                p.latency.total.record((t2 - t).as_nanos() as u64 + decode_ns);
+                p.latency
+                    .total
+                    .record((t2 - t).as_nanos() as u64 + decode_ns);
                 busy += (t2 - t).as_secs_f64() + *decode_ns as f64 / 1e9;
                 people = people.max(frame.n_persons);
             }
@@ -141,5 +162,7 @@ fn main() {
             );
         }
     }
-    println!("latencies in ms per scan (p50/p99); realtime = sustained scans/s over the sensor's frame rate");
+    println!(
+        "latencies in ms per scan (p50/p99); realtime = sustained scans/s over the sensor's frame rate"
+    );
 }

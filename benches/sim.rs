@@ -50,7 +50,11 @@ fn scene_fps(name: &str, frames: usize) {
     let mut points = 0usize;
     for k in 0..n {
         let truth = sim.step(k);
-        points += truth.persons.iter().map(|p| p.num_points as usize).sum::<usize>();
+        points += truth
+            .persons
+            .iter()
+            .map(|p| p.num_points as usize)
+            .sum::<usize>();
     }
     let sim_s = t.elapsed().as_secs_f64();
     let mut packets = PacketGen::new(&sim, true);
@@ -108,7 +112,9 @@ fn dataset_rate(n: usize) {
 }
 
 fn density() {
-    println!("\npoints on a standing person (betas 0, 1.74 m) vs distance, OS1-128 2048x10, sensor 2 m up:");
+    println!(
+        "\npoints on a standing person (betas 0, 1.74 m) vs distance, OS1-128 2048x10, sensor 2 m up:"
+    );
     println!("| distance (m) | points (mean over 8 headings) | min | max |");
     println!("|---|---|---|---|");
     let body = root().join("models/body/open-body.npz");
@@ -124,7 +130,9 @@ fn density() {
                 Ok(s) => s,
                 Err(e) => return println!("density: {e}"),
             };
-            let Ok(mut sim) = SceneSim::new(&spec, &body) else { return println!("density: no body model") };
+            let Ok(mut sim) = SceneSim::new(&spec, &body) else {
+                return println!("density: no body model");
+            };
             counts.push(sim.step(0).persons.first().map_or(0, |p| p.num_points));
         }
         let mean = counts.iter().sum::<u32>() as f64 / counts.len() as f64;

@@ -6,7 +6,10 @@ use livehps::inference::fps::NUM_FPS;
 use livehps::inference::model::{Network, TrackEstimate};
 
 fn cpu_s() -> f64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: a valid timespec pointer for the duration of the call.
     unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
@@ -26,9 +29,20 @@ fn main() {
     };
     let t = net.window();
     println!("{path}: T = {t}");
-    println!("{:>5} {:>12} {:>14}", "batch", "ms per run", "ms per window");
+    println!(
+        "{:>5} {:>12} {:>14}",
+        "batch", "ms per run", "ms per window"
+    );
     for b in [1usize, 2, 4, 8] {
-        let pts: Vec<[f32; 3]> = (0..b * t * NUM_FPS).map(|i| [(i % 7) as f32 * 0.01, (i % 11) as f32 * 0.01, (i % 13) as f32 * 0.02]).collect();
+        let pts: Vec<[f32; 3]> = (0..b * t * NUM_FPS)
+            .map(|i| {
+                [
+                    (i % 7) as f32 * 0.01,
+                    (i % 11) as f32 * 0.01,
+                    (i % 13) as f32 * 0.02,
+                ]
+            })
+            .collect();
         let mut out = vec![TrackEstimate::ZERO; b];
         net.run(&pts, b, &mut out).expect("run");
         let runs = 5;

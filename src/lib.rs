@@ -7,12 +7,12 @@
 pub mod body;
 pub mod capture;
 pub mod cli;
-pub mod eval;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod daemon;
+pub mod eval;
+pub mod inference;
 #[cfg(feature = "ipc")]
 pub mod ipc;
-pub mod inference;
 pub mod mocap;
 pub mod npy;
 pub mod ouster;

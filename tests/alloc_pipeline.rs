@@ -43,7 +43,11 @@ fn pipeline_allocations_are_zero_or_constant() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let model = root.join("target/inference-ref/model.onnx");
     if !model.exists() {
-        assert!(std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_none(), "{} missing", model.display());
+        assert!(
+            std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_none(),
+            "{} missing",
+            model.display()
+        );
         eprintln!("skipping: no model at {}", model.display());
         return;
     }
@@ -74,7 +78,10 @@ fn pipeline_allocations_are_zero_or_constant() {
         tract_allocs[n] = ALLOCS.load(Ordering::Relaxed) - before;
     }
     drop(net);
-    let cfg = PipelineConfig { model, ..PipelineConfig::default() };
+    let cfg = PipelineConfig {
+        model,
+        ..PipelineConfig::default()
+    };
     let mut p = Pipeline::new(&info, &cfg).unwrap();
     // The background needs the first seconds; run the capture once to learn it and warm up.
     let mut pass = |p: &mut Pipeline| -> Vec<(u32, u64)> {
@@ -93,9 +100,19 @@ fn pipeline_allocations_are_zero_or_constant() {
     let b = pass(&mut p);
     assert!(a.iter().any(|x| x.0 > 0), "the demo has people");
     for (i, &(n, allocs)) in a.iter().enumerate() {
-        assert_eq!(allocs, tract_allocs[n as usize], "scan {i} with {n} people: {allocs} allocations, tract alone makes {}", tract_allocs[n as usize]);
+        assert_eq!(
+            allocs, tract_allocs[n as usize],
+            "scan {i} with {n} people: {allocs} allocations, tract alone makes {}",
+            tract_allocs[n as usize]
+        );
     }
-    assert_eq!(a, b, "allocations per scan must not change from pass to pass");
+    assert_eq!(
+        a, b,
+        "allocations per scan must not change from pass to pass"
+    );
     let live = LIVE.load(Ordering::Relaxed);
-    assert!(live <= live_after_warmup + 64 * 1024, "memory grew from {live_after_warmup} to {live} bytes");
+    assert!(
+        live <= live_after_warmup + 64 * 1024,
+        "memory grew from {live_after_warmup} to {live} bytes"
+    );
 }

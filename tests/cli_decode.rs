@@ -25,16 +25,26 @@ fn decodes_the_bundled_capture_as_json_with_an_xyz_dump() {
         .arg(&xyz)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
-    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 4, "three scans and the totals:\n{text}");
     for (k, l) in lines[..3].iter().enumerate() {
         assert_eq!(l["frame_id"], 1795 + k as u64);
         assert_eq!(l["complete"], true);
         assert_eq!(l["valid_columns"], 1024);
     }
-    assert_eq!(lines[0]["valid_points"], 107647, "the SDK's count for this scan");
+    assert_eq!(
+        lines[0]["valid_points"], 107647,
+        "the SDK's count for this scan"
+    );
     let totals = &lines[3]["totals"];
     assert_eq!(totals["sensors"][0]["stats"]["accepted_lidar"], 192);
     assert_eq!(totals["sensors"][0]["stats"]["accepted_imu"], 30);
@@ -44,7 +54,12 @@ fn decodes_the_bundled_capture_as_json_with_an_xyz_dump() {
     assert_eq!(arr.shape, vec![3, 128, 1024, 3]);
     let v = arr.to_f32();
     let nonzero = v.chunks(3).filter(|p| p.iter().any(|c| *c != 0.0)).count();
-    assert_eq!(nonzero, 107647 + lines[1]["valid_points"].as_u64().unwrap() as usize + lines[2]["valid_points"].as_u64().unwrap() as usize);
+    assert_eq!(
+        nonzero,
+        107647
+            + lines[1]["valid_points"].as_u64().unwrap() as usize
+            + lines[2]["valid_points"].as_u64().unwrap() as usize
+    );
     assert!(v.iter().all(|c| c.is_finite() && c.abs() < 600.0));
 }
 
@@ -58,11 +73,18 @@ fn bad_input_gets_one_clear_line_and_a_failure_code() {
     let out = livehps().arg("decode").arg(&lonely).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("lonely.json") && err.contains("metadata"), "{err}");
+    assert!(
+        err.contains("lonely.json") && err.contains("metadata"),
+        "{err}"
+    );
     // Not a capture at all.
     let junk = dir.join("junk.pcap");
     std::fs::write(&junk, b"this is not a pcap file").unwrap();
-    std::fs::write(dir.join("junk.json"), std::fs::read(root().join("data/demo/os1-128_rng15_1024x10.json")).unwrap()).unwrap();
+    std::fs::write(
+        dir.join("junk.json"),
+        std::fs::read(root().join("data/demo/os1-128_rng15_1024x10.json")).unwrap(),
+    )
+    .unwrap();
     let out = livehps().arg("decode").arg(&junk).output().unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
@@ -70,7 +92,11 @@ fn bad_input_gets_one_clear_line_and_a_failure_code() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     // Metadata with a bad field.
     let bad = dir.join("bad.json");
-    std::fs::write(&bad, r#"{"beam_altitude_angles": [1, 2], "beam_azimuth_angles": [1]}"#).unwrap();
+    std::fs::write(
+        &bad,
+        r#"{"beam_altitude_angles": [1, 2], "beam_azimuth_angles": [1]}"#,
+    )
+    .unwrap();
     let out = livehps()
         .arg("decode")
         .arg(root().join("data/demo/os1-128_rng15_1024x10.pcap"))
@@ -80,5 +106,8 @@ fn bad_input_gets_one_clear_line_and_a_failure_code() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("bad.json") && err.contains("beam_azimuth_angles"), "{err}");
+    assert!(
+        err.contains("bad.json") && err.contains("beam_azimuth_angles"),
+        "{err}"
+    );
 }

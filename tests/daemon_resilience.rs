@@ -18,14 +18,22 @@ use daemon_support::*;
 use livehps::ouster::metadata::SensorInfo;
 use std::time::{Duration, Instant};
 
-fn base_edits(lp: u16, ip: u16, model: &std::path::Path, name: &str) -> Vec<(&'static str, String)> {
+fn base_edits(
+    lp: u16,
+    ip: u16,
+    model: &std::path::Path,
+    name: &str,
+) -> Vec<(&'static str, String)> {
     let q = |s: &str| format!("{s:?}");
     vec![
         ("input.bind", q("127.0.0.1")),
         ("input.lidar_port", lp.to_string()),
         ("input.imu_port", ip.to_string()),
         ("pipeline.model", q(model.to_str().unwrap())),
-        ("pipeline.body_model", q(root().join("models/body/open-body.npz").to_str().unwrap())),
+        (
+            "pipeline.body_model",
+            q(root().join("models/body/open-body.npz").to_str().unwrap()),
+        ),
         ("ipc.sensor_name", q(name)),
         ("health.log_interval_s", "1.0".into()),
         ("pipeline.perception.bg_learn_scans", "5".into()),
@@ -40,7 +48,11 @@ fn wait_counter(d: &Proc, key: &str, min: u64, timeout: Duration) -> u64 {
         if v >= min {
             return v;
         }
-        assert!(t0.elapsed() < timeout, "{key} stayed below {min}:\n{}", d.lines().join("\n"));
+        assert!(
+            t0.elapsed() < timeout,
+            "{key} stayed below {min}:\n{}",
+            d.lines().join("\n")
+        );
         std::thread::sleep(Duration::from_millis(200));
     }
 }
@@ -48,14 +60,26 @@ fn wait_counter(d: &Proc, key: &str, min: u64, timeout: Duration) -> u64 {
 #[test]
 fn sensor_restart_with_a_new_init_id_is_followed() {
     let Some(model) = model() else {
-        eprintln!("skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)");
+        eprintln!(
+            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
+        );
         return;
     };
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
     let name = unique_name("restart");
-    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop", "--init-id", "111"]);
-    let http = emu.http.clone().expect("the emulator printed its HTTP address");
+    let mut emu = Emulator::start(
+        &pcap,
+        &meta,
+        lp,
+        ip,
+        Some("127.0.0.1:0"),
+        &["--loop", "--init-id", "111"],
+    );
+    let http = emu
+        .http
+        .clone()
+        .expect("the emulator printed its HTTP address");
     let mut edits = base_edits(lp, ip, &model, &name);
     edits.push(("sensor.host", format!("{http:?}")));
     edits.push(("sensor.metadata", "\"http\"".into()));
@@ -68,20 +92,45 @@ fn sensor_restart_with_a_new_init_id_is_followed() {
     // the daemon hears nothing, then a new one comes up on the same HTTP address with a new
     // init_id in its packets and its metadata.
     let first = emu.stop();
-    assert!(first["lidar_sent"] > 0 && first["send_errors"] == 0, "{first:?}");
+    assert!(
+        first["lidar_sent"] > 0 && first["send_errors"] == 0,
+        "{first:?}"
+    );
     d.wait_for("no data from the sensor", 1, Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(1));
-    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some(&http), &["--loop", "--init-id", "222"]);
-    let served = SensorInfo::fetch(&http, Duration::from_secs(2)).expect("metadata from the restarted emulator");
-    assert_eq!(served.init_id, 222, "the HTTP metadata reports the new init_id");
-    d.wait_for("sensor restarted: init_id 111 -> 222", 1, Duration::from_secs(15));
+    let mut emu = Emulator::start(
+        &pcap,
+        &meta,
+        lp,
+        ip,
+        Some(&http),
+        &["--loop", "--init-id", "222"],
+    );
+    let served = SensorInfo::fetch(&http, Duration::from_secs(2))
+        .expect("metadata from the restarted emulator");
+    assert_eq!(
+        served.init_id, 222,
+        "the HTTP metadata reports the new init_id"
+    );
+    d.wait_for(
+        "sensor restarted: init_id 111 -> 222",
+        1,
+        Duration::from_secs(15),
+    );
     // Counter lines come once a second, and a loaded daemon may still be publishing the old
     // stream's backlog: count publications from the first line that shows the resync.
     wait_counter(&d, "resyncs", 1, Duration::from_secs(10));
-    let resumed = d.counters("published=").get("published").copied().unwrap_or(0);
+    let resumed = d
+        .counters("published=")
+        .get("published")
+        .copied()
+        .unwrap_or(0);
     wait_counter(&d, "published", resumed + 10, Duration::from_secs(20));
     let c = d.counters("published=");
-    assert!(c["init_id"] > 0 && c["resyncs"] == 1 && c["silences"] >= 1, "counted by reason: {c:?}");
+    assert!(
+        c["init_id"] > 0 && c["resyncs"] == 1 && c["silences"] >= 1,
+        "counted by reason: {c:?}"
+    );
     assert!(matches!(d.child.try_wait(), Ok(None)), "the daemon exited");
     emu.stop();
     d.signal(libc::SIGTERM);
@@ -92,7 +141,9 @@ fn sensor_restart_with_a_new_init_id_is_followed() {
 #[test]
 fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
     let Some(model) = model() else {
-        eprintln!("skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)");
+        eprintln!(
+            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
+        );
         return;
     };
     let (pcap, meta) = capture();
@@ -117,7 +168,21 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
         lp,
         ip,
         None,
-        &["--loop", "--frames", &frames, "--speed", "10", "--drop-rate", "0.10", "--seed", "7", "--foreign-flood", "1000", "--foreign-src", "127.0.0.2"],
+        &[
+            "--loop",
+            "--frames",
+            &frames,
+            "--speed",
+            "10",
+            "--drop-rate",
+            "0.10",
+            "--seed",
+            "7",
+            "--foreign-flood",
+            "1000",
+            "--foreign-src",
+            "127.0.0.2",
+        ],
     );
     d.wait_for("first scan processed", 1, Duration::from_secs(180));
     let mut samples: Vec<(u64, u64, u64)> = Vec::new(); // (lidar packets, VmRSS KiB, published)
@@ -138,7 +203,13 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
         let c = d.counters("published=");
         let at = |k: &str| c.get(k).copied().unwrap_or(0);
         let read = at("datagrams");
-        if read + at("kernel") == sent && ["foreign", "queue", "lidar", "imu", "resync"].iter().map(|k| at(k)).sum::<u64>() == read {
+        if read + at("kernel") == sent
+            && ["foreign", "queue", "lidar", "imu", "resync"]
+                .iter()
+                .map(|k| at(k))
+                .sum::<u64>()
+                == read
+        {
             break;
         }
         std::thread::sleep(Duration::from_millis(200));
@@ -156,28 +227,52 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
     assert_eq!(e["send_errors"], 0, "{e:?}");
     let lidar_total = (e["lidar_sent"] + e["dropped"]) as f64;
     let loss = e["dropped"] as f64 / lidar_total;
-    assert!((loss - 0.10).abs() < 0.01, "drop rate {loss:.4} of {lidar_total} lidar packets");
+    assert!(
+        (loss - 0.10).abs() < 0.01,
+        "drop rate {loss:.4} of {lidar_total} lidar packets"
+    );
     // Every datagram sent is read or counted as a kernel drop, and every one read is counted
     // once: foreign, queue overflow, decoded (lidar/imu), or dropped while resyncing.
-    assert_eq!(c["datagrams"] + c["kernel"], sent, "sent vs received + kernel drops");
-    assert_eq!(c["datagrams"], c["foreign"] + c["queue"] + c["lidar"] + c["imu"] + c["resync"], "{c:?}");
-    assert!(c["foreign"] <= e["foreign_sent"] && c["foreign"] + c["kernel"] >= e["foreign_sent"], "{c:?}");
+    assert_eq!(
+        c["datagrams"] + c["kernel"],
+        sent,
+        "sent vs received + kernel drops"
+    );
+    assert_eq!(
+        c["datagrams"],
+        c["foreign"] + c["queue"] + c["lidar"] + c["imu"] + c["resync"],
+        "{c:?}"
+    );
+    assert!(
+        c["foreign"] <= e["foreign_sent"] && c["foreign"] + c["kernel"] >= e["foreign_sent"],
+        "{c:?}"
+    );
     // Sensor datagrams that arrive while the first pipeline is still loading are counted as
     // resync drops (lidar and IMU alike), so they close the balance with the emulator's count.
     let lost_on_the_way = c["kernel"] + c["queue"] + c["resync"];
-    assert!(c["lidar"] <= e["lidar_sent"] && c["imu"] <= e["imu_sent"], "{c:?} vs {e:?}");
+    assert!(
+        c["lidar"] <= e["lidar_sent"] && c["imu"] <= e["imu_sent"],
+        "{c:?} vs {e:?}"
+    );
     assert!(
         c["lidar"] + c["imu"] + lost_on_the_way >= e["lidar_sent"] + e["imu_sent"],
         "{c:?} vs {e:?}"
     );
     if lost_on_the_way == 0 {
         // Nothing lost between the sockets: the counts match the emulator's exactly.
-        assert_eq!((c["lidar"], c["imu"], c["foreign"]), (e["lidar_sent"], e["imu_sent"], e["foreign_sent"]));
+        assert_eq!(
+            (c["lidar"], c["imu"], c["foreign"]),
+            (e["lidar_sent"], e["imu_sent"], e["foreign_sent"])
+        );
     }
     // Lost packets show as partial scans (at 10% loss of 32 packets a scan, nearly all);
     // nothing from the flood reached the decoder.
     assert!(c["partial"] > c["complete"], "{c:?}");
-    assert_eq!(c["wrong_size"] + c["bad_crc"] + c["unknown_type"] + c["init_id"] + c["serial"], 0, "{c:?}");
+    assert_eq!(
+        c["wrong_size"] + c["bad_crc"] + c["unknown_type"] + c["init_id"] + c["serial"],
+        0,
+        "{c:?}"
+    );
     // Frame ids and timestamps went on across the capture's loops: one stream, no resync.
     assert_eq!(c["resyncs"], 0, "{c:?}");
     assert_eq!(c["late"], 0, "{c:?}");
@@ -189,8 +284,18 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
     }
     // Memory: after the first quarter (warm-up: pools, histograms, tract's arenas), VmRSS stays
     // within 2 MiB.
-    let warm: Vec<u64> = samples.iter().skip(samples.len() / 4).map(|s| s.1).collect();
-    let (lo, hi) = (warm.iter().min().copied().unwrap_or(0), warm.iter().max().copied().unwrap_or(0));
-    eprintln!("VmRSS after warm-up: {lo}..{hi} KiB over {} samples", warm.len());
+    let warm: Vec<u64> = samples
+        .iter()
+        .skip(samples.len() / 4)
+        .map(|s| s.1)
+        .collect();
+    let (lo, hi) = (
+        warm.iter().min().copied().unwrap_or(0),
+        warm.iter().max().copied().unwrap_or(0),
+    );
+    eprintln!(
+        "VmRSS after warm-up: {lo}..{hi} KiB over {} samples",
+        warm.len()
+    );
     assert!(hi - lo <= 2048, "VmRSS grew from {lo} to {hi} KiB");
 }

@@ -16,7 +16,12 @@ fn receive(sub: &HumanSubscriber, timeout: Duration) -> (u64, Option<livehps::ip
     let (mut frames, mut stats) = (0, None);
     let t0 = Instant::now();
     while t0.elapsed() < timeout {
-        sub.wait(Duration::from_millis(100), |_| frames += 1, |s| stats = Some(*s)).expect("subscriber");
+        sub.wait(
+            Duration::from_millis(100),
+            |_| frames += 1,
+            |s| stats = Some(*s),
+        )
+        .expect("subscriber");
     }
     (frames, stats)
 }
@@ -24,7 +29,9 @@ fn receive(sub: &HumanSubscriber, timeout: Duration) -> (u64, Option<livehps::ip
 #[test]
 fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     let Some(model) = model() else {
-        eprintln!("skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)");
+        eprintln!(
+            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
+        );
         return;
     };
     let (pcap, meta) = capture();
@@ -35,8 +42,18 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     let mut emu = Proc::spawn(
         "emulator",
         &[
-            "emulate", "--pcap", pcap.to_str().unwrap(), "--meta", meta.to_str().unwrap(), "--loop",
-            "--dest", &format!("127.0.0.1:{lp}"), "--imu-port", &ip.to_string(), "--http", &format!("127.0.0.1:{http}"),
+            "emulate",
+            "--pcap",
+            pcap.to_str().unwrap(),
+            "--meta",
+            meta.to_str().unwrap(),
+            "--loop",
+            "--dest",
+            &format!("127.0.0.1:{lp}"),
+            "--imu-port",
+            &ip.to_string(),
+            "--http",
+            &format!("127.0.0.1:{http}"),
         ],
     );
     emu.wait_for("HTTP API on", 1, Duration::from_secs(30));
@@ -48,7 +65,10 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
         ("input.lidar_port", lp.to_string()),
         ("input.imu_port", ip.to_string()),
         ("pipeline.model", q(model.to_str().unwrap())),
-        ("pipeline.body_model", q(root().join("models/body/open-body.npz").to_str().unwrap())),
+        (
+            "pipeline.body_model",
+            q(root().join("models/body/open-body.npz").to_str().unwrap()),
+        ),
         ("ipc.sensor_name", q(&name)),
         ("health.log_interval_s", "1.0".into()),
         ("pipeline.perception.bg_learn_scans", "5".into()),
@@ -59,13 +79,26 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     d.wait_for("first scan processed", 1, Duration::from_secs(180));
     let sub = HumanSubscriber::new(&name).expect("subscribe");
     let (frames, stats) = receive(&sub, Duration::from_secs(3));
-    assert!(frames >= 5, "only {frames} frames in 3 s at 10 Hz:\n{}", d.lines().join("\n"));
+    assert!(
+        frames >= 5,
+        "only {frames} frames in 3 s at 10 Hz:\n{}",
+        d.lines().join("\n")
+    );
     let s = stats.expect("a stats sample within 3 s");
-    assert!(s.lidar_packets > 0 && s.frames_published > 0 && s.scans_complete > 0, "{s:?}");
+    assert!(
+        s.lidar_packets > 0 && s.frames_published > 0 && s.scans_complete > 0,
+        "{s:?}"
+    );
     // `livehps status` reads the same service.
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_livehps")).args(["status", "--sensor", &name]).output().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .args(["status", "--sensor", &name])
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success() && text.contains("frames published") && text.contains("p99 ms"), "{text}");
+    assert!(
+        o.status.success() && text.contains("frames published") && text.contains("p99 ms"),
+        "{text}"
+    );
     assert!(!text.contains("frames published 0"), "{text}");
 
     // SIGHUP with live changes: the log level and a perception threshold.
@@ -75,17 +108,34 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     d.signal(libc::SIGHUP);
     d.wait_for("applied log.level = \"debug\"", 1, Duration::from_secs(10));
     // A threshold goes into the running pipeline: its background and tracks are kept.
-    d.wait_for("pipeline.perception (in place: background and tracks kept)", 1, Duration::from_secs(10));
+    d.wait_for(
+        "pipeline.perception (in place: background and tracks kept)",
+        1,
+        Duration::from_secs(10),
+    );
     let (frames, _) = receive(&sub, Duration::from_secs(2));
-    assert!(frames >= 3, "publishing stopped after the reload: {frames} frames in 2 s");
+    assert!(
+        frames >= 3,
+        "publishing stopped after the reload: {frames} frames in 2 s"
+    );
 
     // SIGHUP with a bad file: rejected, the running config kept, publishing goes on.
     std::fs::write(&cfg, "[input]\nlidar_prot = 7502\n").unwrap();
     d.signal(libc::SIGHUP);
-    d.wait_for("config rejected, keeping the running one", 1, Duration::from_secs(10));
-    assert!(d.lines().iter().any(|l| l.contains("lidar_prot")), "the rejection names the bad key");
+    d.wait_for(
+        "config rejected, keeping the running one",
+        1,
+        Duration::from_secs(10),
+    );
+    assert!(
+        d.lines().iter().any(|l| l.contains("lidar_prot")),
+        "the rejection names the bad key"
+    );
     let (frames, _) = receive(&sub, Duration::from_secs(2));
-    assert!(frames >= 3, "publishing stopped after a rejected reload: {frames} frames in 2 s");
+    assert!(
+        frames >= 3,
+        "publishing stopped after a rejected reload: {frames} frames in 2 s"
+    );
     drop(sub);
 
     // SIGTERM: exit 0 within 2 s, our services gone from shared memory.
@@ -93,7 +143,11 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     let (status, took) = d.wait_exit(Duration::from_secs(10));
     let status = status.expect("daemon still running 10 s after SIGTERM");
     eprintln!("SIGTERM -> exit in {:.0} ms", took.as_secs_f64() * 1e3);
-    assert!(status.success(), "exit status {status}:\n{}", d.lines().join("\n"));
+    assert!(
+        status.success(),
+        "exit status {status}:\n{}",
+        d.lines().join("\n")
+    );
     assert!(took < Duration::from_secs(2), "took {took:?}");
     for svc in ["humans", "points", "stats"] {
         let n = format!("livehps/{name}/{svc}");

@@ -10,8 +10,15 @@ use std::process::Command;
 use std::time::Duration;
 
 fn livehps(args: &[&str]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_livehps")).args(args).current_dir(root()).output().expect("run livehps");
-    (o.status.success(), String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr))
+    let o = Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .expect("run livehps");
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr),
+    )
 }
 
 #[test]
@@ -21,8 +28,20 @@ fn sensor_metadata_and_configure_against_the_emulator() {
     let http = format!("127.0.0.1:{}", free_tcp_port());
     let mut emu = Proc::spawn(
         "emulator",
-        &["emulate", "--pcap", pcap.to_str().unwrap(), "--meta", meta.to_str().unwrap(), "--loop",
-          "--dest", &format!("127.0.0.1:{lp}"), "--imu-port", &ip.to_string(), "--http", &http],
+        &[
+            "emulate",
+            "--pcap",
+            pcap.to_str().unwrap(),
+            "--meta",
+            meta.to_str().unwrap(),
+            "--loop",
+            "--dest",
+            &format!("127.0.0.1:{lp}"),
+            "--imu-port",
+            &ip.to_string(),
+            "--http",
+            &http,
+        ],
     );
     emu.wait_for("HTTP API on", 1, Duration::from_secs(30));
     let dir = work_dir().join(unique_name("sensorcli"));
@@ -32,31 +51,83 @@ fn sensor_metadata_and_configure_against_the_emulator() {
     let out = dir.join("sensor.json");
     let (ok, text) = livehps(&["sensor", "metadata", &http, "-o", out.to_str().unwrap()]);
     assert!(ok, "{text}");
-    assert!(text.contains("OS-1-32") && text.contains("512x10"), "{text}");
-    let info = livehps::ouster::metadata::SensorInfo::from_file(&out).expect("written metadata parses");
+    assert!(
+        text.contains("OS-1-32") && text.contains("512x10"),
+        "{text}"
+    );
+    let info =
+        livehps::ouster::metadata::SensorInfo::from_file(&out).expect("written metadata parses");
     assert_eq!(info.udp_port_lidar, lp);
 
     // configure: the difference is shown, applied, and the sensor is RUNNING again.
     let preset = dir.join("preset.json");
-    std::fs::write(&preset, r#"{"timestamp_mode": "TIME_FROM_PTP_1588", "operating_mode": "NORMAL"}"#).unwrap();
-    let (ok, text) = livehps(&["sensor", "configure", &http, "--preset", preset.to_str().unwrap(), "--dry-run"]);
-    assert!(ok && text.contains("timestamp_mode: \"TIME_FROM_INTERNAL_OSC\" -> \"TIME_FROM_PTP_1588\"") && text.contains("nothing applied"), "{text}");
-    assert!(!text.contains("operating_mode"), "unchanged keys are not listed: {text}");
-    let (ok, text) = livehps(&["sensor", "configure", &http, "--preset", preset.to_str().unwrap()]);
-    assert!(ok && text.contains("1 change(s) applied, RUNNING"), "{text}");
-    let (ok, text) = livehps(&["sensor", "configure", &http, "--preset", preset.to_str().unwrap()]);
+    std::fs::write(
+        &preset,
+        r#"{"timestamp_mode": "TIME_FROM_PTP_1588", "operating_mode": "NORMAL"}"#,
+    )
+    .unwrap();
+    let (ok, text) = livehps(&[
+        "sensor",
+        "configure",
+        &http,
+        "--preset",
+        preset.to_str().unwrap(),
+        "--dry-run",
+    ]);
+    assert!(
+        ok && text.contains("timestamp_mode: \"TIME_FROM_INTERNAL_OSC\" -> \"TIME_FROM_PTP_1588\"")
+            && text.contains("nothing applied"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("operating_mode"),
+        "unchanged keys are not listed: {text}"
+    );
+    let (ok, text) = livehps(&[
+        "sensor",
+        "configure",
+        &http,
+        "--preset",
+        preset.to_str().unwrap(),
+    ]);
+    assert!(
+        ok && text.contains("1 change(s) applied, RUNNING"),
+        "{text}"
+    );
+    let (ok, text) = livehps(&[
+        "sensor",
+        "configure",
+        &http,
+        "--preset",
+        preset.to_str().unwrap(),
+    ]);
     assert!(ok && text.contains("already configured"), "{text}");
 
     // A preset the sensor refuses: one line naming the key, non-zero exit.
     std::fs::write(&preset, r#"{"lidar_mode": "9999x1"}"#).unwrap();
-    let (ok, text) = livehps(&["sensor", "configure", &http, "--preset", preset.to_str().unwrap()]);
-    assert!(!ok && text.contains("lidar_mode") && text.contains("400"), "{text}");
+    let (ok, text) = livehps(&[
+        "sensor",
+        "configure",
+        &http,
+        "--preset",
+        preset.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && text.contains("lidar_mode") && text.contains("400"),
+        "{text}"
+    );
     emu.signal(libc::SIGTERM);
     let _ = emu.wait_exit(Duration::from_secs(5));
 }
 
 #[test]
 fn status_without_a_daemon_says_so() {
-    let (ok, text) = livehps(&["status", "--sensor", &unique_name("nobody"), "--timeout", "0.5"]);
+    let (ok, text) = livehps(&[
+        "status",
+        "--sensor",
+        &unique_name("nobody"),
+        "--timeout",
+        "0.5",
+    ]);
     assert!(!ok && text.contains("no stats on livehps/"), "{text}");
 }

@@ -14,13 +14,22 @@ fn root() -> PathBuf {
 }
 
 fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("LIVEHPS_PYTHON").map(PathBuf::from).unwrap_or_else(|| root().join(".venv/bin/python"));
+    let p = std::env::var_os("LIVEHPS_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".venv/bin/python"));
     let ok = p.exists()
-        && Command::new(&p).args(["-c", "import iceoryx2"]).status().map(|s| s.success()).unwrap_or(false);
+        && Command::new(&p)
+            .args(["-c", "import iceoryx2"])
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false);
     if ok {
         Some(p)
     } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!("{}: no Python with iceoryx2 (the README's test command installs it)", p.display());
+        panic!(
+            "{}: no Python with iceoryx2 (the README's test command installs it)",
+            p.display()
+        );
     } else {
         eprintln!("skipping: no Python with iceoryx2 at {}", p.display());
         None
@@ -32,7 +41,10 @@ fn model() -> Option<PathBuf> {
     if m.exists() {
         Some(m)
     } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!("{}: missing (training/tools/inference_reference.py makes it)", m.display());
+        panic!(
+            "{}: missing (training/tools/inference_reference.py makes it)",
+            m.display()
+        );
     } else {
         eprintln!("skipping: no model at {}", m.display());
         None
@@ -40,17 +52,25 @@ fn model() -> Option<PathBuf> {
 }
 
 fn lines(text: &str) -> Vec<Value> {
-    text.lines().filter(|l| !l.trim().is_empty()).map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"))).collect()
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect()
 }
 
 /// Numeric JSON equality up to f32 printing differences.
 fn same(a: &Value, b: &Value) -> bool {
     match (a, b) {
         (Value::Number(x), Value::Number(y)) => {
-            let (x, y) = (x.as_f64().unwrap_or(f64::NAN), y.as_f64().unwrap_or(f64::NAN));
+            let (x, y) = (
+                x.as_f64().unwrap_or(f64::NAN),
+                y.as_f64().unwrap_or(f64::NAN),
+            );
             x == y || (x - y).abs() <= 1e-6 * x.abs().max(1.0)
         }
-        (Value::Array(x), Value::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(a, b)| same(a, b)),
+        (Value::Array(x), Value::Array(y)) => {
+            x.len() == y.len() && x.iter().zip(y).all(|(a, b)| same(a, b))
+        }
         (Value::Object(x), Value::Object(y)) => {
             x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| same(v, w)))
         }
@@ -60,12 +80,21 @@ fn same(a: &Value, b: &Value) -> bool {
 
 #[test]
 fn rust_and_python_subscribers_receive_every_frame() {
-    let (Some(py), Some(model)) = (python(), model()) else { return };
+    let (Some(py), Some(model)) = (python(), model()) else {
+        return;
+    };
     let sensor = format!("e2e-{}", std::process::id());
     let bin = env!("CARGO_BIN_EXE_livehps");
     let echo = |idle: &str| {
         Command::new(bin)
-            .args(["echo", "--sensor", &sensor, "--json", "--idle-timeout", idle])
+            .args([
+                "echo",
+                "--sensor",
+                &sensor,
+                "--json",
+                "--idle-timeout",
+                idle,
+            ])
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -88,7 +117,14 @@ fn rust_and_python_subscribers_receive_every_frame() {
     std::thread::sleep(Duration::from_millis(2500));
     let results = root().join(format!("target/e2e-results-{}.jsonl", std::process::id()));
     let replay = Command::new(bin)
-        .args(["replay", "data/demo/walkway/capture.pcap", "--speed", "2", "--sensor", &sensor])
+        .args([
+            "replay",
+            "data/demo/walkway/capture.pcap",
+            "--speed",
+            "2",
+            "--sensor",
+            &sensor,
+        ])
         .arg("--model")
         .arg(&model)
         .arg("--out")
@@ -102,18 +138,48 @@ fn rust_and_python_subscribers_receive_every_frame() {
     doomed.kill().unwrap();
     let _ = doomed.wait();
     let r = replay.wait_with_output().unwrap();
-    assert!(r.status.success(), "replay failed: {}", String::from_utf8_lossy(&r.stderr));
+    assert!(
+        r.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&r.stderr)
+    );
     let want = lines(&std::fs::read_to_string(&results).unwrap());
-    assert!(want.len() >= 40, "the demo has 42 scans, results has {}", want.len());
-    assert!(want.iter().any(|f| !f["persons"].as_array().unwrap().is_empty()), "people must be estimated");
+    assert!(
+        want.len() >= 40,
+        "the demo has 42 scans, results has {}",
+        want.len()
+    );
+    assert!(
+        want.iter()
+            .any(|f| !f["persons"].as_array().unwrap().is_empty()),
+        "people must be estimated"
+    );
     for (name, out) in [("rust", rust_out), ("python", py_out)] {
         let out = out.join().unwrap();
-        assert!(out.status.success(), "{name} subscriber: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{name} subscriber: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let got = lines(&String::from_utf8_lossy(&out.stdout));
-        let ids = |v: &[Value]| v.iter().map(|f| f["frame_id"].as_u64().unwrap_or(0)).collect::<Vec<_>>();
-        assert_eq!(ids(&got), ids(&want), "{name} subscriber got {} of {} frames", got.len(), want.len());
+        let ids = |v: &[Value]| {
+            v.iter()
+                .map(|f| f["frame_id"].as_u64().unwrap_or(0))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            ids(&got),
+            ids(&want),
+            "{name} subscriber got {} of {} frames",
+            got.len(),
+            want.len()
+        );
         for (g, w) in got.iter().zip(&want) {
-            assert!(same(g, w), "{name} subscriber frame {} differs:\n{g}\n{w}", w["frame_id"]);
+            assert!(
+                same(g, w),
+                "{name} subscriber frame {} differs:\n{g}\n{w}",
+                w["frame_id"]
+            );
         }
     }
     let _ = std::fs::remove_file(results);
@@ -123,11 +189,23 @@ fn rust_and_python_subscribers_receive_every_frame() {
 fn python_ctypes_layout_equals_the_rust_layout() {
     let Some(py) = python() else { return };
     let rust: Value = serde_json::from_slice(
-        &Command::new(env!("CARGO_BIN_EXE_livehps")).args(["echo", "--layout"]).output().unwrap().stdout,
+        &Command::new(env!("CARGO_BIN_EXE_livehps"))
+            .args(["echo", "--layout"])
+            .output()
+            .unwrap()
+            .stdout,
     )
     .unwrap();
-    let out = Command::new(&py).arg(root().join("clients/python/livehps_client.py")).arg("--layout").output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(&py)
+        .arg(root().join("clients/python/livehps_client.py"))
+        .arg("--layout")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let pyl: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(rust["layout_version"], pyl["layout_version"]);
     assert_eq!(rust["type_names"], pyl["type_names"]);

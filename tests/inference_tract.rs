@@ -14,7 +14,10 @@ fn dir() -> Option<PathBuf> {
     if d.join("model.onnx").exists() {
         Some(d)
     } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!("{}: no inference reference (run training/tools/inference_reference.py)", d.display());
+        panic!(
+            "{}: no inference reference (run training/tools/inference_reference.py)",
+            d.display()
+        );
     } else {
         eprintln!("skipping: no inference reference at {}", d.display());
         None
@@ -41,10 +44,12 @@ fn tract_matches_onnxruntime_and_preprocessing_matches_training() {
         let frames: Vec<Vec<[f32; 3]>> = (0..t)
             .map(|f| {
                 let n = counts[w * t + f] as usize;
-                (0..n).map(|i| {
-                    let o = ((w * t + f) * p + i) * 3;
-                    [raw[o], raw[o + 1], raw[o + 2]]
-                }).collect()
+                (0..n)
+                    .map(|i| {
+                        let o = ((w * t + f) * p + i) * 3;
+                        [raw[o], raw[o + 1], raw[o + 2]]
+                    })
+                    .collect()
             })
             .collect();
         sample_window(
@@ -59,7 +64,12 @@ fn tract_matches_onnxruntime_and_preprocessing_matches_training() {
     let want_loc = load(&d, "loc").to_f32();
     let flat: Vec<f32> = pts.iter().flatten().copied().collect();
     let bad = flat.iter().zip(&want_pts).filter(|(a, b)| a != b).count();
-    assert_eq!(bad, 0, "{bad} of {} preprocessed coordinates differ from training's", flat.len());
+    assert_eq!(
+        bad,
+        0,
+        "{bad} of {} preprocessed coordinates differ from training's",
+        flat.len()
+    );
     let flat_loc: Vec<f32> = loc.iter().flatten().copied().collect();
     assert_eq!(flat_loc, want_loc);
 
@@ -89,14 +99,22 @@ fn tract_matches_onnxruntime_and_preprocessing_matches_training() {
             worst = worst.max((out[w].trans_bias[c] - bias[last * 3 + c]).abs());
         }
     }
-    assert!(worst <= 1e-4, "tract and onnxruntime differ by up to {worst}");
+    assert!(
+        worst <= 1e-4,
+        "tract and onnxruntime differ by up to {worst}"
+    );
     eprintln!("tract vs onnxruntime: max abs difference {worst:.2e} over {b} windows");
 }
 
 #[test]
 fn a_missing_or_wrong_model_is_a_clear_error() {
-    let e = Network::load(std::path::Path::new("/nonexistent/model.onnx"), 1).err().unwrap();
-    assert!(e.to_string().contains("/nonexistent/model.onnx") && e.to_string().contains("not found"), "{e}");
+    let e = Network::load(std::path::Path::new("/nonexistent/model.onnx"), 1)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string().contains("/nonexistent/model.onnx") && e.to_string().contains("not found"),
+        "{e}"
+    );
     let junk = std::env::temp_dir().join(format!("livehps-junk-{}.onnx", std::process::id()));
     std::fs::write(&junk, b"not onnx").unwrap();
     let e = Network::load(&junk, 1).err().unwrap();

@@ -33,18 +33,42 @@ fn frames_arrive_intact_and_a_stuck_subscriber_never_blocks() {
         assert!(publisher.publish_humans(&frame(i)), "publish {i}");
         if i % 4 == 3 {
             reader
-                .wait(Duration::from_millis(100), |f| got.push((f.frame_id, f.n_persons, f.persons[1].translation, f.persons[1].joints[23])), |_| {})
+                .wait(
+                    Duration::from_millis(100),
+                    |f| {
+                        got.push((
+                            f.frame_id,
+                            f.n_persons,
+                            f.persons[1].translation,
+                            f.persons[1].joints[23],
+                        ))
+                    },
+                    |_| {},
+                )
                 .unwrap();
         }
     }
     let ids: Vec<u64> = got.iter().map(|g| g.0).collect();
-    assert_eq!(ids, (0..200).collect::<Vec<_>>(), "a reading subscriber sees every frame");
-    assert!(got.iter().all(|g| g.1 == 2 && g.2 == [g.0 as f32, 1.0, 1.0] && g.3 == [0.5, 0.25, g.0 as f32]));
+    assert_eq!(
+        ids,
+        (0..200).collect::<Vec<_>>(),
+        "a reading subscriber sees every frame"
+    );
+    assert!(
+        got.iter()
+            .all(|g| g.1 == 2 && g.2 == [g.0 as f32, 1.0, 1.0] && g.3 == [0.5, 0.25, g.0 as f32])
+    );
     let mut stats = Stats::default();
     stats.frames_published = 200;
     assert!(publisher.publish_stats(&stats));
     let mut seen = 0;
-    reader.wait(Duration::from_millis(100), |_| {}, |s| seen = s.frames_published).unwrap();
+    reader
+        .wait(
+            Duration::from_millis(100),
+            |_| {},
+            |s| seen = s.frames_published,
+        )
+        .unwrap();
     assert_eq!(seen, 200);
     assert_eq!(publisher.failures, 0);
 }
@@ -54,6 +78,12 @@ fn layout_is_stable_and_described() {
     let l = livehps::ipc::types::layout_json();
     assert_eq!(l["Person"]["size"], std::mem::size_of::<Person>());
     assert_eq!(l["HumanFrame"]["offsets"]["persons"], 40);
-    assert_eq!(std::mem::size_of::<Person>(), 16 + 24 * 12 + 24 * 36 + 40 + 12 + 24 * 12);
-    assert_eq!(std::mem::size_of::<HumanFrame>(), 40 + 32 * std::mem::size_of::<Person>());
+    assert_eq!(
+        std::mem::size_of::<Person>(),
+        16 + 24 * 12 + 24 * 36 + 40 + 12 + 24 * 12
+    );
+    assert_eq!(
+        std::mem::size_of::<HumanFrame>(),
+        40 + 32 * std::mem::size_of::<Person>()
+    );
 }

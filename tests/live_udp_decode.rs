@@ -13,7 +13,13 @@ use std::time::{Duration, Instant};
 
 #[test]
 fn scans_and_imu_arrive_over_loopback_udp() {
-    let mut info = synthetic_sensor("OS-1-32", 32, "512x10", LidarProfile::RNG19_RFL8_SIG16_NIR16).unwrap();
+    let mut info = synthetic_sensor(
+        "OS-1-32",
+        32,
+        "512x10",
+        LidarProfile::RNG19_RFL8_SIG16_NIR16,
+    )
+    .unwrap();
     // Ephemeral ports: bind first, then tell the decoder what we got.
     let cfg = UdpConfig {
         bind: "127.0.0.1".parse().unwrap(),
@@ -34,12 +40,26 @@ fn scans_and_imu_arrive_over_loopback_udp() {
     let frames: Vec<Vec<Vec<u8>>> = (0..3u32)
         .map(|f| {
             let mut v = Vec::new();
-            em.emit_frame(f, |m| m as u64, |m, b| PixelRepr { range: (3000 + m + b * 10) as u32, ..Default::default() }, |p| v.push(p.to_vec()));
+            em.emit_frame(
+                f,
+                |m| m as u64,
+                |m, b| PixelRepr {
+                    range: (3000 + m + b * 10) as u32,
+                    ..Default::default()
+                },
+                |p| v.push(p.to_vec()),
+            );
             v
         })
         .collect();
     let mut imu = [0u8; 48];
-    ImuRepr { timestamp_ns: 5, gyro_timestamp_ns: 6, accel: [0.0, 0.0, 9.80665], gyro: [0.0; 3] }.emit_legacy(4, &mut imu);
+    ImuRepr {
+        timestamp_ns: 5,
+        gyro_timestamp_ns: 6,
+        accel: [0.0, 0.0, 9.80665],
+        gyro: [0.0; 3],
+    }
+    .emit_legacy(4, &mut imu);
 
     let mut scans = Vec::new();
     let mut imu_samples = 0;
@@ -47,13 +67,16 @@ fn scans_and_imu_arrive_over_loopback_udp() {
         for (i, p) in f.iter().enumerate() {
             tx.send_to(p, ("127.0.0.1", ports[0])).unwrap();
             if i == 10 {
-                tx.send_to(b"not an ouster packet", ("127.0.0.1", ports[0])).unwrap();
+                tx.send_to(b"not an ouster packet", ("127.0.0.1", ports[0]))
+                    .unwrap();
                 tx.send_to(&imu, ("127.0.0.1", ports[1])).unwrap();
             }
             // Drain as we go so the socket buffer never overflows.
             while let Next::Datagram(d) = src.next().unwrap() {
                 set.push(&d, |_, ev| match ev {
-                    SensorEvent::Scan(s) => scans.push((s.frame_id, s.complete, s.range[5 * 512 + 7])),
+                    SensorEvent::Scan(s) => {
+                        scans.push((s.frame_id, s.complete, s.range[5 * 512 + 7]))
+                    }
                     SensorEvent::Imu(_) => imu_samples += 1,
                 });
                 if d.payload.is_empty() {
@@ -73,7 +96,10 @@ fn scans_and_imu_arrive_over_loopback_udp() {
             Next::Idle | Next::End => {}
         }
     }
-    assert_eq!(scans, vec![(0, true, 3057), (1, true, 3057), (2, true, 3057)]);
+    assert_eq!(
+        scans,
+        vec![(0, true, 3057), (1, true, 3057), (2, true, 3057)]
+    );
     assert_eq!(imu_samples, 3);
     assert_eq!(set.stats(0).wrong_size, 3);
     assert_eq!(src.stats().kernel_drops, 0);

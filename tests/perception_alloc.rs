@@ -55,7 +55,13 @@ fn steady_state_scans_allocate_nothing() {
     let info = synthetic_sensor("OS-1-64", 64, "1024x10", LidarProfile::Legacy).unwrap();
     let lut = XyzLut::new(&info, false);
     let mut scene = SynthScene::yard(14.0);
-    let p = |id, pos, vel| SynthPerson { id, pos, vel, radius: 0.25, height: 1.75 };
+    let p = |id, pos, vel| SynthPerson {
+        id,
+        pos,
+        vel,
+        radius: 0.25,
+        height: 1.75,
+    };
     // Walkers who cross side by side (merged clusters, track-seeded splits), one who walks
     // behind a wall and back out (coasting, re-identification), and one who walks out of
     // the yard (track death) while another walks in later (birth into a reused slot).
@@ -66,7 +72,10 @@ fn steady_state_scans_allocate_nothing() {
         p(4, [-4.0, 4.0], [0.0, 1.5]),
         p(5, [-30.0, 6.0], [3.0, 0.0]),
     ];
-    scene.boxes.push(livehps::perception::synth::Aabb { min: [3.0, 1.0, -2.0], max: [7.0, 1.3, 1.0] });
+    scene.boxes.push(livehps::perception::synth::Aabb {
+        min: [3.0, 1.0, -2.0],
+        max: [7.0, 1.3, 1.0],
+    });
     let mut perception = Perception::new(&info, PerceptionConfig::default()).unwrap();
     let mut scan = LidarScan::new(lut.w, lut.h, LidarProfile::Legacy);
     let mut labels = vec![0u32; lut.w * lut.h];
@@ -89,5 +98,9 @@ fn steady_state_scans_allocate_nothing() {
     // measured scans as well as before.
     assert!(max_people >= 4, "{max_people}");
     assert!(births >= 5, "{births}");
-    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations in {measured} steady-state scans");
+    assert_eq!(
+        ALLOCATIONS.load(Ordering::Relaxed),
+        0,
+        "allocations in {measured} steady-state scans"
+    );
 }

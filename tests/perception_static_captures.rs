@@ -17,12 +17,30 @@ use std::path::PathBuf;
 
 /// Capture and metadata pairs, as tests/ouster_reference.rs pairs them (lidar captures only).
 const PAIRS: &[(&str, &str)] = &[
-    ("OS-0-32-U1_v2.2.0_1024x10.pcap", "OS-0-32-U1_v2.2.0_1024x10.json"),
-    ("OS-1-128_767798045_1024x10_20230712_120049.pcap", "OS-1-128_767798045_1024x10_20230712_120049.json"),
-    ("OS-1-128_v2.3.0_1024x10_lb_n3.pcap", "OS-1-128_v2.3.0_1024x10.json"),
-    ("OS-1-32-G_v2.1.1_1024x10.pcap", "OS-1-32-G_v2.1.1_1024x10.json"),
-    ("OS-1-64_1024x10_fw20.pcap", "OS-1-64_sensor_config_reduced.json"),
-    ("OS-2-128-U1_v2.3.0_1024x10.pcap", "OS-2-128-U1_v2.3.0_1024x10.json"),
+    (
+        "OS-0-32-U1_v2.2.0_1024x10.pcap",
+        "OS-0-32-U1_v2.2.0_1024x10.json",
+    ),
+    (
+        "OS-1-128_767798045_1024x10_20230712_120049.pcap",
+        "OS-1-128_767798045_1024x10_20230712_120049.json",
+    ),
+    (
+        "OS-1-128_v2.3.0_1024x10_lb_n3.pcap",
+        "OS-1-128_v2.3.0_1024x10.json",
+    ),
+    (
+        "OS-1-32-G_v2.1.1_1024x10.pcap",
+        "OS-1-32-G_v2.1.1_1024x10.json",
+    ),
+    (
+        "OS-1-64_1024x10_fw20.pcap",
+        "OS-1-64_sensor_config_reduced.json",
+    ),
+    (
+        "OS-2-128-U1_v2.3.0_1024x10.pcap",
+        "OS-2-128-U1_v2.3.0_1024x10.json",
+    ),
     ("crc_test.pcap", "crc_test.json"),
     ("shot_limiting_test.pcap", "shot_limiting_test.json"),
     ("windowed_frame1.pcap", "windowed_frame1_0.json"),
@@ -88,7 +106,11 @@ fn static_real_captures_have_no_person_tracks() {
         let (most, detections) = max_people(&info, &scans, PerceptionConfig::default());
         // Without the background model only ground removal and the person test stand
         // between the clutter of a real scene and a false person: reported, not asserted.
-        let no_bg = PerceptionConfig { bg_learn_scans: 0, bg_relearn_fraction: 0.0, ..PerceptionConfig::default() };
+        let no_bg = PerceptionConfig {
+            bg_learn_scans: 0,
+            bg_relearn_fraction: 0.0,
+            ..PerceptionConfig::default()
+        };
         let (most_no_bg, _) = max_people(&info, &scans, no_bg);
         eprintln!(
             "{pcap}: {} scans {}x{}: people {most} (detections {detections}); without background model: {most_no_bg}",

@@ -7,12 +7,20 @@ use livehps::ouster::lut::XyzLut;
 use livehps::ouster::metadata::{SensorInfo, synthetic_sensor};
 use livehps::ouster::packet::LidarProfile;
 use livehps::ouster::scan::LidarScan;
-use livehps::perception::metrics::{EvalOptions, HypPerson, MotAccumulator, TrackingReport, TruthPerson};
+use livehps::perception::metrics::{
+    EvalOptions, HypPerson, MotAccumulator, TrackingReport, TruthPerson,
+};
 use livehps::perception::synth::{Aabb, SynthPerson, SynthScene};
 use livehps::perception::{Perception, PerceptionConfig};
 
 fn person(id: u32, pos: [f32; 2], vel: [f32; 2]) -> SynthPerson {
-    SynthPerson { id, pos, vel, radius: 0.25, height: 1.75 }
+    SynthPerson {
+        id,
+        pos,
+        vel,
+        radius: 0.25,
+        height: 1.75,
+    }
 }
 
 /// Runs `scans` scans at 10 Hz; people are offset in time so that they are absent (far
@@ -42,8 +50,15 @@ fn run(
             .people
             .iter()
             .map(|sp| {
-                let px: Vec<u32> = (0..labels.len() as u32).filter(|&i| labels[i as usize] == sp.id).collect();
-                TruthPerson { id: sp.id, pos: sp.at(t), num_points: px.len() as u32, pixels: Some(px) }
+                let px: Vec<u32> = (0..labels.len() as u32)
+                    .filter(|&i| labels[i as usize] == sp.id)
+                    .collect();
+                TruthPerson {
+                    id: sp.id,
+                    pos: sp.at(t),
+                    num_points: px.len() as u32,
+                    pixels: Some(px),
+                }
             })
             .collect();
         let hyp: Vec<HypPerson> = p
@@ -52,7 +67,11 @@ fn run(
             .map(|t| {
                 let mut px: Vec<u32> = p.track_pixels(t).collect();
                 px.sort_unstable();
-                HypPerson { id: t.id, pos: [t.centroid[0], t.centroid[1]], pixels: px }
+                HypPerson {
+                    id: t.id,
+                    pos: [t.centroid[0], t.centroid[1]],
+                    pixels: px,
+                }
             })
             .collect();
         mot.frame(&truth, &hyp);
@@ -79,14 +98,29 @@ fn walkers_crossing_side_by_side_keep_ids_and_their_points() {
         sp.pos = [sp.pos[0] - 2.0 * sp.vel[0], sp.pos[1] - 2.0 * sp.vel[1]];
     }
     // Learning sees them walking in the open, which the model sees past; score from 3 s.
-    let r = run(&info, &scene, PerceptionConfig::default(), 110, 30, |_, _| {});
+    let r = run(
+        &info,
+        &scene,
+        PerceptionConfig::default(),
+        110,
+        30,
+        |_, _| {},
+    );
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
     assert_eq!(r.id_switches, 0);
     assert_eq!(r.false_positives, 0);
     assert_eq!(r.mostly_tracked, 3);
     assert!(r.mota >= 0.95, "MOTA {}", r.mota);
-    assert!(r.min_person_precision.unwrap() >= 0.95, "{:?}", r.min_person_precision);
-    assert!(r.min_person_recall.unwrap() >= 0.95, "{:?}", r.min_person_recall);
+    assert!(
+        r.min_person_precision.unwrap() >= 0.95,
+        "{:?}",
+        r.min_person_precision
+    );
+    assert!(
+        r.min_person_recall.unwrap() >= 0.95,
+        "{:?}",
+        r.min_person_recall
+    );
     for pr in &r.per_person {
         assert_eq!(pr.track_ids, 1, "person {} got several tracks", pr.id);
     }
@@ -103,21 +137,39 @@ fn without_background_ground_walls_and_clutter_are_not_people_on_a_slope() {
     let g2 = gz(&scene, 6.0, 6.0);
     scene.boxes.extend([
         // A crate 0.6 m tall, a 3.5 m pole, a 1.2 m tall 4 m long hedge.
-        Aabb { min: [4.0, -4.0, g0 - 0.2], max: [4.6, -3.4, g0 + 0.6] },
-        Aabb { min: [-5.0, 2.0, g1 - 0.2], max: [-4.9, 2.1, g1 + 3.5] },
-        Aabb { min: [6.0, 6.0, g2 - 0.3], max: [10.0, 6.5, g2 + 1.2] },
+        Aabb {
+            min: [4.0, -4.0, g0 - 0.2],
+            max: [4.6, -3.4, g0 + 0.6],
+        },
+        Aabb {
+            min: [-5.0, 2.0, g1 - 0.2],
+            max: [-4.9, 2.1, g1 + 3.5],
+        },
+        Aabb {
+            min: [6.0, 6.0, g2 - 0.3],
+            max: [10.0, 6.5, g2 + 1.2],
+        },
     ]);
     scene.people = vec![person(1, [-3.0, -6.0], [0.0, 1.0])];
     // No learning: every return is foreground, so only ground removal and the person test
     // stand between the scene and false people.
-    let cfg = PerceptionConfig { bg_learn_scans: 0, ..PerceptionConfig::default() };
+    let cfg = PerceptionConfig {
+        bg_learn_scans: 0,
+        ..PerceptionConfig::default()
+    };
     let mut max_people = 0;
-    let r = run(&info, &scene, cfg, 30, 5, |_, p| max_people = max_people.max(p.people().count()));
+    let r = run(&info, &scene, cfg, 30, 5, |_, p| {
+        max_people = max_people.max(p.people().count())
+    });
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
     assert_eq!(max_people, 1);
     assert_eq!(r.false_positives, 0);
     assert_eq!(r.mostly_tracked, 1);
-    assert!(r.min_person_recall.unwrap() >= 0.9, "{:?}", r.min_person_recall);
+    assert!(
+        r.min_person_recall.unwrap() >= 0.9,
+        "{:?}",
+        r.min_person_recall
+    );
 }
 
 #[test]
@@ -139,12 +191,19 @@ fn a_person_standing_still_for_over_a_minute_stays_tracked() {
         scene.render(&lut, t, k, &mut scan, &mut labels);
         p.process(&scan);
         if k >= walk_until {
-            let people: Vec<u32> = p.people().filter(|t| t.num_points > 0).map(|t| t.id).collect();
+            let people: Vec<u32> = p
+                .people()
+                .filter(|t| t.num_points > 0)
+                .map(|t| t.id)
+                .collect();
             assert_eq!(people.len(), 1, "scan {k}: {people:?}");
             ids.push(people[0]);
         }
     }
-    assert!(ids.iter().all(|&i| i == ids[0]), "id changed while standing");
+    assert!(
+        ids.iter().all(|&i| i == ids[0]),
+        "id changed while standing"
+    );
 }
 
 #[test]
@@ -155,21 +214,40 @@ fn people_in_view_from_the_start_are_tracked_during_learning() {
     // for 5 scans and the track has 3 hits) and stay tracked under one id each.
     let info = synthetic_sensor("OS-1-64", 64, "1024x10", LidarProfile::Legacy).unwrap();
     let mut scene = SynthScene::yard(15.0);
-    scene.people = vec![person(1, [-6.0, -5.0], [1.2, 0.0]), person(2, [5.0, 6.0], [0.0, -1.0])];
+    scene.people = vec![
+        person(1, [-6.0, -5.0], [1.2, 0.0]),
+        person(2, [5.0, 6.0], [0.0, -1.0]),
+    ];
     let mut first_seen = [None; 2];
-    let r = run(&info, &scene, PerceptionConfig::default(), 40, 10, |k, p| {
-        for t in p.people().filter(|t| t.num_points > 0) {
-            for (j, sp) in scene.people.iter().enumerate() {
-                let at = sp.at(k as f32 * 0.1);
-                if (t.centroid[0] - at[0]).hypot(t.centroid[1] - at[1]) < 0.7 && first_seen[j].is_none() {
-                    first_seen[j] = Some(k);
+    let r = run(
+        &info,
+        &scene,
+        PerceptionConfig::default(),
+        40,
+        10,
+        |k, p| {
+            for t in p.people().filter(|t| t.num_points > 0) {
+                for (j, sp) in scene.people.iter().enumerate() {
+                    let at = sp.at(k as f32 * 0.1);
+                    if (t.centroid[0] - at[0]).hypot(t.centroid[1] - at[1]) < 0.7
+                        && first_seen[j].is_none()
+                    {
+                        first_seen[j] = Some(k);
+                    }
                 }
             }
-        }
-    });
-    eprintln!("first seen {first_seen:?}; {}", serde_json::to_string_pretty(&r).unwrap());
+        },
+    );
+    eprintln!(
+        "first seen {first_seen:?}; {}",
+        serde_json::to_string_pretty(&r).unwrap()
+    );
     for (j, f) in first_seen.iter().enumerate() {
-        assert!(f.is_some_and(|k| k <= 12), "person {} first tracked at {f:?}", j + 1);
+        assert!(
+            f.is_some_and(|k| k <= 12),
+            "person {} first tracked at {f:?}",
+            j + 1
+        );
     }
     assert_eq!(r.false_positives, 0);
     assert_eq!(r.id_switches, 0);

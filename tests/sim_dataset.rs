@@ -2,9 +2,9 @@
 //! subject, truth that the body model reproduces, nearest vertices that are the mesh's
 //! nearest, and determinism from the seed.
 
+use livehps::body::BodyModel;
 use livehps::body::npz::Npz;
 use livehps::body::rotation::axis_angle_to_matrix;
-use livehps::body::BodyModel;
 use livehps::sim::dataset::sequence::Augment;
 use livehps::sim::dataset::{DatasetOptions, generate};
 use livehps::sim::sensor::SensorModel;
@@ -41,14 +41,22 @@ fn options(out: &Path, mocap: &Path) -> DatasetOptions {
         beams: 64,
         mode: "1024x10".into(),
         per_shard: 8,
-        augment: Augment { max_distance_m: 12.0, noise_prob: 0.5, crop_prob: 0.5, ..Augment::default() },
+        augment: Augment {
+            max_distance_m: 12.0,
+            noise_prob: 0.5,
+            crop_prob: 0.5,
+            ..Augment::default()
+        },
         sensor: SensorModel::default(),
     }
 }
 
 fn f32s(z: &mut Npz, k: &str) -> (Vec<usize>, Vec<f32>) {
     let a = z.array(k).unwrap();
-    (a.shape.clone(), a.to_f64().into_iter().map(|x| x as f32).collect())
+    (
+        a.shape.clone(),
+        a.to_f64().into_iter().map(|x| x as f32).collect(),
+    )
 }
 
 fn i64s(z: &mut Npz, k: &str) -> (Vec<usize>, Vec<i64>) {
@@ -64,13 +72,19 @@ fn dataset_layout_split_truth_and_determinism() {
     let o = options(&out, &mocap);
     let s = generate(&o).unwrap();
     assert_eq!(s.counts, [16, 2, 2]);
-    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(m["format"], "livehps-seq-v1");
     assert_eq!(m["T"], 8);
     assert_eq!(m["max_points"], 64);
     assert_eq!(m["subjects"]["test"], serde_json::json!(["10"]));
     assert_eq!(m["counts"]["train"], 16);
-    let names: Vec<String> = m["subject_names"].as_array().unwrap().iter().map(|x| x.as_str().unwrap().to_string()).collect();
+    let names: Vec<String> = m["subject_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_str().unwrap().to_string())
+        .collect();
     let shards = m["shards"].as_array().unwrap();
     let total: u64 = shards.iter().map(|s| s["n"].as_u64().unwrap()).sum();
     assert_eq!(total, 20);
@@ -111,7 +125,11 @@ fn dataset_layout_split_truth_and_determinism() {
             for f in 0..t {
                 let fi = i * t + f;
                 let k = num[fi] as usize;
-                assert!(k <= p && k as i64 <= tru[fi] + (tru[fi] / 10 + 2), "stored {k} true {}", tru[fi]);
+                assert!(
+                    k <= p && k as i64 <= tru[fi] + (tru[fi] / 10 + 2),
+                    "stored {k} true {}",
+                    tru[fi]
+                );
                 let pose_m = std::array::from_fn(|j| {
                     let o = (fi * 24 + j) * 3;
                     axis_angle_to_matrix([pose[o], pose[o + 1], pose[o + 2]])
@@ -126,7 +144,10 @@ fn dataset_layout_split_truth_and_determinism() {
                 }
                 for q in 0..p {
                     let o = (fi * p + q) * 3;
-                    let (pt, v) = ([pts[o], pts[o + 1], pts[o + 2]], [nv[o], nv[o + 1], nv[o + 2]]);
+                    let (pt, v) = (
+                        [pts[o], pts[o + 1], pts[o + 2]],
+                        [nv[o], nv[o + 1], nv[o + 2]],
+                    );
                     if q >= k {
                         assert!(pt == [0.0; 3] && v == [0.0; 3], "padding is zero");
                         continue;
@@ -134,22 +155,42 @@ fn dataset_layout_split_truth_and_determinism() {
                     points_seen += 1;
                     // The stored nearest vertex is the posed mesh's nearest one.
                     let d2 = |a: [f32; 3]| (0..3).map(|c| (a[c] - pt[c]).powi(2)).sum::<f32>();
-                    let best = out_body.vertices.iter().map(|v| d2(*v)).fold(f32::MAX, f32::min);
-                    assert!((d2(v) - best).abs() < 1e-5, "nearest vertex {} vs brute {}", d2(v), best);
+                    let best = out_body
+                        .vertices
+                        .iter()
+                        .map(|v| d2(*v))
+                        .fold(f32::MAX, f32::min);
+                    assert!(
+                        (d2(v) - best).abs() < 1e-5,
+                        "nearest vertex {} vs brute {}",
+                        d2(v),
+                        best
+                    );
                     if noise[fi * p + q] == 0 {
-                        assert!(best.sqrt() < 0.06, "a person point lies on the body ({} m off)", best.sqrt());
+                        assert!(
+                            best.sqrt() < 0.06,
+                            "a person point lies on the body ({} m off)",
+                            best.sqrt()
+                        );
                     }
                 }
             }
         }
     }
-    assert!(points_seen > 1000, "the test must see points ({points_seen})");
+    assert!(
+        points_seen > 1000,
+        "the test must see points ({points_seen})"
+    );
     // Same seed, same bytes.
     let out2 = out.with_extension("again");
     let _ = std::fs::remove_dir_all(&out2);
     generate(&options(&out2, &mocap)).unwrap();
     for f in ["train-00000.npz", "test-00000.npz"] {
-        assert_eq!(std::fs::read(out.join(f)).unwrap(), std::fs::read(out2.join(f)).unwrap(), "{f}");
+        assert_eq!(
+            std::fs::read(out.join(f)).unwrap(),
+            std::fs::read(out2.join(f)).unwrap(),
+            "{f}"
+        );
     }
     for d in [&out, &out2, &mocap] {
         let _ = std::fs::remove_dir_all(d);

@@ -17,9 +17,15 @@ fn root() -> PathBuf {
 }
 
 fn post(host: &str, body: &str) -> Result<u16, String> {
-    livehps::ouster::http::request("POST", host, "/api/v1/sensor/config", Some(body.as_bytes()), Duration::from_secs(2))
-        .map(|r| r.status)
-        .map_err(|e| e.to_string())
+    livehps::ouster::http::request(
+        "POST",
+        host,
+        "/api/v1/sensor/config",
+        Some(body.as_bytes()),
+        Duration::from_secs(2),
+    )
+    .map(|r| r.status)
+    .map_err(|e| e.to_string())
 }
 
 #[test]
@@ -43,7 +49,10 @@ fn emulated_sensor_streams_decodable_scans_at_the_real_rate() {
     };
     let started = Instant::now();
     let emu = Emulator::start(
-        EmuSource::Scene { spec: spec.clone(), default_body: body.clone() },
+        EmuSource::Scene {
+            spec: spec.clone(),
+            default_body: body.clone(),
+        },
         opts,
         Some("127.0.0.1:0".parse().unwrap()),
     )
@@ -58,9 +67,14 @@ fn emulated_sensor_streams_decodable_scans_at_the_real_rate() {
     // The scene has 5 frames and repeats; take the first pass's first four.
     while scans.len() < 4 {
         let n = lidar.recv(&mut buf).expect("lidar packets must arrive");
-        dec.lidar(&buf[..n], |s| scans.push((s.frame_id, s.complete, s.range.clone()))).unwrap();
+        dec.lidar(&buf[..n], |s| {
+            scans.push((s.frame_id, s.complete, s.range.clone()))
+        })
+        .unwrap();
     }
-    let n = imu.recv(&mut buf).expect("IMU packets must arrive on their port");
+    let n = imu
+        .recv(&mut buf)
+        .expect("IMU packets must arrive on their port");
     assert_eq!(n, 48, "legacy IMU packet");
     // The scans are the simulation's, frame by frame.
     let mut sim = SceneSim::new(&spec, &body).unwrap();
@@ -71,17 +85,25 @@ fn emulated_sensor_streams_decodable_scans_at_the_real_rate() {
         assert_eq!(range, &want, "frame {frame_id}");
     }
     // Four scans out at 10 Hz: at least ~0.3 s of real time.
-    assert!(started.elapsed() >= Duration::from_millis(300), "paced at the sensor rate: {:?}", started.elapsed());
+    assert!(
+        started.elapsed() >= Duration::from_millis(300),
+        "paced at the sensor rate: {:?}",
+        started.elapsed()
+    );
     // Config: a bad key is refused naming it; a new lidar port moves the stream.
     let e = post(&host, r#"{"udp_port_lidarr": 1}"#).unwrap_err();
     assert!(e.contains("400") && e.contains("udp_port_lidarr"), "{e}");
     let e = post(&host, r#"{"columns_per_packet": 8}"#).unwrap_err();
     assert!(e.contains("columns_per_packet"), "{e}");
     let port = other.local_addr().unwrap().port();
-    assert_eq!(post(&host, &format!(r#"{{"udp_port_lidar": {port}}}"#)).unwrap(), 204);
+    assert_eq!(
+        post(&host, &format!(r#"{{"udp_port_lidar": {port}}}"#)).unwrap(),
+        204
+    );
     let n = other.recv(&mut buf).expect("packets follow the new port");
     assert!(n > 1000);
-    let cfg = livehps::ouster::http::get(&host, "/api/v1/sensor/config", Duration::from_secs(2)).unwrap();
+    let cfg =
+        livehps::ouster::http::get(&host, "/api/v1/sensor/config", Duration::from_secs(2)).unwrap();
     let cfg: serde_json::Value = serde_json::from_slice(&cfg.body).unwrap();
     assert_eq!(cfg["udp_port_lidar"], port);
     emu.stop().unwrap();

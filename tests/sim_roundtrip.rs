@@ -59,8 +59,17 @@ fn decode(dir: &Path) -> Decoded {
         }
     }
     set.flush(&mut on);
-    assert_eq!(set.stats(0).dropped(), 0, "no packet may be rejected: {:?}", set.stats(0));
-    Decoded { info, ranges, complete }
+    assert_eq!(
+        set.stats(0).dropped(),
+        0,
+        "no packet may be rejected: {:?}",
+        set.stats(0)
+    );
+    Decoded {
+        info,
+        ranges,
+        complete,
+    }
 }
 
 fn round_trip(profile: &str, window: Option<[usize; 2]>, xyz_tol_m: f32) {
@@ -76,8 +85,15 @@ fn round_trip(profile: &str, window: Option<[usize; 2]>, xyz_tol_m: f32) {
     let summary = record(&mut sim, &dir, None, false, ip, ip, true).unwrap();
     assert!(summary.imu_packets > 0);
     let dec = decode(&dir);
-    assert_eq!(dec.ranges.len(), sim.frames, "{profile}: one scan per frame");
-    assert!(dec.complete.iter().all(|c| *c), "{profile}: every scan complete");
+    assert_eq!(
+        dec.ranges.len(),
+        sim.frames,
+        "{profile}: one scan per frame"
+    );
+    assert!(
+        dec.complete.iter().all(|c| *c),
+        "{profile}: every scan complete"
+    );
     let lut = XyzLut::new(&dec.info, false);
     let mut sim2 = SceneSim::new(&spec, &body).unwrap();
     let (w, h) = (sim2.info.columns_per_frame, sim2.info.pixels_per_column);
@@ -86,7 +102,11 @@ fn round_trip(profile: &str, window: Option<[usize; 2]>, xyz_tol_m: f32) {
         sim2.step(k);
         for p in 0..w * h {
             let (row, col) = (p / w, p % w);
-            let want = if sim2.info.in_window(col) { sim2.returns.pixels[p].range } else { 0 };
+            let want = if sim2.info.in_window(col) {
+                sim2.returns.pixels[p].range
+            } else {
+                0
+            };
             assert_eq!(got[p], want, "{profile} frame {k} pixel ({row}, {col})");
             if want == 0 {
                 continue;
@@ -97,10 +117,16 @@ fn round_trip(profile: &str, window: Option<[usize; 2]>, xyz_tol_m: f32) {
             let hit = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
             let q = lut.point(row, col, got[p]);
             let err = (0..3).map(|i| (q[i] - hit[i]).powi(2)).sum::<f32>().sqrt();
-            assert!(err <= xyz_tol_m, "{profile} frame {k} pixel ({row}, {col}): xyz off by {err} m");
+            assert!(
+                err <= xyz_tol_m,
+                "{profile} frame {k} pixel ({row}, {col}): xyz off by {err} m"
+            );
         }
     }
-    assert!(returns > 1000 * sim.frames / 2, "{profile}: the scene must produce returns ({returns})");
+    assert!(
+        returns > 1000 * sim.frames / 2,
+        "{profile}: the scene must produce returns ({returns})"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -161,33 +187,68 @@ fn truth_point_counts_and_bodies_agree_with_the_capture() {
             let frame = &labels[k * w * h..(k + 1) * w * h];
             let pixels: Vec<usize> = (0..w * h).filter(|&i| frame[i] == label).collect();
             assert_eq!(pixels.len(), n, "frame {k} person {id}");
-            let listed: Vec<usize> = p["pixels"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap() as usize).collect();
-            assert_eq!(listed, pixels, "frame {k} person {id}: truth pixels are the labelled ones, sorted");
-            assert!(n > 20, "frame {k} person {id}: the test needs points on the person ({n})");
+            let listed: Vec<usize> = p["pixels"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_u64().unwrap() as usize)
+                .collect();
+            assert_eq!(
+                listed, pixels,
+                "frame {k} person {id}: truth pixels are the labelled ones, sorted"
+            );
+            assert!(
+                n > 20,
+                "frame {k} person {id}: the test needs points on the person ({n})"
+            );
             let verts = &sim2.people[id as usize - 1].vertices;
             for &i in &pixels {
                 assert_ne!(dec.ranges[k][i], 0, "a person pixel must have a return");
                 let q = lut.point(i / w, i % w, dec.ranges[k][i]);
-                let d = verts.iter().map(|v| (0..3).map(|c| (v[c] - q[c]).powi(2)).sum::<f32>()).fold(f32::MAX, f32::min);
-                assert!(d.sqrt() < 0.04, "frame {k} person {id}: point {q:?} is {} m from the mesh", d.sqrt());
+                let d = verts
+                    .iter()
+                    .map(|v| (0..3).map(|c| (v[c] - q[c]).powi(2)).sum::<f32>())
+                    .fold(f32::MAX, f32::min);
+                assert!(
+                    d.sqrt() < 0.04,
+                    "frame {k} person {id}: point {q:?} is {} m from the mesh",
+                    d.sqrt()
+                );
             }
             // Joints = FK(pose, betas) + trans, sensor frame.
-            let aa: Vec<f32> = p["pose_aa"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect();
-            let pose = std::array::from_fn(|j| axis_angle_to_matrix([aa[3 * j], aa[3 * j + 1], aa[3 * j + 2]]));
+            let aa: Vec<f32> = p["pose_aa"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap() as f32)
+                .collect();
+            let pose = std::array::from_fn(|j| {
+                axis_angle_to_matrix([aa[3 * j], aa[3 * j + 1], aa[3 * j + 2]])
+            });
             let betas: [f32; 10] = std::array::from_fn(|b| p["betas"][b].as_f64().unwrap() as f32);
-            let tr: [f32; 3] = std::array::from_fn(|c| p["translation"][c].as_f64().unwrap() as f32);
+            let tr: [f32; 3] =
+                std::array::from_fn(|c| p["translation"][c].as_f64().unwrap() as f32);
             model.forward(&pose, &betas, tr, &mut out);
             for j in 0..24 {
                 for c in 0..3 {
                     let want = p["joints"][j][c].as_f64().unwrap() as f32;
-                    assert!((out.joints[j][c] - want).abs() < 1e-3, "frame {k} person {id} joint {j}");
+                    assert!(
+                        (out.joints[j][c] - want).abs() < 1e-3,
+                        "frame {k} person {id} joint {j}"
+                    );
                 }
             }
         }
         // Every person-labelled pixel belongs to a person in the truth.
         let frame = &labels[k * w * h..(k + 1) * w * h];
-        let labelled = frame.iter().filter(|&&l| (PERSON_BASE as i64..2000).contains(&l)).count();
-        let total: u64 = persons.iter().map(|p| p["num_points"].as_u64().unwrap()).sum();
+        let labelled = frame
+            .iter()
+            .filter(|&&l| (PERSON_BASE as i64..2000).contains(&l))
+            .count();
+        let total: u64 = persons
+            .iter()
+            .map(|p| p["num_points"].as_u64().unwrap())
+            .sum();
         assert_eq!(labelled as u64, total, "frame {k}");
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -16,18 +16,32 @@ fn root() -> PathBuf {
 
 #[test]
 fn bundled_scenes_load_with_the_people_the_issue_asks_for() {
-    for (name, people) in [("walkway", 3), ("court", 7), ("crowd", 17), ("far", 1), ("demo", 3), ("test-small", 2)] {
+    for (name, people) in [
+        ("walkway", 3),
+        ("court", 7),
+        ("crowd", 17),
+        ("far", 1),
+        ("demo", 3),
+        ("test-small", 2),
+    ] {
         let s = SceneSpec::load(&root().join(format!("scenes/{name}.toml"))).unwrap();
         assert_eq!(s.people.len(), people, "{name}");
         scene_sensor(&s).unwrap();
         for p in &s.people {
             if let Some(c) = &p.clip {
-                assert!(c.exists() || !root().join("../shared").exists(), "{name}: clip {} missing", c.display());
+                assert!(
+                    c.exists() || !root().join("../shared").exists(),
+                    "{name}: clip {} missing",
+                    c.display()
+                );
             }
         }
     }
     let w = SceneSpec::load(&root().join("scenes/walkway.toml")).unwrap();
-    assert!(w.people.iter().any(|p| p.carry.is_some()), "walkway: one person carries a bag");
+    assert!(
+        w.people.iter().any(|p| p.carry.is_some()),
+        "walkway: one person carries a bag"
+    );
 }
 
 #[test]
@@ -66,7 +80,12 @@ fn committed_demo_decodes_and_its_truth_points_are_returns() {
             assert_eq!(px.len() as u64, p["num_points"].as_u64().unwrap());
             for i in px {
                 let i = i.as_u64().unwrap() as usize;
-                assert_ne!(range[i], 0, "frame {fid}: truth pixel {i} (col {}) has no return", i % w);
+                assert_ne!(
+                    range[i],
+                    0,
+                    "frame {fid}: truth pixel {i} (col {}) has no return",
+                    i % w
+                );
             }
         }
     }

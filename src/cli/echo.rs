@@ -72,7 +72,11 @@ pub fn run(args: EchoArgs) -> Result<(), CliError> {
         if args.count.is_some_and(|n| frames >= n) {
             return Ok(());
         }
-        if frames > 0 && args.idle_timeout.is_some_and(|t| last.elapsed().as_secs_f64() > t) {
+        if frames > 0
+            && args
+                .idle_timeout
+                .is_some_and(|t| last.elapsed().as_secs_f64() > t)
+        {
             return Ok(());
         }
     }

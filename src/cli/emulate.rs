@@ -80,19 +80,33 @@ pub fn run(args: EmulateArgs) -> Result<(), CliError> {
         .next()
         .ok_or_else(|| CliError(format!("--dest {}: no address", args.dest)))?;
     if !(args.speed > 0.0 && args.speed <= 100.0) {
-        return Err(CliError(format!("--speed {}: must be in (0, 100]", args.speed)));
+        return Err(CliError(format!(
+            "--speed {}: must be in (0, 100]",
+            args.speed
+        )));
     }
     if !(0.0..=1.0).contains(&args.drop_rate) {
-        return Err(CliError(format!("--drop-rate {}: must be in [0, 1]", args.drop_rate)));
+        return Err(CliError(format!(
+            "--drop-rate {}: must be in [0, 1]",
+            args.drop_rate
+        )));
     }
     if !(args.foreign_flood >= 0.0 && args.foreign_flood.is_finite()) {
-        return Err(CliError(format!("--foreign-flood {}: must be a rate >= 0 (datagrams per second)", args.foreign_flood)));
+        return Err(CliError(format!(
+            "--foreign-flood {}: must be a rate >= 0 (datagrams per second)",
+            args.foreign_flood
+        )));
     }
     if args.duration.is_some_and(|d| !(d > 0.0 && d.is_finite())) {
-        return Err(CliError("--duration: must be a number of seconds > 0".into()));
+        return Err(CliError(
+            "--duration: must be a number of seconds > 0".into(),
+        ));
     }
     let source = match (&args.scene, &args.pcap) {
-        (Some(s), None) => EmuSource::Scene { spec: SceneSpec::load(s)?, default_body: args.body_model.clone() },
+        (Some(s), None) => EmuSource::Scene {
+            spec: SceneSpec::load(s)?,
+            default_body: args.body_model.clone(),
+        },
         (None, Some(p)) => {
             let meta = match &args.meta {
                 Some(m) => m.clone(),
@@ -103,14 +117,29 @@ pub fn run(args: EmulateArgs) -> Result<(), CliError> {
                 }
             };
             if !meta.exists() {
-                return Err(CliError(format!("{}: metadata file not found (pass --meta FILE.json)", meta.display())));
+                return Err(CliError(format!(
+                    "{}: metadata file not found (pass --meta FILE.json)",
+                    meta.display()
+                )));
             }
-            EmuSource::Pcap { path: p.clone(), info: SensorInfo::from_file(&meta)? }
+            EmuSource::Pcap {
+                path: p.clone(),
+                info: SensorInfo::from_file(&meta)?,
+            }
         }
-        _ => return Err(CliError("emulate: pass --scene SCENE.toml or --pcap FILE".into())),
+        _ => {
+            return Err(CliError(
+                "emulate: pass --scene SCENE.toml or --pcap FILE".into(),
+            ));
+        }
     };
     let imu_port = args.imu_port.unwrap_or(dest.port().wrapping_add(1));
-    let opts = EmuOptions { dest, imu_port, speed: args.speed, repeat: args.repeat };
+    let opts = EmuOptions {
+        dest,
+        imu_port,
+        speed: args.speed,
+        repeat: args.repeat,
+    };
     let stream = StreamOptions {
         init_id: args.init_id,
         drop_rate: args.drop_rate,

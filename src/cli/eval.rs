@@ -9,7 +9,9 @@
 //! added beside `tracking` without changing it.
 
 use super::CliError;
-use crate::perception::metrics::{EvalOptions, HypPerson, MotAccumulator, TrackingReport, TruthPerson};
+use crate::perception::metrics::{
+    EvalOptions, HypPerson, MotAccumulator, TrackingReport, TruthPerson,
+};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -67,17 +69,25 @@ pub struct EvalReport {
     pub pose: Option<crate::eval::pose::PoseReport>,
 }
 
-fn open_lines(p: &Path) -> Result<impl Iterator<Item = (usize, Result<String, std::io::Error>)>, CliError> {
+fn open_lines(
+    p: &Path,
+) -> Result<impl Iterator<Item = (usize, Result<String, std::io::Error>)>, CliError> {
     let f = std::fs::File::open(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
     Ok(BufReader::new(f).lines().enumerate())
 }
 
-fn parse_line(p: &Path, n: usize, line: Result<String, std::io::Error>) -> Result<Option<Value>, CliError> {
+fn parse_line(
+    p: &Path,
+    n: usize,
+    line: Result<String, std::io::Error>,
+) -> Result<Option<Value>, CliError> {
     let line = line.map_err(|e| CliError(format!("{}: {e}", p.display())))?;
     if line.trim().is_empty() {
         return Ok(None);
     }
-    serde_json::from_str(&line).map(Some).map_err(|e| CliError(format!("{}: line {}: {e}", p.display(), n + 1)))
+    serde_json::from_str(&line)
+        .map(Some)
+        .map_err(|e| CliError(format!("{}: line {}: {e}", p.display(), n + 1)))
 }
 
 fn xy(v: &Value) -> Option<[f32; 2]> {
@@ -94,7 +104,9 @@ struct HypFrame {
 fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
     let mut out = HashMap::new();
     for (n, line) in open_lines(p)? {
-        let Some(v) = parse_line(p, n, line)? else { continue };
+        let Some(v) = parse_line(p, n, line)? else {
+            continue;
+        };
         let bad = |what: &str| CliError(format!("{}: line {}: {what}", p.display(), n + 1));
         let frame = v["frame_id"].as_u64().ok_or_else(|| bad("no frame_id"))? as u32;
         // Scans where the segmenter did not look for people (a relearn, or a learning
@@ -111,11 +123,20 @@ fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
             if q["num_points"].as_u64() == Some(0) {
                 continue;
             }
-            let id = q["track_id"].as_u64().ok_or_else(|| bad("person without track_id"))? as u32;
-            let pos = xy(&q["centroid"]).or_else(|| xy(&q["translation"])).ok_or_else(|| bad("person without centroid or translation"))?;
+            let id = q["track_id"]
+                .as_u64()
+                .ok_or_else(|| bad("person without track_id"))? as u32;
+            let pos = xy(&q["centroid"])
+                .or_else(|| xy(&q["translation"]))
+                .ok_or_else(|| bad("person without centroid or translation"))?;
             let mut pixels: Vec<u32> = q["pixels"]
                 .as_array()
-                .map(|a| a.iter().filter_map(|x| x.as_u64()).map(|x| x as u32).collect())
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|x| x.as_u64())
+                        .map(|x| x as u32)
+                        .collect()
+                })
                 .unwrap_or_default();
             pixels.sort_unstable();
             persons.push(HypPerson { id, pos, pixels });
@@ -140,7 +161,9 @@ impl Labels {
         let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
         let mut reader = BufReader::new(f);
         let mut pre = [0u8; 10];
-        reader.read_exact(&mut pre).map_err(|e| err(e.to_string()))?;
+        reader
+            .read_exact(&mut pre)
+            .map_err(|e| err(e.to_string()))?;
         if &pre[..6] != b"\x93NUMPY" {
             return Err(err("not an npy file".into()));
         }
@@ -148,13 +171,17 @@ impl Labels {
             1 => u16::from_le_bytes([pre[8], pre[9]]) as usize,
             2 | 3 => {
                 let mut more = [0u8; 2];
-                reader.read_exact(&mut more).map_err(|e| err(e.to_string()))?;
+                reader
+                    .read_exact(&mut more)
+                    .map_err(|e| err(e.to_string()))?;
                 u32::from_le_bytes([pre[8], pre[9], more[0], more[1]]) as usize
             }
             v => return Err(err(format!("unknown npy version {v}"))),
         };
         let mut header = vec![0u8; hlen];
-        reader.read_exact(&mut header).map_err(|e| err(e.to_string()))?;
+        reader
+            .read_exact(&mut header)
+            .map_err(|e| err(e.to_string()))?;
         let header = String::from_utf8_lossy(&header);
         if !header.contains("'<i4'") {
             return Err(err(format!("expected int32 labels, header {header}")));
@@ -168,18 +195,29 @@ impl Labels {
         if shape.len() != 3 {
             return Err(err(format!("expected frames x H x W, shape {shape:?}")));
         }
-        Ok(Labels { reader, path: path.to_path_buf(), pixels: shape[1] * shape[2], frames: shape[0], buf: vec![0; shape[1] * shape[2] * 4] })
+        Ok(Labels {
+            reader,
+            path: path.to_path_buf(),
+            pixels: shape[1] * shape[2],
+            frames: shape[0],
+            buf: vec![0; shape[1] * shape[2] * 4],
+        })
     }
 
     /// The next frame's person pixels by truth track id.
     fn next(&mut self) -> Result<HashMap<u32, Vec<u32>>, CliError> {
-        self.reader.read_exact(&mut self.buf).map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
+        self.reader
+            .read_exact(&mut self.buf)
+            .map_err(|e| CliError(format!("{}: {e}", self.path.display())))?;
         let mut by_person: HashMap<u32, Vec<u32>> = HashMap::new();
         for i in 0..self.pixels {
             let b = &self.buf[i * 4..i * 4 + 4];
             let l = i32::from_le_bytes([b[0], b[1], b[2], b[3]]);
             if (PERSON_BASE..CARRIED_BASE).contains(&l) {
-                by_person.entry((l - PERSON_BASE + 1) as u32).or_default().push(i as u32);
+                by_person
+                    .entry((l - PERSON_BASE + 1) as u32)
+                    .or_default()
+                    .push(i as u32);
             }
         }
         Ok(by_person)
@@ -187,24 +225,33 @@ impl Labels {
 }
 
 pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
-    let hyp_path = args
-        .seg
-        .as_ref()
-        .or(args.results.as_ref())
-        .ok_or_else(|| CliError("eval: pass --seg seg.jsonl or --results results.jsonl".into()))?;
+    let hyp_path =
+        args.seg.as_ref().or(args.results.as_ref()).ok_or_else(|| {
+            CliError("eval: pass --seg seg.jsonl or --results results.jsonl".into())
+        })?;
     let hyps = read_hyps(hyp_path)?;
     let label_path = args.labels.clone().or_else(|| {
         let p = args.truth.with_file_name("labels.npy");
         p.exists().then_some(p)
     });
     let mut labels = label_path.as_deref().map(Labels::open).transpose()?;
-    let options = EvalOptions { match_dist_m: args.match_dist, min_points: args.min_points, seg_max_range_m: args.seg_range };
+    let options = EvalOptions {
+        match_dist_m: args.match_dist,
+        min_points: args.min_points,
+        seg_max_range_m: args.seg_range,
+    };
     let mut mot = MotAccumulator::new(options);
     let (mut evaluated, mut skipped, mut k) = (0u64, 0u64, 0usize);
-    let empty = HypFrame { learning: false, persons: Vec::new() };
+    let empty = HypFrame {
+        learning: false,
+        persons: Vec::new(),
+    };
     for (n, line) in open_lines(&args.truth)? {
-        let Some(v) = parse_line(&args.truth, n, line)? else { continue };
-        let bad = |what: &str| CliError(format!("{}: line {}: {what}", args.truth.display(), n + 1));
+        let Some(v) = parse_line(&args.truth, n, line)? else {
+            continue;
+        };
+        let bad =
+            |what: &str| CliError(format!("{}: line {}: {what}", args.truth.display(), n + 1));
         let frame = v["frame_id"].as_u64().ok_or_else(|| bad("no frame_id"))? as u32;
         let frame_labels = match labels.as_mut() {
             Some(l) if k < l.frames => Some(l.next()?),
@@ -218,19 +265,36 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
         }
         let mut truth = Vec::new();
         for q in v["persons"].as_array().map(|a| a.as_slice()).unwrap_or(&[]) {
-            let id = q["track_id"].as_u64().ok_or_else(|| bad("person without track_id"))? as u32;
-            let pos = xy(&q["joints"][0]).or_else(|| xy(&q["translation"])).ok_or_else(|| bad("person without joints or translation"))?;
+            let id = q["track_id"]
+                .as_u64()
+                .ok_or_else(|| bad("person without track_id"))? as u32;
+            let pos = xy(&q["joints"][0])
+                .or_else(|| xy(&q["translation"]))
+                .ok_or_else(|| bad("person without joints or translation"))?;
             let pixels = match (&frame_labels, q["pixels"].as_array()) {
                 (Some(l), _) => Some(l.get(&id).cloned().unwrap_or_default()),
                 (None, Some(a)) => {
-                    let mut px: Vec<u32> = a.iter().filter_map(|x| x.as_u64()).map(|x| x as u32).collect();
+                    let mut px: Vec<u32> = a
+                        .iter()
+                        .filter_map(|x| x.as_u64())
+                        .map(|x| x as u32)
+                        .collect();
                     px.sort_unstable();
                     Some(px)
                 }
                 (None, None) => None,
             };
-            let num_points = q["num_points"].as_u64().map(|x| x as u32).or(pixels.as_ref().map(|p| p.len() as u32)).unwrap_or(0);
-            truth.push(TruthPerson { id, pos, num_points, pixels });
+            let num_points = q["num_points"]
+                .as_u64()
+                .map(|x| x as u32)
+                .or(pixels.as_ref().map(|p| p.len() as u32))
+                .unwrap_or(0);
+            truth.push(TruthPerson {
+                id,
+                pos,
+                num_points,
+                pixels,
+            });
         }
         mot.frame(&truth, &hyp.persons);
         evaluated += 1;
@@ -240,8 +304,15 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
             let body = crate::body::BodyModel::load(&args.body_model)?;
             let results = crate::eval::pose::read_frames(res).map_err(CliError)?;
             let truth = crate::eval::pose::read_frames(&args.truth).map_err(CliError)?;
-            let r = crate::eval::pose::evaluate(&results, &truth, &body, args.match_dist, args.min_points as u64, args.fps)
-                .map_err(CliError)?;
+            let r = crate::eval::pose::evaluate(
+                &results,
+                &truth,
+                &body,
+                args.match_dist,
+                args.min_points as u64,
+                args.fps,
+            )
+            .map_err(CliError)?;
             Some(r)
         }
         None => None,
@@ -259,7 +330,11 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
 
 pub fn run(args: EvalArgs) -> Result<(), CliError> {
     let r = evaluate(&args)?;
-    let text = if args.json { Some(serde_json::to_string_pretty(&r).map_err(|e| CliError(e.to_string()))?) } else { None };
+    let text = if args.json {
+        Some(serde_json::to_string_pretty(&r).map_err(|e| CliError(e.to_string()))?)
+    } else {
+        None
+    };
     let mut out = std::io::stdout().lock();
     written(write_report(&mut out, &r, text.as_deref()).and_then(|()| out.flush()))
 }
@@ -281,13 +356,27 @@ fn write_report(out: &mut impl Write, r: &EvalReport, json: Option<&str>) -> std
     } else {
         let t = &r.tracking;
         let opt = |x: Option<f64>| x.map_or("n/a".to_string(), |v| format!("{v:.4}"));
-        writeln!(out, "frames {} (learning skipped {})", r.frames_evaluated, r.frames_learning_skipped)?;
+        writeln!(
+            out,
+            "frames {} (learning skipped {})",
+            r.frames_evaluated, r.frames_learning_skipped
+        )?;
         writeln!(
             out,
             "MOTA {:.4}  MOTP {:.3} m  id switches {} ({:.2} per 100 track-frames)  FP {}  misses {}  of {} person-frames",
-            t.mota, t.motp_m, t.id_switches, t.id_switches_per_100_track_frames, t.false_positives, t.misses, t.gt
+            t.mota,
+            t.motp_m,
+            t.id_switches,
+            t.id_switches_per_100_track_frames,
+            t.false_positives,
+            t.misses,
+            t.gt
         )?;
-        writeln!(out, "people {}  mostly tracked (>= 80%) {}", t.people, t.mostly_tracked)?;
+        writeln!(
+            out,
+            "people {}  mostly tracked (>= 80%) {}",
+            t.people, t.mostly_tracked
+        )?;
         writeln!(
             out,
             "points within {} m: precision {}  recall {}  (worst person: precision {}  recall {})",
@@ -297,19 +386,37 @@ fn write_report(out: &mut impl Write, r: &EvalReport, json: Option<&str>) -> std
             opt(t.min_person_precision),
             opt(t.min_person_recall)
         )?;
-        writeln!(out, "{:>6} {:>8} {:>8} {:>7} {:>4} {:>9} {:>9}", "person", "visible", "tracked", "frac", "ids", "precision", "recall")?;
+        writeln!(
+            out,
+            "{:>6} {:>8} {:>8} {:>7} {:>4} {:>9} {:>9}",
+            "person", "visible", "tracked", "frac", "ids", "precision", "recall"
+        )?;
         for p in &t.per_person {
             writeln!(
                 out,
                 "{:>6} {:>8} {:>8} {:>7.3} {:>4} {:>9} {:>9}",
-                p.id, p.visible_frames, p.tracked_frames, p.tracked_fraction, p.track_ids, opt(p.precision), opt(p.recall)
+                p.id,
+                p.visible_frames,
+                p.tracked_frames,
+                p.tracked_fraction,
+                p.track_ids,
+                opt(p.precision),
+                opt(p.recall)
             )?;
         }
         if let Some(p) = &r.pose {
             writeln!(
                 out,
                 "pose ({} matched person-frames): J Err P/PS/PST {:.1} / {:.1} / {:.1} mm  V Err P/PS/PST {:.1} / {:.1} / {:.1} mm  Ang Err {:.1} deg  jitter {:.1} m/s^3",
-                p.matched, p.j_err_p_mm, p.j_err_ps_mm, p.j_err_pst_mm, p.v_err_p_mm, p.v_err_ps_mm, p.v_err_pst_mm, p.ang_err_deg, p.jitter_m_s3
+                p.matched,
+                p.j_err_p_mm,
+                p.j_err_ps_mm,
+                p.j_err_pst_mm,
+                p.v_err_p_mm,
+                p.v_err_ps_mm,
+                p.v_err_pst_mm,
+                p.ang_err_deg,
+                p.jitter_m_s3
             )?;
         }
     }
@@ -355,7 +462,10 @@ mod tests {
         // The reader takes the first line only (`| head -1`): writing stops with an
         // error, which is a clean end, not a failure (println! panicked here).
         let res = write_report(&mut ClosedPipe { left: 40 }, &r, None);
-        assert_eq!(res.as_ref().map_err(|e| e.kind()), Err(std::io::ErrorKind::BrokenPipe));
+        assert_eq!(
+            res.as_ref().map_err(|e| e.kind()),
+            Err(std::io::ErrorKind::BrokenPipe)
+        );
         assert!(written(res).is_ok());
         let full = write_report(&mut ClosedPipe { left: 0 }, &r, Some("{}"));
         assert!(written(full).is_ok());

@@ -2,20 +2,20 @@
 //! clear line naming the file and what was wrong, and exits non-zero.
 
 pub mod decode;
-pub mod eval;
 #[cfg(feature = "ipc")]
 pub mod echo;
+pub mod emulate;
+pub mod eval;
 pub mod mocap;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod replay;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod run;
+pub mod segment;
 pub mod sensor;
+pub mod simulate;
 #[cfg(feature = "ipc")]
 pub mod status;
-pub mod segment;
-pub mod simulate;
-pub mod emulate;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -57,22 +57,37 @@ fn metadata_for(capture: &std::path::Path, meta: &Option<PathBuf>) -> PathBuf {
 }
 
 pub fn run(args: ReplayArgs) -> Result<(), CliError> {
-    let capture = args.capture.clone().unwrap_or_else(|| PathBuf::from(DEMO_CAPTURE));
+    let capture = args
+        .capture
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(DEMO_CAPTURE));
     let speed: Option<f64> = match args.speed.as_str() {
         "max" => None,
         s => match s.parse::<f64>() {
             Ok(v) if v > 0.0 && v.is_finite() => Some(v),
-            _ => return Err(CliError(format!("--speed {s:?}: expected a positive number or max"))),
+            _ => {
+                return Err(CliError(format!(
+                    "--speed {s:?}: expected a positive number or max"
+                )));
+            }
         },
     };
     let meta = metadata_for(&capture, &args.meta);
     let infos = super::decode::load_metas(&capture, std::slice::from_ref(&meta))?;
     let info = infos[0].clone();
-    let cfg = PipelineConfig { model: args.model.clone(), body_model: args.body_model.clone(), ..PipelineConfig::default() };
+    let cfg = PipelineConfig {
+        model: args.model.clone(),
+        body_model: args.body_model.clone(),
+        ..PipelineConfig::default()
+    };
     let mut pipeline = Pipeline::new(&info, &cfg)?;
     let mut sensors = SensorSet::new(infos, DecodeOptions::default())?;
     let mut reader = PcapReader::open(&capture)?;
-    let mut publisher = if args.no_publish { None } else { Some(HumanPublisher::new(&args.sensor, false)?) };
+    let mut publisher = if args.no_publish {
+        None
+    } else {
+        Some(HumanPublisher::new(&args.sensor, false)?)
+    };
     let mut out = match &args.out {
         Some(p) => Some(std::io::BufWriter::new(
             std::fs::File::create(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?,
@@ -88,30 +103,38 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
     let mut track_ids = std::collections::BTreeSet::new();
     let mut failure: Option<CliError> = None;
     let mut scan_started = Instant::now();
-    let mut handle = |s: &LidarScan, decode_started: Instant, pipeline: &mut Pipeline| -> Result<(), CliError> {
-        let t0 = Instant::now();
-        pipeline.latency.decode.record((t0 - decode_started).as_nanos() as u64);
-        let mut frame = *pipeline.process(s)?;
-        let t1 = Instant::now();
-        frame.latency_ns = (t1 - decode_started).as_nanos() as u64;
-        if let Some(p) = publisher.as_mut() {
-            if p.publish_humans(&frame) {
-                published += 1;
+    let mut handle =
+        |s: &LidarScan, decode_started: Instant, pipeline: &mut Pipeline| -> Result<(), CliError> {
+            let t0 = Instant::now();
+            pipeline
+                .latency
+                .decode
+                .record((t0 - decode_started).as_nanos() as u64);
+            let mut frame = *pipeline.process(s)?;
+            let t1 = Instant::now();
+            frame.latency_ns = (t1 - decode_started).as_nanos() as u64;
+            if let Some(p) = publisher.as_mut() {
+                if p.publish_humans(&frame) {
+                    published += 1;
+                }
             }
-        }
-        if let Some(o) = out.as_mut() {
-            writeln!(o, "{}", frame_json(&frame)).map_err(|e| CliError(format!("writing results: {e}")))?;
-        }
-        let t2 = Instant::now();
-        pipeline.latency.publish.record((t2 - t1).as_nanos() as u64);
-        pipeline.latency.total.record((t2 - decode_started).as_nanos() as u64);
-        scans += 1;
-        people_max = people_max.max(frame.n_persons);
-        for p in frame.persons() {
-            track_ids.insert(p.track_id);
-        }
-        Ok(())
-    };
+            if let Some(o) = out.as_mut() {
+                writeln!(o, "{}", frame_json(&frame))
+                    .map_err(|e| CliError(format!("writing results: {e}")))?;
+            }
+            let t2 = Instant::now();
+            pipeline.latency.publish.record((t2 - t1).as_nanos() as u64);
+            pipeline
+                .latency
+                .total
+                .record((t2 - decode_started).as_nanos() as u64);
+            scans += 1;
+            people_max = people_max.max(frame.n_persons);
+            for p in frame.persons() {
+                track_ids.insert(p.track_id);
+            }
+            Ok(())
+        };
     loop {
         let next = reader.next()?;
         let d = match next {
@@ -121,7 +144,9 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
         };
         if let Some(speed) = speed {
             let first = *first_ts.get_or_insert(d.timestamp_ns);
-            let due = Duration::from_nanos(((d.timestamp_ns.saturating_sub(first)) as f64 / speed) as u64);
+            let due = Duration::from_nanos(
+                ((d.timestamp_ns.saturating_sub(first)) as f64 / speed) as u64,
+            );
             if let Some(wait) = due.checked_sub(started.elapsed()) {
                 std::thread::sleep(wait);
             }
@@ -154,7 +179,8 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
     }
     drop(handle);
     if let Some(mut o) = out {
-        o.flush().map_err(|e| CliError(format!("writing results: {e}")))?;
+        o.flush()
+            .map_err(|e| CliError(format!("writing results: {e}")))?;
     }
     let wall = started.elapsed().as_secs_f64();
     let l = &pipeline.latency;
@@ -179,7 +205,11 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
     let st = sensors.stats(0);
     println!(
         "packets: {} lidar, {} imu; dropped {}; scans complete {}, partial {}",
-        st.accepted_lidar, st.accepted_imu, st.dropped(), st.assembly.scans_complete, st.assembly.scans_partial
+        st.accepted_lidar,
+        st.accepted_imu,
+        st.dropped(),
+        st.assembly.scans_complete,
+        st.assembly.scans_partial
     );
     Ok(())
 }

@@ -43,14 +43,22 @@ fn meta_for(capture: &Path, meta: &Option<PathBuf>) -> Vec<PathBuf> {
         return vec![m.clone()];
     }
     let beside = capture.with_file_name("metadata.json");
-    if !capture.with_extension("json").exists() && beside.exists() { vec![beside] } else { Vec::new() }
+    if !capture.with_extension("json").exists() && beside.exists() {
+        vec![beside]
+    } else {
+        Vec::new()
+    }
 }
 
 fn load_config(path: &Option<PathBuf>) -> Result<PerceptionConfig, CliError> {
-    let Some(p) = path else { return Ok(PerceptionConfig::default()) };
+    let Some(p) = path else {
+        return Ok(PerceptionConfig::default());
+    };
     let text = std::fs::read_to_string(p).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
-    let cfg: PerceptionConfig = parse_config(&text).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
-    cfg.validate().map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+    let cfg: PerceptionConfig =
+        parse_config(&text).map_err(|e| CliError(format!("{}: {e}", p.display())))?;
+    cfg.validate()
+        .map_err(|e| CliError(format!("{}: {e}", p.display())))?;
     Ok(cfg)
 }
 
@@ -90,7 +98,11 @@ pub fn run(args: SegmentArgs) -> Result<(), CliError> {
         perception.process(s);
         scans += 1;
         let mut persons = Vec::new();
-        for t in perception.tracks().iter().filter(|t| t.state == TrackState::Confirmed) {
+        for t in perception
+            .tracks()
+            .iter()
+            .filter(|t| t.state == TrackState::Confirmed)
+        {
             let mut p = serde_json::json!({
                 "track_id": t.id,
                 "num_points": t.num_points,
@@ -135,7 +147,8 @@ pub fn run(args: SegmentArgs) -> Result<(), CliError> {
     if let Some(e) = io_error {
         return Err(CliError(format!("writing output: {e}")));
     }
-    out.flush().map_err(|e| CliError(format!("writing output: {e}")))?;
+    out.flush()
+        .map_err(|e| CliError(format!("writing output: {e}")))?;
     if let (Some(tv), Some(p)) = (top, &args.png) {
         tv.write(p)?;
     }

@@ -49,7 +49,9 @@ fn secs(flag: &str, v: f64) -> Result<Duration, CliError> {
     if v.is_finite() && v > 0.0 && v <= 3600.0 {
         Ok(Duration::from_secs_f64(v))
     } else {
-        Err(CliError(format!("{flag} {v}: expected seconds in (0, 3600]")))
+        Err(CliError(format!(
+            "{flag} {v}: expected seconds in (0, 3600]"
+        )))
     }
 }
 
@@ -62,7 +64,10 @@ fn object(bytes: &[u8], what: &str) -> Result<Map<String, Value>, CliError> {
 }
 
 /// Keys whose value the preset changes: (key, current, wanted).
-pub fn diff(current: &Map<String, Value>, preset: &Map<String, Value>) -> Vec<(String, Option<Value>, Value)> {
+pub fn diff(
+    current: &Map<String, Value>,
+    preset: &Map<String, Value>,
+) -> Vec<(String, Option<Value>, Value)> {
     preset
         .iter()
         .filter(|(k, v)| current.get(*k) != Some(v))
@@ -73,8 +78,14 @@ pub fn diff(current: &Map<String, Value>, preset: &Map<String, Value>) -> Vec<(S
 /// The sensor's status ("RUNNING", "INITIALIZING", ...), from the sensor_info section.
 fn status(host: &str, timeout: Duration) -> Result<String, CliError> {
     let r = http::get(host, "/api/v1/sensor/metadata/sensor_info", timeout)?;
-    let m = object(&r.body, &format!("http://{host}/api/v1/sensor/metadata/sensor_info"))?;
-    Ok(m.get("status").and_then(|v| v.as_str()).unwrap_or("UNKNOWN").to_string())
+    let m = object(
+        &r.body,
+        &format!("http://{host}/api/v1/sensor/metadata/sensor_info"),
+    )?;
+    Ok(m.get("status")
+        .and_then(|v| v.as_str())
+        .unwrap_or("UNKNOWN")
+        .to_string())
 }
 
 pub fn run(args: SensorArgs) -> Result<(), CliError> {
@@ -83,13 +94,22 @@ pub fn run(args: SensorArgs) -> Result<(), CliError> {
             let t = secs("--timeout", timeout)?;
             let path = "/api/v1/sensor/metadata";
             let raw = http::get(&host, path, t)?;
-            let text = String::from_utf8(raw.body).map_err(|_| CliError(format!("http://{host}{path}: not UTF-8 text")))?;
+            let text = String::from_utf8(raw.body)
+                .map_err(|_| CliError(format!("http://{host}{path}: not UTF-8 text")))?;
             // Parse it as the daemon will, so a file that is written is one the daemon reads.
             let info = SensorInfo::from_json(&text, &format!("http://{host}{path}"))?;
             println!(
                 "{} sn {} firmware {} mode {} profile {} {}x{} init_id {} ports lidar {} imu {}",
-                info.prod_line, info.prod_sn, info.image_rev, info.lidar_mode, info.profile.name(),
-                info.pixels_per_column, info.columns_per_frame, info.init_id, info.udp_port_lidar, info.udp_port_imu
+                info.prod_line,
+                info.prod_sn,
+                info.image_rev,
+                info.lidar_mode,
+                info.profile.name(),
+                info.pixels_per_column,
+                info.columns_per_frame,
+                info.init_id,
+                info.udp_port_lidar,
+                info.udp_port_imu
             );
             if let Some(o) = out {
                 std::fs::write(&o, &text).map_err(|e| CliError(format!("{}: {e}", o.display())))?;
@@ -97,27 +117,48 @@ pub fn run(args: SensorArgs) -> Result<(), CliError> {
             }
             Ok(())
         }
-        SensorCommand::Configure { host, preset, dry_run, wait, timeout } => {
+        SensorCommand::Configure {
+            host,
+            preset,
+            dry_run,
+            wait,
+            timeout,
+        } => {
             let t = secs("--timeout", timeout)?;
             let wait = secs("--wait", wait)?;
-            let bytes = std::fs::read(&preset).map_err(|e| CliError(format!("{}: {e}", preset.display())))?;
+            let bytes = std::fs::read(&preset)
+                .map_err(|e| CliError(format!("{}: {e}", preset.display())))?;
             let want = object(&bytes, &preset.display().to_string())?;
-            let current = object(&http::get(&host, "/api/v1/sensor/config", t)?.body, &format!("http://{host}/api/v1/sensor/config"))?;
+            let current = object(
+                &http::get(&host, "/api/v1/sensor/config", t)?.body,
+                &format!("http://{host}/api/v1/sensor/config"),
+            )?;
             let changes = diff(&current, &want);
             if changes.is_empty() {
                 println!("{host}: already configured as {}", preset.display());
                 return Ok(());
             }
             for (k, old, new) in &changes {
-                let old = old.as_ref().map_or("(unset)".to_string(), |v| v.to_string());
+                let old = old
+                    .as_ref()
+                    .map_or("(unset)".to_string(), |v| v.to_string());
                 println!("  {k}: {old} -> {new}");
             }
             if dry_run {
                 println!("{} change(s); --dry-run: nothing applied", changes.len());
                 return Ok(());
             }
-            let body: Map<String, Value> = changes.iter().map(|(k, _, v)| (k.clone(), v.clone())).collect();
-            http::request("POST", &host, "/api/v1/sensor/config", Some(Value::Object(body).to_string().as_bytes()), t)?;
+            let body: Map<String, Value> = changes
+                .iter()
+                .map(|(k, _, v)| (k.clone(), v.clone()))
+                .collect();
+            http::request(
+                "POST",
+                &host,
+                "/api/v1/sensor/config",
+                Some(Value::Object(body).to_string().as_bytes()),
+                t,
+            )?;
             // A mode change reinitialises the sensor: wait until it says RUNNING again.
             let t0 = Instant::now();
             let mut last: String;
@@ -129,17 +170,30 @@ pub fn run(args: SensorArgs) -> Result<(), CliError> {
                     Err(e) => last = e.0,
                 }
                 if t0.elapsed() >= wait {
-                    return Err(CliError(format!("{host}: not RUNNING {:.0} s after applying (last: {last})", wait.as_secs_f64())));
+                    return Err(CliError(format!(
+                        "{host}: not RUNNING {:.0} s after applying (last: {last})",
+                        wait.as_secs_f64()
+                    )));
                 }
                 std::thread::sleep(Duration::from_millis(250));
             }
-            let now = object(&http::get(&host, "/api/v1/sensor/config", t)?.body, "config")?;
+            let now = object(
+                &http::get(&host, "/api/v1/sensor/config", t)?.body,
+                "config",
+            )?;
             let left = diff(&now, &want);
             if !left.is_empty() {
                 let keys: Vec<_> = left.iter().map(|(k, ..)| k.as_str()).collect();
-                return Err(CliError(format!("{host}: RUNNING, but these keys did not take: {}", keys.join(", "))));
+                return Err(CliError(format!(
+                    "{host}: RUNNING, but these keys did not take: {}",
+                    keys.join(", ")
+                )));
             }
-            println!("{host}: {} change(s) applied, RUNNING after {:.1} s", changes.len(), t0.elapsed().as_secs_f64());
+            println!(
+                "{host}: {} change(s) applied, RUNNING after {:.1} s",
+                changes.len(),
+                t0.elapsed().as_secs_f64()
+            );
             Ok(())
         }
     }

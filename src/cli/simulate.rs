@@ -33,7 +33,12 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 0)]
     pub png_frame: usize,
     /// Area drawn from above: xmin,xmax,ymin,ymax (world metres).
-    #[arg(long, default_value = "-16,16,-11,9", value_delimiter = ',', allow_hyphen_values = true)]
+    #[arg(
+        long,
+        default_value = "-16,16,-11,9",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub png_extent: Vec<f32>,
     /// Write a training dataset instead of a scene capture.
     #[arg(long)]
@@ -85,13 +90,23 @@ fn parse_split(s: &str) -> Result<(Vec<String>, Vec<String>), CliError> {
     let (mut val, mut test) = (Vec::new(), Vec::new());
     for part in s.split(';').map(str::trim).filter(|p| !p.is_empty()) {
         let Some((k, v)) = part.split_once('=') else {
-            return Err(CliError(format!("--split: {part:?} is not name=SUBJECTS (e.g. \"val=7;test=9\")")));
+            return Err(CliError(format!(
+                "--split: {part:?} is not name=SUBJECTS (e.g. \"val=7;test=9\")"
+            )));
         };
-        let list: Vec<String> = v.split(',').map(|x| x.trim().to_string()).filter(|x| !x.is_empty()).collect();
+        let list: Vec<String> = v
+            .split(',')
+            .map(|x| x.trim().to_string())
+            .filter(|x| !x.is_empty())
+            .collect();
         match k.trim() {
             "val" => val = list,
             "test" => test = list,
-            other => return Err(CliError(format!("--split: unknown split {other:?} (val or test)"))),
+            other => {
+                return Err(CliError(format!(
+                    "--split: unknown split {other:?} (val or test)"
+                )));
+            }
         }
     }
     Ok((val, test))
@@ -103,13 +118,19 @@ fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
         Some(s) => parse_split(s)?,
         None => (Vec::new(), Vec::new()),
     };
-    for (name, p) in [("--crop-prob", args.crop_prob), ("--occluder-prob", args.occluder_prob), ("--noise-prob", args.noise_prob)] {
+    for (name, p) in [
+        ("--crop-prob", args.crop_prob),
+        ("--occluder-prob", args.occluder_prob),
+        ("--noise-prob", args.noise_prob),
+    ] {
         if !(0.0..=1.0).contains(&p) {
             return Err(CliError(format!("{name}: {p} is not a probability")));
         }
     }
     if !(args.min_distance > 0.5 && args.max_distance >= args.min_distance) {
-        return Err(CliError("--min-distance must be > 0.5 and <= --max-distance".into()));
+        return Err(CliError(
+            "--min-distance must be > 0.5 and <= --max-distance".into(),
+        ));
     }
     let o = DatasetOptions {
         out: args.out.clone(),
@@ -158,19 +179,35 @@ fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
 pub fn run(args: SimulateArgs) -> Result<(), CliError> {
     if args.dataset {
         if args.scene.is_some() {
-            return Err(CliError("simulate: --scene and --dataset are exclusive".into()));
+            return Err(CliError(
+                "simulate: --scene and --dataset are exclusive".into(),
+            ));
         }
         return run_dataset(&args);
     }
     let Some(scene) = &args.scene else {
-        return Err(CliError("simulate: pass --scene SCENE.toml or --dataset".into()));
+        return Err(CliError(
+            "simulate: pass --scene SCENE.toml or --dataset".into(),
+        ));
     };
     let spec = SceneSpec::load(scene)?;
-    let mut sim = SceneSim::new(&spec, &args.body_model).map_err(|e| CliError(format!("{}: {e}", scene.display())))?;
-    let ip = |s: &str| s.parse::<IpAddr>().map_err(|e| CliError(format!("{}: {e}", scene.display())));
+    let mut sim = SceneSim::new(&spec, &args.body_model)
+        .map_err(|e| CliError(format!("{}: {e}", scene.display())))?;
+    let ip = |s: &str| {
+        s.parse::<IpAddr>()
+            .map_err(|e| CliError(format!("{}: {e}", scene.display())))
+    };
     let (src, dst) = (ip(&spec.sensor.ip)?, ip(&spec.sensor.dest_ip)?);
     let started = std::time::Instant::now();
-    let summary = record(&mut sim, &args.out, args.frames, args.labels || spec.labels, src, dst, spec.sensor.imu)?;
+    let summary = record(
+        &mut sim,
+        &args.out,
+        args.frames,
+        args.labels || spec.labels,
+        src,
+        dst,
+        spec.sensor.imu,
+    )?;
     let secs = started.elapsed().as_secs_f64();
     println!(
         "{}: {} frames ({} x {}, {}) in {:.1} s ({:.1} frames/s), {} lidar + {} IMU packets -> {}",
@@ -190,13 +227,18 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         let name = |suffix: &str| PathBuf::from(format!("{}-{suffix}.png", prefix.display()));
         let e = &args.png_extent;
         if e.len() != 4 {
-            return Err(CliError("--png-extent: give four numbers xmin,xmax,ymin,ymax".into()));
+            return Err(CliError(
+                "--png-extent: give four numbers xmin,xmax,ymin,ymax".into(),
+            ));
         }
         let extent = [e[0], e[1], e[2], e[3]];
         if !(extent[1] > extent[0] && extent[3] > extent[2]) {
-            return Err(CliError("--png-extent: need xmin < xmax and ymin < ymax".into()));
+            return Err(CliError(
+                "--png-extent: need xmin < xmax and ymin < ymax".into(),
+            ));
         }
-        crate::sim::render::render_frame(&sim, &name("top"), &name("view"), extent, 30.0, 3).map_err(CliError)?;
+        crate::sim::render::render_frame(&sim, &name("top"), &name("view"), extent, 30.0, 3)
+            .map_err(CliError)?;
     }
     for (i, p) in sim.people.iter().enumerate() {
         println!(

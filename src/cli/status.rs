@@ -22,7 +22,12 @@ fn json(s: &Stats) -> serde_json::Value {
     let lat: serde_json::Map<String, serde_json::Value> = STAGES
         .iter()
         .enumerate()
-        .map(|(i, n)| (n.to_string(), serde_json::json!({"p50_us": s.latency_p50_us[i], "p99_us": s.latency_p99_us[i]})))
+        .map(|(i, n)| {
+            (
+                n.to_string(),
+                serde_json::json!({"p50_us": s.latency_p50_us[i], "p99_us": s.latency_p99_us[i]}),
+            )
+        })
         .collect();
     serde_json::json!({
         "sensor_id": s.sensor_id, "uptime_s": s.uptime_ns as f64 / 1e9,
@@ -40,7 +45,10 @@ fn json(s: &Stats) -> serde_json::Value {
 
 pub fn run(args: StatusArgs) -> Result<(), CliError> {
     if !(args.timeout > 0.0 && args.timeout.is_finite()) {
-        return Err(CliError(format!("--timeout {}: expected a positive number of seconds", args.timeout)));
+        return Err(CliError(format!(
+            "--timeout {}: expected a positive number of seconds",
+            args.timeout
+        )));
     }
     let sub = HumanSubscriber::new(&args.sensor)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
@@ -58,18 +66,43 @@ pub fn run(args: StatusArgs) -> Result<(), CliError> {
         println!("{}", json(&s));
         return Ok(());
     }
-    println!("sensor {} (serial {}), up {:.0} s", args.sensor, s.sensor_id, s.uptime_ns as f64 / 1e9);
-    println!("packets      lidar {}  imu {}", s.lidar_packets, s.imu_packets);
-    println!("scans        complete {}  partial {}", s.scans_complete, s.scans_partial);
-    println!("people       {} now; frames published {}", s.people, s.frames_published);
+    println!(
+        "sensor {} (serial {}), up {:.0} s",
+        args.sensor,
+        s.sensor_id,
+        s.uptime_ns as f64 / 1e9
+    );
+    println!(
+        "packets      lidar {}  imu {}",
+        s.lidar_packets, s.imu_packets
+    );
+    println!(
+        "scans        complete {}  partial {}",
+        s.scans_complete, s.scans_partial
+    );
+    println!(
+        "people       {} now; frames published {}",
+        s.people, s.frames_published
+    );
     println!(
         "dropped      queue {}  kernel {}  foreign {}  wrong_size {}  bad_crc {}  unknown_type {}  serial {}  init_id {}  late {}",
-        s.queue_overflows, s.kernel_drops, s.dropped_foreign, s.dropped_wrong_size, s.dropped_bad_crc,
-        s.dropped_unknown_type, s.dropped_serial, s.dropped_init_id, s.dropped_late
+        s.queue_overflows,
+        s.kernel_drops,
+        s.dropped_foreign,
+        s.dropped_wrong_size,
+        s.dropped_bad_crc,
+        s.dropped_unknown_type,
+        s.dropped_serial,
+        s.dropped_init_id,
+        s.dropped_late
     );
     println!("{:<10} {:>9} {:>9}", "stage", "p50 ms", "p99 ms");
     for (i, n) in STAGES.iter().enumerate() {
-        println!("{n:<10} {:>9.2} {:>9.2}", s.latency_p50_us[i] / 1e3, s.latency_p99_us[i] / 1e3);
+        println!(
+            "{n:<10} {:>9.2} {:>9.2}",
+            s.latency_p50_us[i] / 1e3,
+            s.latency_p99_us[i] / 1e3
+        );
     }
     Ok(())
 }

@@ -109,7 +109,10 @@ pub struct IpcConfig {
 
 impl Default for IpcConfig {
     fn default() -> Self {
-        IpcConfig { sensor_name: "default".into(), points: false }
+        IpcConfig {
+            sensor_name: "default".into(),
+            points: false,
+        }
     }
 }
 
@@ -124,7 +127,10 @@ pub struct HealthConfig {
 
 impl Default for HealthConfig {
     fn default() -> Self {
-        HealthConfig { stats_interval_s: 1.0, log_interval_s: 30.0 }
+        HealthConfig {
+            stats_interval_s: 1.0,
+            log_interval_s: 30.0,
+        }
     }
 }
 
@@ -137,7 +143,9 @@ pub struct LogConfig {
 
 impl Default for LogConfig {
     fn default() -> Self {
-        LogConfig { level: "info".into() }
+        LogConfig {
+            level: "info".into(),
+        }
     }
 }
 
@@ -166,7 +174,9 @@ fn positive_secs(key: &str, v: f64) -> Result<(), String> {
     if v.is_finite() && v > 0.0 && v <= 3600.0 {
         Ok(())
     } else {
-        Err(format!("{key} = {v}: allowed a number of seconds in (0, 3600]"))
+        Err(format!(
+            "{key} = {v}: allowed a number of seconds in (0, 3600]"
+        ))
     }
 }
 
@@ -175,19 +185,26 @@ impl Config {
     /// config file's folder, so a config and its model can move together.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ConfigError { path: name.clone(), detail: e.to_string() })?;
-        let mut cfg = Config::parse(&text).map_err(|detail| ConfigError { path: name.clone(), detail })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            path: name.clone(),
+            detail: e.to_string(),
+        })?;
+        let mut cfg = Config::parse(&text).map_err(|detail| ConfigError {
+            path: name.clone(),
+            detail,
+        })?;
         let base = path.parent().unwrap_or(Path::new("."));
         cfg.resolve_paths(base);
-        cfg.validate_files().map_err(|detail| ConfigError { path: name, detail })?;
+        cfg.validate_files()
+            .map_err(|detail| ConfigError { path: name, detail })?;
         Ok(cfg)
     }
 
     /// Parses and validates config text (no file checks).
     pub fn parse(text: &str) -> Result<Config, String> {
         // toml's message names the key, the line and, for enums, the allowed variants.
-        let cfg: Config = toml::from_str(text).map_err(|e| e.to_string().trim().replace('\n', " "))?;
+        let cfg: Config =
+            toml::from_str(text).map_err(|e| e.to_string().trim().replace('\n', " "))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -218,57 +235,91 @@ impl Config {
             _ => {}
         }
         if s.source_filter && s.host.trim().is_empty() {
-            return Err("sensor.source_filter: needs sensor.host (allowed: true with a host, or false)".into());
+            return Err(
+                "sensor.source_filter: needs sensor.host (allowed: true with a host, or false)"
+                    .into(),
+            );
         }
         positive_secs("sensor.http_timeout_s", s.http_timeout_s)?;
         let i = &self.input;
-        for (key, port) in [("input.lidar_port", i.lidar_port), ("input.imu_port", i.imu_port)] {
+        for (key, port) in [
+            ("input.lidar_port", i.lidar_port),
+            ("input.imu_port", i.imu_port),
+        ] {
             if port == 0 {
                 return Err(format!("{key} = 0: allowed 1..=65535"));
             }
         }
         if i.lidar_port == i.imu_port {
-            return Err(format!("input.imu_port = {}: must differ from input.lidar_port", i.imu_port));
+            return Err(format!(
+                "input.imu_port = {}: must differ from input.lidar_port",
+                i.imu_port
+            ));
         }
         if let Some(g) = i.multicast_group {
             if !g.is_multicast() {
-                return Err(format!("input.multicast_group = \"{g}\": not a multicast address (allowed 224.0.0.0/4 or ff00::/8)"));
+                return Err(format!(
+                    "input.multicast_group = \"{g}\": not a multicast address (allowed 224.0.0.0/4 or ff00::/8)"
+                ));
             }
             if g.is_ipv4() != i.bind.is_ipv4() {
-                return Err(format!("input.multicast_group = \"{g}\": not of input.bind's IP version ({})", i.bind));
+                return Err(format!(
+                    "input.multicast_group = \"{g}\": not of input.bind's IP version ({})",
+                    i.bind
+                ));
             }
         }
         if i.recv_buffer_bytes > 1 << 30 {
-            return Err(format!("input.recv_buffer_bytes = {}: allowed 0..=1073741824", i.recv_buffer_bytes));
+            return Err(format!(
+                "input.recv_buffer_bytes = {}: allowed 0..=1073741824",
+                i.recv_buffer_bytes
+            ));
         }
         if !(8..=65536).contains(&i.queue_packets) {
-            return Err(format!("input.queue_packets = {}: allowed 8..=65536", i.queue_packets));
+            return Err(format!(
+                "input.queue_packets = {}: allowed 8..=65536",
+                i.queue_packets
+            ));
         }
         positive_secs("input.silence_timeout_s", i.silence_timeout_s)?;
         positive_secs("input.resync_after_s", i.resync_after_s)?;
         positive_secs("input.metadata_retry_s", i.metadata_retry_s)?;
         let p = &self.pipeline;
         if p.max_people == 0 || p.max_people > crate::ipc::MAX_PERSONS {
-            return Err(format!("pipeline.max_people = {}: allowed 1..={}", p.max_people, crate::ipc::MAX_PERSONS));
+            return Err(format!(
+                "pipeline.max_people = {}: allowed 1..={}",
+                p.max_people,
+                crate::ipc::MAX_PERSONS
+            ));
         }
         if p.max_batch == 0 || p.max_batch > p.max_people {
-            return Err(format!("pipeline.max_batch = {}: allowed 1..=pipeline.max_people ({})", p.max_batch, p.max_people));
+            return Err(format!(
+                "pipeline.max_batch = {}: allowed 1..=pipeline.max_people ({})",
+                p.max_batch, p.max_people
+            ));
         }
         if p.window_points == 0 {
             return Err("pipeline.window_points = 0: allowed 1 or more".into());
         }
-        p.perception.validate().map_err(|e| format!("pipeline.perception: {e}"))?;
+        p.perception
+            .validate()
+            .map_err(|e| format!("pipeline.perception: {e}"))?;
         let n = &self.ipc.sensor_name;
         let name_ok = !n.is_empty()
             && n.len() <= 64
-            && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+            && n.chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
         if !name_ok {
-            return Err(format!("ipc.sensor_name = {n:?}: allowed 1-64 characters of A-Z a-z 0-9 - _"));
+            return Err(format!(
+                "ipc.sensor_name = {n:?}: allowed 1-64 characters of A-Z a-z 0-9 - _"
+            ));
         }
         positive_secs("health.stats_interval_s", self.health.stats_interval_s)?;
         let l = self.health.log_interval_s;
         if !(l.is_finite() && (0.0..=86400.0).contains(&l)) {
-            return Err(format!("health.log_interval_s = {l}: allowed 0 (never) or seconds up to 86400"));
+            return Err(format!(
+                "health.log_interval_s = {l}: allowed 0 (never) or seconds up to 86400"
+            ));
         }
         if tracing_subscriber::EnvFilter::try_new(&self.log.level).is_err() {
             return Err(format!(
@@ -281,13 +332,20 @@ impl Config {
 
     /// Checks the files the config names exist (model, body model, metadata file).
     fn validate_files(&self) -> Result<(), String> {
-        let mut files = vec![("pipeline.model", &self.pipeline.model), ("pipeline.body_model", &self.pipeline.body_model)];
-        if let (MetadataSource::File, Some(m)) = (self.sensor.metadata, &self.sensor.metadata_file) {
+        let mut files = vec![
+            ("pipeline.model", &self.pipeline.model),
+            ("pipeline.body_model", &self.pipeline.body_model),
+        ];
+        if let (MetadataSource::File, Some(m)) = (self.sensor.metadata, &self.sensor.metadata_file)
+        {
             files.push(("sensor.metadata_file", m));
         }
         for (key, p) in files {
             if !p.is_file() {
-                return Err(format!("{key} = {:?}: no such file", p.display().to_string()));
+                return Err(format!(
+                    "{key} = {:?}: no such file",
+                    p.display().to_string()
+                ));
             }
         }
         Ok(())
@@ -311,8 +369,11 @@ impl Config {
             out.push("ipc");
         }
         let (a, b) = (&self.pipeline, &new.pipeline);
-        if a.model != b.model || a.body_model != b.body_model || a.max_people != b.max_people
-            || a.max_batch != b.max_batch || a.window_points != b.window_points
+        if a.model != b.model
+            || a.body_model != b.body_model
+            || a.max_people != b.max_people
+            || a.max_batch != b.max_batch
+            || a.window_points != b.window_points
         {
             out.push("pipeline (model, body_model, max_people, max_batch, window_points)");
         }
@@ -335,16 +396,28 @@ mod tests {
         let e = Config::parse("[sensor]\nmetadata = \"ftp\"\n").unwrap_err();
         assert!(e.contains("http") && e.contains("file"), "{e}");
         let e = Config::parse(&format!("{}[input]\nimu_port = 0\n", base())).unwrap_err();
-        assert!(e.contains("input.imu_port") && e.contains("1..=65535"), "{e}");
+        assert!(
+            e.contains("input.imu_port") && e.contains("1..=65535"),
+            "{e}"
+        );
         let e = Config::parse(&format!("{}[pipeline]\nmax_people = 99\n", base())).unwrap_err();
-        assert!(e.contains("pipeline.max_people") && e.contains("1..=32"), "{e}");
-        let e = Config::parse(&format!("{}[log]\nlevel = \"lots=of=noise\"\n", base())).unwrap_err();
+        assert!(
+            e.contains("pipeline.max_people") && e.contains("1..=32"),
+            "{e}"
+        );
+        let e =
+            Config::parse(&format!("{}[log]\nlevel = \"lots=of=noise\"\n", base())).unwrap_err();
         assert!(e.contains("log.level"), "{e}");
         let e = Config::parse("[sensor]\nmetadata = \"http\"\n").unwrap_err();
         assert!(e.contains("sensor.host"), "{e}");
-        let e = Config::parse(&format!("{}[pipeline.perception]\ngate_mm = 1\n", base())).unwrap_err();
+        let e =
+            Config::parse(&format!("{}[pipeline.perception]\ngate_mm = 1\n", base())).unwrap_err();
         assert!(e.contains("gate_mm"), "{e}");
-        let e = Config::parse(&format!("{}[input]\nmulticast_group = \"10.0.0.1\"\n", base())).unwrap_err();
+        let e = Config::parse(&format!(
+            "{}[input]\nmulticast_group = \"10.0.0.1\"\n",
+            base()
+        ))
+        .unwrap_err();
         assert!(e.contains("input.multicast_group"), "{e}");
     }
 

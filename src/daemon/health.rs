@@ -81,12 +81,19 @@ impl Snapshot {
 
     /// The shared-memory form. `dropped_late` carries the assembler's late packets; drops
     /// with no field of their own there (oversize, resync) are in the log line.
-    pub fn to_stats(&self, sensor_id: u64, started: Instant, latency: Option<&StageLatency>) -> Stats {
+    pub fn to_stats(
+        &self,
+        sensor_id: u64,
+        started: Instant,
+        latency: Option<&StageLatency>,
+    ) -> Stats {
         let d = &self.decode;
         let mut s = Stats {
             layout_version: LAYOUT_VERSION,
             sensor_id,
-            time_ns: SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |t| t.as_nanos() as u64),
+            time_ns: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0, |t| t.as_nanos() as u64),
             uptime_ns: started.elapsed().as_nanos() as u64,
             lidar_packets: d.lidar_packets,
             imu_packets: d.imu_packets,
@@ -109,7 +116,14 @@ impl Snapshot {
             // Order of ipc::types::STAGES: decode, segment, track, infer, body, publish. The
             // pipeline times segmentation and tracking as one stage: it is reported as
             // "segment", and "track" stays 0.
-            let hs = [Some(&l.decode), Some(&l.perception), None, Some(&l.infer), Some(&l.body), Some(&l.publish)];
+            let hs = [
+                Some(&l.decode),
+                Some(&l.perception),
+                None,
+                Some(&l.infer),
+                Some(&l.body),
+                Some(&l.publish),
+            ];
             for (i, h) in hs.iter().enumerate() {
                 if let Some(h) = h {
                     s.latency_p50_us[i] = (h.quantile_ns(0.5) / 1e3) as f32;

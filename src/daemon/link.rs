@@ -83,7 +83,10 @@ struct Build {
     new_sensor: bool,
 }
 
-fn spawn_build(info: &SensorInfo, cfg: &PipelineConfig) -> Result<std::thread::JoinHandle<Result<Pipeline, String>>, String> {
+fn spawn_build(
+    info: &SensorInfo,
+    cfg: &PipelineConfig,
+) -> Result<std::thread::JoinHandle<Result<Pipeline, String>>, String> {
     let (info, cfg) = (info.clone(), cfg.clone());
     std::thread::Builder::new()
         .name("livehps-build".into())
@@ -94,7 +97,13 @@ fn spawn_build(info: &SensorInfo, cfg: &PipelineConfig) -> Result<std::thread::J
 fn describe(i: &SensorInfo) -> String {
     format!(
         "{} sn {} {} {} {}x{} init_id {}",
-        i.prod_line, i.prod_sn, i.lidar_mode, i.profile.name(), i.pixels_per_column, i.columns_per_frame, i.init_id
+        i.prod_line,
+        i.prod_sn,
+        i.lidar_mode,
+        i.profile.name(),
+        i.pixels_per_column,
+        i.columns_per_frame,
+        i.init_id
     )
 }
 
@@ -152,7 +161,9 @@ impl Link {
     /// keeps publishing.
     pub fn set_pipeline_config(&mut self, cfg: PipelineConfig) -> Result<bool, String> {
         if self.building.is_some() {
-            return Err("a pipeline is being built already; send SIGHUP again when it is done".into());
+            return Err(
+                "a pipeline is being built already; send SIGHUP again when it is done".into(),
+            );
         }
         if let Some(p) = self.pipeline.as_mut() {
             match p.set_perception_config(cfg.perception.clone()) {
@@ -165,7 +176,11 @@ impl Link {
         }
         if let Some(info) = &self.info {
             let thread = spawn_build(info, &cfg)?;
-            self.building = Some(Build { thread, info: info.clone(), new_sensor: false });
+            self.building = Some(Build {
+                thread,
+                info: info.clone(),
+                new_sensor: false,
+            });
         }
         self.pipeline_cfg = cfg;
         Ok(false)
@@ -173,11 +188,20 @@ impl Link {
 
     /// Takes a finished background build. Fatal only if no pipeline was ever built.
     fn finish_build(&mut self) -> Result<bool, Fatal> {
-        if !self.building.as_ref().is_some_and(|b| b.thread.is_finished()) {
+        if !self
+            .building
+            .as_ref()
+            .is_some_and(|b| b.thread.is_finished())
+        {
             return Ok(false);
         }
-        let Some(b) = self.building.take() else { return Ok(false) };
-        let result = b.thread.join().unwrap_or_else(|_| Err("the pipeline build panicked".into()));
+        let Some(b) = self.building.take() else {
+            return Ok(false);
+        };
+        let result = b
+            .thread
+            .join()
+            .unwrap_or_else(|_| Err("the pipeline build panicked".into()));
         match result {
             Ok(p) => {
                 self.pipeline = Some(p);
@@ -190,7 +214,10 @@ impl Link {
             }
             Err(e) if self.info.is_none() => Err(Fatal(e)),
             Err(e) => {
-                tracing::error!("cannot build the pipeline for {}: {e}; keeping what runs", describe(&b.info));
+                tracing::error!(
+                    "cannot build the pipeline for {}: {e}; keeping what runs",
+                    describe(&b.info)
+                );
                 Ok(false)
             }
         }
@@ -198,7 +225,12 @@ impl Link {
 
     /// Decodes one lidar datagram; each scan it completes goes to `on_scan` with the
     /// pipeline. Returns whether the packet was accepted.
-    pub fn lidar(&mut self, bytes: &[u8], now: Instant, on_scan: impl FnMut(&mut Pipeline, &LidarScan)) -> bool {
+    pub fn lidar(
+        &mut self,
+        bytes: &[u8],
+        now: Instant,
+        on_scan: impl FnMut(&mut Pipeline, &LidarScan),
+    ) -> bool {
         let (Some(dec), Some(pipe)) = (self.decoder.as_mut(), self.pipeline.as_mut()) else {
             return false;
         };
@@ -217,7 +249,9 @@ impl Link {
                 self.observed_size = bytes.len();
                 if e == PacketError::InitIdMismatch {
                     // The layout matched, so the header can be read for the new init_id.
-                    self.observed_init_id = LidarPacket::new_checked(bytes, dec.format()).ok().and_then(|p| p.init_id());
+                    self.observed_init_id = LidarPacket::new_checked(bytes, dec.format())
+                        .ok()
+                        .and_then(|p| p.init_id());
                 }
                 false
             }
@@ -225,7 +259,9 @@ impl Link {
     }
 
     pub fn imu(&mut self, bytes: &[u8]) -> bool {
-        self.decoder.as_mut().is_some_and(|d| d.imu(bytes, |_| {}).is_ok())
+        self.decoder
+            .as_mut()
+            .is_some_and(|d| d.imu(bytes, |_| {}).is_ok())
     }
 
     /// The sensor went silent: release the scan in progress (partial) to `on_scan`.
@@ -253,7 +289,10 @@ impl Link {
         }
         let due = match &self.decoder {
             None => true,
-            Some(_) => self.rejected > 0 && (self.after_silence || now - self.last_accepted >= self.resync_after),
+            Some(_) => {
+                self.rejected > 0
+                    && (self.after_silence || now - self.last_accepted >= self.resync_after)
+            }
         };
         if !due {
             return Ok(false);
@@ -263,7 +302,10 @@ impl Link {
         let mut info = match self.source.read() {
             Ok(i) => i,
             Err(e) => {
-                self.log(format!("sensor metadata unavailable ({e}); retrying every {:.1} s", self.retry.as_secs_f64()));
+                self.log(format!(
+                    "sensor metadata unavailable ({e}); retrying every {:.1} s",
+                    self.retry.as_secs_f64()
+                ));
                 return Ok(false);
             }
         };
@@ -320,9 +362,16 @@ impl Link {
             o == info
         });
         match &self.info {
-            None => tracing::info!("sensor {} (metadata from {name}); loading the pipeline", describe(&info)),
+            None => tracing::info!(
+                "sensor {} (metadata from {name}); loading the pipeline",
+                describe(&info)
+            ),
             Some(old) if same_geometry => {
-                tracing::warn!("sensor restarted: init_id {} -> {}; decoder rebuilt, tracks kept", old.init_id, info.init_id)
+                tracing::warn!(
+                    "sensor restarted: init_id {} -> {}; decoder rebuilt, tracks kept",
+                    old.init_id,
+                    info.init_id
+                )
             }
             Some(old) => tracing::warn!(
                 "sensor changed: {} -> {}; rebuilding decoder and pipeline",
@@ -337,7 +386,13 @@ impl Link {
         // Packets of the new layout are dropped (counted) until the new pipeline is ready.
         self.retire_decoder();
         match spawn_build(&info, &self.pipeline_cfg) {
-            Ok(thread) => self.building = Some(Build { thread, info, new_sensor: true }),
+            Ok(thread) => {
+                self.building = Some(Build {
+                    thread,
+                    info,
+                    new_sensor: true,
+                })
+            }
             Err(e) if self.info.is_none() => return Err(Fatal(e)),
             Err(e) => tracing::error!("{e}; retrying"),
         }
@@ -346,7 +401,10 @@ impl Link {
 
     fn use_decoder(&mut self, info: SensorInfo) {
         self.retire_decoder();
-        let opts = DecodeOptions { check_init_id: true, ..DecodeOptions::default() };
+        let opts = DecodeOptions {
+            check_init_id: true,
+            ..DecodeOptions::default()
+        };
         self.decoder = Some(SensorDecoder::new(info.clone(), opts));
         self.installs += 1;
         self.info = Some(info);

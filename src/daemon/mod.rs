@@ -40,14 +40,21 @@ pub enum DaemonError {
 
 /// The sensor's address, for the source filter: "10.0.0.2", "name:8080", "[fe80::1]:80".
 pub fn resolve_host(host: &str) -> Result<IpAddr, DaemonError> {
-    let err = |detail: String| DaemonError::Host { host: host.to_string(), detail };
+    let err = |detail: String| DaemonError::Host {
+        host: host.to_string(),
+        detail,
+    };
     if let Ok(ip) = host.parse::<IpAddr>() {
         return Ok(ip);
     }
     if let Ok(sa) = host.parse::<SocketAddr>() {
         return Ok(sa.ip());
     }
-    let with_port = if host.contains(':') { host.to_string() } else { format!("{host}:80") };
+    let with_port = if host.contains(':') {
+        host.to_string()
+    } else {
+        format!("{host}:80")
+    };
     with_port
         .to_socket_addrs()
         .map_err(|e| err(e.to_string()))?
@@ -91,19 +98,36 @@ pub fn run(config_path: &Path, set_log_level: SetLogLevel) -> Result<(), DaemonE
         i.imu_port,
         udp.recv_buffer_size()
     );
-    let only_from = if cfg.sensor.source_filter { Some(resolve_host(&cfg.sensor.host)?) } else { None };
+    let only_from = if cfg.sensor.source_filter {
+        Some(resolve_host(&cfg.sensor.host)?)
+    } else {
+        None
+    };
     let publisher = crate::ipc::HumanPublisher::new(&cfg.ipc.sensor_name, cfg.ipc.points)?;
-    tracing::info!("publishing on {}, {}", publisher.names.humans, publisher.names.stats);
+    tracing::info!(
+        "publishing on {}, {}",
+        publisher.names.humans,
+        publisher.names.stats
+    );
     let settings = source::ReaderSettings {
         lidar_port: i.lidar_port,
         imu_port: i.imu_port,
         only_from,
         queue_packets: i.queue_packets,
     };
-    let reader = source::spawn(udp, settings, stop.clone()).map_err(|e| DaemonError::Setup(format!("reader thread: {e}")))?;
+    let reader = source::spawn(udp, settings, stop.clone())
+        .map_err(|e| DaemonError::Setup(format!("reader thread: {e}")))?;
     let link = link::Link::new(&cfg);
     let out = output::Output::new(publisher, cfg.ipc.points);
-    let mut w = Worker::new(cfg, config_path.to_path_buf(), link, out, reader, Flags { stop, reload }, set_log_level);
+    let mut w = Worker::new(
+        cfg,
+        config_path.to_path_buf(),
+        link,
+        out,
+        reader,
+        Flags { stop, reload },
+        set_log_level,
+    );
     let r = w.run();
     // Dropping the worker drops the publisher: iceoryx2 removes the services' shared memory.
     drop(w);

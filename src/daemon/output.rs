@@ -17,7 +17,9 @@ pub struct Output {
 }
 
 pub fn realtime_ns() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 impl Output {
@@ -35,15 +37,26 @@ impl Output {
     /// Runs one scan through the pipeline and publishes the result. `dequeued` is when the
     /// packet that completed the scan left the queue; `received_ns` when the kernel got it
     /// (CLOCK_REALTIME), so the published latency includes the time spent queued.
-    pub fn scan(&mut self, pipe: &mut Pipeline, scan: &LidarScan, dequeued: Instant, received_ns: u64) {
+    pub fn scan(
+        &mut self,
+        pipe: &mut Pipeline,
+        scan: &LidarScan,
+        dequeued: Instant,
+        received_ns: u64,
+    ) {
         let t0 = Instant::now();
-        pipe.latency.decode.record((t0 - dequeued).as_nanos() as u64);
+        pipe.latency
+            .decode
+            .record((t0 - dequeued).as_nanos() as u64);
         let mut frame = match pipe.process(scan) {
             Ok(f) => *f,
             Err(e) => {
                 self.counters.pipeline_errors += 1;
                 if !self.error_logged {
-                    tracing::error!("frame {}: {e} (scan skipped; further errors are counted)", scan.frame_id);
+                    tracing::error!(
+                        "frame {}: {e} (scan skipped; further errors are counted)",
+                        scan.frame_id
+                    );
                     self.error_logged = true;
                 }
                 return;
@@ -65,7 +78,12 @@ impl Output {
                     if buf.len() == buf.capacity() {
                         break 'fill;
                     }
-                    buf.push(TrackPoint { x, y, z, track_id: t.id });
+                    buf.push(TrackPoint {
+                        x,
+                        y,
+                        z,
+                        track_id: t.id,
+                    });
                 }
             }
             if !self.publisher.publish_points(buf) {

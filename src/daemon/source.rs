@@ -66,7 +66,11 @@ const INITIAL_BUFFER: usize = 32 << 10;
 
 /// Starts the reader thread on an already bound source. It stops when `stop` is set (within
 /// the source's poll timeout) or when the pipeline side is dropped.
-pub fn spawn(mut source: UdpSource, settings: ReaderSettings, stop: Arc<AtomicBool>) -> std::io::Result<ReaderHandle> {
+pub fn spawn(
+    mut source: UdpSource,
+    settings: ReaderSettings,
+    stop: Arc<AtomicBool>,
+) -> std::io::Result<ReaderHandle> {
     let n = settings.queue_packets;
     let (tx, rx) = channel::bounded::<Packet>(n);
     let (free_tx, free_rx) = channel::bounded::<Vec<u8>>(n);
@@ -78,61 +82,75 @@ pub fn spawn(mut source: UdpSource, settings: ReaderSettings, stop: Arc<AtomicBo
     let c = counters.clone();
     // The reader returns a buffer itself when the queue is full.
     let free_back = free_tx.clone();
-    let thread = std::thread::Builder::new().name("livehps-udp".into()).spawn(move || {
-        let mut logged_error = false;
-        while !stop.load(Relaxed) {
-            // Read before next(): the datagram borrows the source. One datagram stale at most.
-            let st = *source.stats();
-            c.kernel_drops.store(st.kernel_drops, Relaxed);
-            c.oversize.store(st.oversize, Relaxed);
-            let next = source.next();
-            let d = match next {
-                Ok(Next::Datagram(d)) => d,
-                Ok(Next::Idle) => continue,
-                Ok(Next::End) => break,
-                Err(e) => {
-                    // ICMP errors and the like surface here; they are no reason to stop.
-                    c.socket_errors.fetch_add(1, Relaxed);
-                    if !logged_error {
-                        tracing::warn!("{e} (counted; further socket errors are only counted)");
-                        logged_error = true;
+    let thread = std::thread::Builder::new()
+        .name("livehps-udp".into())
+        .spawn(move || {
+            let mut logged_error = false;
+            while !stop.load(Relaxed) {
+                // Read before next(): the datagram borrows the source. One datagram stale at most.
+                let st = *source.stats();
+                c.kernel_drops.store(st.kernel_drops, Relaxed);
+                c.oversize.store(st.oversize, Relaxed);
+                let next = source.next();
+                let d = match next {
+                    Ok(Next::Datagram(d)) => d,
+                    Ok(Next::Idle) => continue,
+                    Ok(Next::End) => break,
+                    Err(e) => {
+                        // ICMP errors and the like surface here; they are no reason to stop.
+                        c.socket_errors.fetch_add(1, Relaxed);
+                        if !logged_error {
+                            tracing::warn!("{e} (counted; further socket errors are only counted)");
+                            logged_error = true;
+                        }
+                        std::thread::sleep(Duration::from_millis(10));
+                        continue;
                     }
-                    std::thread::sleep(Duration::from_millis(10));
+                };
+                c.datagrams.fetch_add(1, Relaxed);
+                let port = d.dst.port();
+                let stream = if port == settings.lidar_port {
+                    Stream::Lidar
+                } else if port == settings.imu_port {
+                    Stream::Imu
+                } else {
+                    c.foreign.fetch_add(1, Relaxed);
+                    continue;
+                };
+                if settings
+                    .only_from
+                    .is_some_and(|ip| !same_ip(ip, d.src.ip()))
+                {
+                    c.foreign.fetch_add(1, Relaxed);
                     continue;
                 }
-            };
-            c.datagrams.fetch_add(1, Relaxed);
-            let port = d.dst.port();
-            let stream = if port == settings.lidar_port {
-                Stream::Lidar
-            } else if port == settings.imu_port {
-                Stream::Imu
-            } else {
-                c.foreign.fetch_add(1, Relaxed);
-                continue;
-            };
-            if settings.only_from.is_some_and(|ip| !same_ip(ip, d.src.ip())) {
-                c.foreign.fetch_add(1, Relaxed);
-                continue;
-            }
-            let Ok(mut buf) = free_rx.try_recv() else {
-                c.queue_overflows.fetch_add(1, Relaxed);
-                continue;
-            };
-            buf.clear();
-            buf.extend_from_slice(d.payload);
-            let p = Packet { buf, stream, timestamp_ns: d.timestamp_ns };
-            match tx.try_send(p) {
-                Ok(()) => {}
-                Err(TrySendError::Full(p)) => {
+                let Ok(mut buf) = free_rx.try_recv() else {
                     c.queue_overflows.fetch_add(1, Relaxed);
-                    let _ = free_back.try_send(p.buf);
+                    continue;
+                };
+                buf.clear();
+                buf.extend_from_slice(d.payload);
+                let p = Packet {
+                    buf,
+                    stream,
+                    timestamp_ns: d.timestamp_ns,
+                };
+                match tx.try_send(p) {
+                    Ok(()) => {}
+                    Err(TrySendError::Full(p)) => {
+                        c.queue_overflows.fetch_add(1, Relaxed);
+                        let _ = free_back.try_send(p.buf);
+                    }
+                    Err(TrySendError::Disconnected(_)) => break,
                 }
-                Err(TrySendError::Disconnected(_)) => break,
             }
-        }
-    })?;
-    Ok(ReaderHandle { packets: rx, free: free_tx, counters, thread: Some(thread) })
+        })?;
+    Ok(ReaderHandle {
+        packets: rx,
+        free: free_tx,
+        counters,
+        thread: Some(thread),
+    })
 }
 
 /// IPv4 and IPv4-mapped IPv6 forms of one address are the same sender.

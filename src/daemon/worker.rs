@@ -45,7 +45,15 @@ pub struct Worker {
 }
 
 impl Worker {
-    pub fn new(cfg: Config, config_path: PathBuf, link: Link, out: Output, reader: ReaderHandle, flags: Flags, set_log_level: SetLogLevel) -> Worker {
+    pub fn new(
+        cfg: Config,
+        config_path: PathBuf,
+        link: Link,
+        out: Output,
+        reader: ReaderHandle,
+        flags: Flags,
+        set_log_level: SetLogLevel,
+    ) -> Worker {
         let now = Instant::now();
         // Ping at half the period systemd allows, as sd_watchdog_enabled(3) advises.
         let watchdog = sd_notify::watchdog_enabled().map(|d| (d / 2, now));
@@ -110,7 +118,9 @@ impl Worker {
         let out = &mut self.out;
         match stream {
             Stream::Lidar => {
-                self.link.lidar(bytes, now, |pipe, scan| out.scan(pipe, scan, now, received_ns));
+                self.link.lidar(bytes, now, |pipe, scan| {
+                    out.scan(pipe, scan, now, received_ns)
+                });
             }
             Stream::Imu => {
                 self.link.imu(bytes);
@@ -123,7 +133,10 @@ impl Worker {
         if !self.silent && now - self.last_packet >= silence {
             self.silent = true;
             self.out.counters.silences += 1;
-            tracing::warn!("no data from the sensor for {:.1} s; releasing the scan in progress", silence.as_secs_f64());
+            tracing::warn!(
+                "no data from the sensor for {:.1} s; releasing the scan in progress",
+                silence.as_secs_f64()
+            );
             let out = &mut self.out;
             let t = crate::daemon::output::realtime_ns();
             self.link.silence(|pipe, scan| out.scan(pipe, scan, now, t));
@@ -132,7 +145,11 @@ impl Worker {
         if now >= self.next_stats {
             self.next_stats = now + Duration::from_secs_f64(self.cfg.health.stats_interval_s);
             let snap = self.snapshot();
-            let stats = snap.to_stats(self.link.sensor_id(), self.started, self.link.pipeline.as_ref().map(|p| &p.latency));
+            let stats = snap.to_stats(
+                self.link.sensor_id(),
+                self.started,
+                self.link.pipeline.as_ref().map(|p| &p.latency),
+            );
             if !self.out.publisher.publish_stats(&stats) {
                 self.out.counters.publish_failures += 1;
             }
@@ -168,7 +185,10 @@ impl Worker {
             Ok(new) => {
                 let fixed = self.cfg.restart_only_changes(&new);
                 if !fixed.is_empty() {
-                    tracing::warn!("SIGHUP: {path}: changes to {} need a restart; not applied", fixed.join(", "));
+                    tracing::warn!(
+                        "SIGHUP: {path}: changes to {} need a restart; not applied",
+                        fixed.join(", ")
+                    );
                 }
                 let mut applied = Vec::new();
                 if new.log.level != self.cfg.log.level {
@@ -185,21 +205,27 @@ impl Worker {
                     p.perception = new.pipeline.perception.clone();
                     match self.link.set_pipeline_config(p.clone()) {
                         Ok(true) => {
-                            applied.push("pipeline.perception (in place: background and tracks kept)".into());
+                            applied.push(
+                                "pipeline.perception (in place: background and tracks kept)".into(),
+                            );
                             self.cfg.pipeline = p;
                         }
                         Ok(false) => {
                             applied.push("pipeline.perception (capacities changed: new pipeline, background relearnt)".into());
                             self.cfg.pipeline = p;
                         }
-                        Err(e) => tracing::error!("SIGHUP: pipeline.perception rejected, keeping the running one: {e}"),
+                        Err(e) => tracing::error!(
+                            "SIGHUP: pipeline.perception rejected, keeping the running one: {e}"
+                        ),
                     }
                 }
                 if new.health != self.cfg.health {
                     self.cfg.health = new.health.clone();
                     applied.push("health".into());
                 }
-                if new.input.silence_timeout_s != self.cfg.input.silence_timeout_s && fixed.is_empty() {
+                if new.input.silence_timeout_s != self.cfg.input.silence_timeout_s
+                    && fixed.is_empty()
+                {
                     self.cfg.input.silence_timeout_s = new.input.silence_timeout_s;
                 }
                 if applied.is_empty() {
@@ -229,10 +255,19 @@ impl Worker {
         }
         let out = &mut self.out;
         let t = crate::daemon::output::realtime_ns();
-        self.link.flush(|pipe, scan| out.scan(pipe, scan, Instant::now(), t));
+        self.link
+            .flush(|pipe, scan| out.scan(pipe, scan, Instant::now(), t));
         let snap = self.snapshot();
-        let stats = snap.to_stats(self.link.sensor_id(), self.started, self.link.pipeline.as_ref().map(|p| &p.latency));
+        let stats = snap.to_stats(
+            self.link.sensor_id(),
+            self.started,
+            self.link.pipeline.as_ref().map(|p| &p.latency),
+        );
         self.out.publisher.publish_stats(&stats);
-        tracing::info!("stopping after {:.0} ms of draining: {}", (Instant::now() - t0).as_secs_f64() * 1e3, snap.log_line());
+        tracing::info!(
+            "stopping after {:.0} ms of draining: {}",
+            (Instant::now() - t0).as_secs_f64() * 1e3,
+            snap.log_line()
+        );
     }
 }

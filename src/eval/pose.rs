@@ -43,16 +43,25 @@ struct Body {
 }
 
 fn floats(v: &Value, n: usize, what: &str, frame: u64) -> Result<Vec<f32>, String> {
-    let a = v.as_array().ok_or_else(|| format!("frame {frame}: {what} is not an array"))?;
+    let a = v
+        .as_array()
+        .ok_or_else(|| format!("frame {frame}: {what} is not an array"))?;
     let flat: Vec<f32> = a
         .iter()
         .flat_map(|x| match x {
-            Value::Array(inner) => inner.iter().filter_map(Value::as_f64).map(|f| f as f32).collect::<Vec<_>>(),
+            Value::Array(inner) => inner
+                .iter()
+                .filter_map(Value::as_f64)
+                .map(|f| f as f32)
+                .collect::<Vec<_>>(),
             other => other.as_f64().map(|f| vec![f as f32]).unwrap_or_default(),
         })
         .collect();
     if flat.len() != n {
-        return Err(format!("frame {frame}: {what} has {} numbers, expected {n}", flat.len()));
+        return Err(format!(
+            "frame {frame}: {what} has {} numbers, expected {n}",
+            flat.len()
+        ));
     }
     Ok(flat)
 }
@@ -83,8 +92,11 @@ pub fn read_frames(path: &std::path::Path) -> Result<BTreeMap<u64, Vec<Value>>, 
         if line.trim().is_empty() {
             continue;
         }
-        let v: Value = serde_json::from_str(line).map_err(|e| format!("{}:{}: {e}", path.display(), i + 1))?;
-        let id = v["frame_id"].as_u64().ok_or_else(|| format!("{}:{}: no frame_id", path.display(), i + 1))?;
+        let v: Value =
+            serde_json::from_str(line).map_err(|e| format!("{}:{}: {e}", path.display(), i + 1))?;
+        let id = v["frame_id"]
+            .as_u64()
+            .ok_or_else(|| format!("{}:{}: no frame_id", path.display(), i + 1))?;
         let persons = v["persons"].as_array().cloned().unwrap_or_default();
         out.insert(id, persons);
     }
@@ -95,7 +107,9 @@ fn mean_dist_mm(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
     let s: f64 = a
         .iter()
         .zip(b)
-        .map(|(p, q)| (((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)) as f64).sqrt())
+        .map(|(p, q)| {
+            (((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)) as f64).sqrt()
+        })
         .sum();
     s / a.len().max(1) as f64 * 1000.0
 }
@@ -121,7 +135,10 @@ pub fn evaluate(
             .map(|p| parse_person(p, *fid))
             .collect::<Result<_, _>>()?;
         let preds: Vec<Body> = match results.get(fid) {
-            Some(ps) => ps.iter().map(|p| parse_person(p, *fid)).collect::<Result<_, _>>()?,
+            Some(ps) => ps
+                .iter()
+                .map(|p| parse_person(p, *fid))
+                .collect::<Result<_, _>>()?,
             None => Vec::new(),
         };
         for p in &preds {
@@ -131,7 +148,8 @@ pub fn evaluate(
         let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
         for (i, p) in preds.iter().enumerate() {
             for (k, t) in truth_bodies.iter().enumerate() {
-                let d = ((p.trans[0] - t.trans[0]).powi(2) + (p.trans[1] - t.trans[1]).powi(2)).sqrt();
+                let d =
+                    ((p.trans[0] - t.trans[0]).powi(2) + (p.trans[1] - t.trans[1]).powi(2)).sqrt();
                 if d <= match_dist {
                     pairs.push((d, i, k));
                 }
@@ -150,13 +168,19 @@ pub fn evaluate(
             let true_rot = out_b.rotations;
             let true_j = out_b.joints;
             let true_v = out_b.vertices.clone();
-            for (slot, (betas, trans)) in [(0usize, (t.betas, t.trans)), (1, (p.betas, t.trans)), (2, (p.betas, p.trans))] {
+            for (slot, (betas, trans)) in [
+                (0usize, (t.betas, t.trans)),
+                (1, (p.betas, t.trans)),
+                (2, (p.betas, p.trans)),
+            ] {
                 body.forward(&p.pose, &betas, trans, &mut out_a);
                 sums[slot] += mean_dist_mm(&out_a.joints, &true_j);
                 sums[3 + slot] += mean_dist_mm(&out_a.vertices, &true_v);
                 if slot == 2 {
                     let ang: f64 = (0..NUM_JOINTS)
-                        .map(|j| angle_between(&out_a.rotations[j], &true_rot[j]).to_degrees() as f64)
+                        .map(|j| {
+                            angle_between(&out_a.rotations[j], &true_rot[j]).to_degrees() as f64
+                        })
                         .sum();
                     sums[6] += ang / NUM_JOINTS as f64;
                 }
@@ -220,7 +244,8 @@ mod tests {
 
     #[test]
     fn known_offsets_and_rotations_give_known_errors() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/body/open-body.npz");
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/body/open-body.npz");
         let body = BodyModel::load(&path).unwrap();
         let mut truth = BTreeMap::new();
         let mut res = BTreeMap::new();
@@ -232,18 +257,32 @@ mod tests {
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert_eq!(r.matched, 5);
         assert!(r.j_err_p_mm < 1e-3 && r.j_err_ps_mm < 1e-3, "{r:?}");
-        assert!((r.j_err_pst_mm - 30.0).abs() < 0.01 && (r.v_err_pst_mm - 30.0).abs() < 0.01, "{r:?}");
+        assert!(
+            (r.j_err_pst_mm - 30.0).abs() < 0.01 && (r.v_err_pst_mm - 30.0).abs() < 0.01,
+            "{r:?}"
+        );
         assert!(r.ang_err_deg < 1e-3);
         assert!(r.jitter_m_s3 < 1e-6, "a still body has no jitter");
         // A 90 degree turn of the whole body: every global rotation is 90 degrees off.
         for f in 0..5u64 {
-            res.insert(f, vec![person(7, [0.0, 0.0, std::f32::consts::FRAC_PI_2], [1.0, 2.0, 0.0], &body)]);
+            res.insert(
+                f,
+                vec![person(
+                    7,
+                    [0.0, 0.0, std::f32::consts::FRAC_PI_2],
+                    [1.0, 2.0, 0.0],
+                    &body,
+                )],
+            );
         }
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert!((r.ang_err_deg - 90.0).abs() < 0.01, "{r:?}");
         // Too far away to match: counted, not scored.
         res.insert(0, vec![person(7, [0.0; 3], [5.0, 5.0, 0.0], &body)]);
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
-        assert_eq!((r.matched, r.unmatched_predictions, r.missed_people), (4, 1, 1));
+        assert_eq!(
+            (r.matched, r.unmatched_predictions, r.missed_people),
+            (4, 1, 1)
+        );
     }
 }

@@ -25,7 +25,10 @@ pub struct FpsScratch {
 
 impl FpsScratch {
     pub fn new(capacity: usize) -> FpsScratch {
-        FpsScratch { q: vec![[0.0; 3]; capacity], d: vec![0.0; capacity] }
+        FpsScratch {
+            q: vec![[0.0; 3]; capacity],
+            d: vec![0.0; capacity],
+        }
     }
 
     pub fn capacity(&self) -> usize {
@@ -48,7 +51,11 @@ pub fn frame_mean(points: &[[f32; 3]]) -> [f32; 3] {
 /// Centres and samples one non-empty frame into `out` (256 x 3, row-major); returns the mean.
 /// Frames larger than the scratch are truncated to its capacity (the window stage already
 /// bounds frames, so this only guards the contract).
-pub fn sample_frame(points: &[[f32; 3]], scratch: &mut FpsScratch, out: &mut [[f32; 3]]) -> Option<[f32; 3]> {
+pub fn sample_frame(
+    points: &[[f32; 3]],
+    scratch: &mut FpsScratch,
+    out: &mut [[f32; 3]],
+) -> Option<[f32; 3]> {
     let n = points.len().min(scratch.capacity());
     if n == 0 {
         return None;
@@ -191,7 +198,10 @@ mod tests {
         let mut s = FpsScratch::new(8);
         let mut pts = vec![[0.0; 3]; 4 * NUM_FPS];
         let mut loc = vec![[0.0; 3]; 4];
-        assert_eq!(sample_window(frames.into_iter(), &mut s, &mut pts, &mut loc), 2);
+        assert_eq!(
+            sample_window(frames.into_iter(), &mut s, &mut pts, &mut loc),
+            2
+        );
         assert_eq!(loc, vec![[1.0; 3], [1.0; 3], [1.0; 3], [3.0; 3]]);
         assert!(pts[..NUM_FPS].iter().all(|p| *p == [0.0; 3]));
     }

@@ -63,28 +63,38 @@ impl Network {
     /// Loads `path` and builds plans for batches 1, 2, 4, ... up to `max_batch`.
     pub fn load(path: &Path, max_batch: usize) -> Result<Network, ModelError> {
         let name = path.display().to_string();
-        let e = |d: String| ModelError { path: name.clone(), detail: d };
+        let e = |d: String| ModelError {
+            path: name.clone(),
+            detail: d,
+        };
         if !path.exists() {
             return Err(e("model file not found".into()));
         }
         let model = tract_onnx::onnx()
             .model_for_path(path)
             .map_err(|x| e(format!("not a loadable ONNX model: {x}")))?;
-        let fact = model.input_fact(0).map_err(|x| e(format!("no input: {x}")))?;
+        let fact = model
+            .input_fact(0)
+            .map_err(|x| e(format!("no input: {x}")))?;
         let dims: Vec<Option<i64>> = fact
             .shape
             .dims()
             .map(|d| d.concretize().and_then(|t| t.to_i64().ok()))
             .collect();
         if dims.len() != 4 || dims[2] != Some(NUM_FPS as i64) || dims[3] != Some(3) {
-            return Err(e(format!("input must be points [B,T,{NUM_FPS},3], got {dims:?}")));
+            return Err(e(format!(
+                "input must be points [B,T,{NUM_FPS},3], got {dims:?}"
+            )));
         }
         let window = match dims[1] {
             Some(t) if (1..=256).contains(&t) => t as usize,
             other => return Err(e(format!("input T must be fixed (1..=256), got {other:?}"))),
         };
         let mut outputs = [usize::MAX; 4];
-        let outlets = model.output_outlets().map_err(|x| e(x.to_string()))?.to_vec();
+        let outlets = model
+            .output_outlets()
+            .map_err(|x| e(x.to_string()))?
+            .to_vec();
         for (i, o) in outlets.iter().enumerate() {
             let label = model
                 .outlet_label(*o)
@@ -95,7 +105,10 @@ impl Network {
             }
         }
         if let Some(k) = outputs.iter().position(|o| *o == usize::MAX) {
-            return Err(e(format!("missing output {:?} (need {OUTPUT_NAMES:?})", OUTPUT_NAMES[k])));
+            return Err(e(format!(
+                "missing output {:?} (need {OUTPUT_NAMES:?})",
+                OUTPUT_NAMES[k]
+            )));
         }
         let mut plans = Vec::new();
         let mut b = 1;
@@ -108,10 +121,19 @@ impl Network {
                 .and_then(|m| m.into_runnable())
                 .map_err(|x| e(format!("cannot prepare batch {b}: {x}")))?;
             let input = Arc::new(Tensor::zero::<f32>(&shape).map_err(|x| e(x.to_string()))?);
-            plans.push(Plan { batch: b, plan, input });
+            plans.push(Plan {
+                batch: b,
+                plan,
+                input,
+            });
             b *= 2;
         }
-        Ok(Network { path: name, window, plans, outputs })
+        Ok(Network {
+            path: name,
+            window,
+            plans,
+            outputs,
+        })
     }
 
     /// T, the frames per window.
@@ -125,25 +147,48 @@ impl Network {
 
     /// Runs `n` windows held in `points` (n x T x 256 x 3, row-major) and writes one estimate
     /// per window into `out`. More windows than the largest batch run in several batches.
-    pub fn run(&mut self, points: &[[f32; 3]], n: usize, out: &mut [TrackEstimate]) -> Result<(), ModelError> {
+    pub fn run(
+        &mut self,
+        points: &[[f32; 3]],
+        n: usize,
+        out: &mut [TrackEstimate],
+    ) -> Result<(), ModelError> {
         let per = self.window * NUM_FPS;
         let mut done = 0;
         while done < n {
             let left = n - done;
             // The smallest plan that holds what is left, else the largest.
-            let pi = self.plans.iter().position(|p| p.batch >= left).unwrap_or(self.plans.len() - 1);
+            let pi = self
+                .plans
+                .iter()
+                .position(|p| p.batch >= left)
+                .unwrap_or(self.plans.len() - 1);
             let b = self.plans[pi].batch;
             let take = left.min(b);
-            self.run_plan(pi, &points[done * per..(done + take) * per], take, &mut out[done..done + take])?;
+            self.run_plan(
+                pi,
+                &points[done * per..(done + take) * per],
+                take,
+                &mut out[done..done + take],
+            )?;
             done += take;
         }
         Ok(())
     }
 
-    fn run_plan(&mut self, pi: usize, points: &[[f32; 3]], take: usize, out: &mut [TrackEstimate]) -> Result<(), ModelError> {
+    fn run_plan(
+        &mut self,
+        pi: usize,
+        points: &[[f32; 3]],
+        take: usize,
+        out: &mut [TrackEstimate],
+    ) -> Result<(), ModelError> {
         let (t, outs) = (self.window, self.outputs);
         let path = self.path.clone();
-        let e = |d: String| ModelError { path: path.clone(), detail: d };
+        let e = |d: String| ModelError {
+            path: path.clone(),
+            detail: d,
+        };
         let plan = &mut self.plans[pi];
         let shape = [plan.batch, t, NUM_FPS, 3];
         // Reuse the input buffer when tract has let go of it (it has, after a finished run).
@@ -164,14 +209,27 @@ impl Network {
             .plan
             .run(tvec![TValue::from_const(plan.input.clone())])
             .map_err(|x| e(format!("inference failed: {x}")))?;
-        let view = |k: usize| result[outs[k]].try_as_plain_ram().map_err(|x| e(x.to_string()));
+        let view = |k: usize| {
+            result[outs[k]]
+                .try_as_plain_ram()
+                .map_err(|x| e(x.to_string()))
+        };
         let (vj, vp, vb, vt) = (view(0)?, view(1)?, view(2)?, view(3)?);
         let joints = vj.as_slice::<f32>().map_err(|x| e(x.to_string()))?;
         let pose = vp.as_slice::<f32>().map_err(|x| e(x.to_string()))?;
         let betas = vb.as_slice::<f32>().map_err(|x| e(x.to_string()))?;
         let bias = vt.as_slice::<f32>().map_err(|x| e(x.to_string()))?;
-        let need = [take * t * NUM_JOINTS * 3, take * t * NUM_JOINTS * 6, take * NUM_BETAS, take * t * 3];
-        if joints.len() < need[0] || pose.len() < need[1] || betas.len() < need[2] || bias.len() < need[3] {
+        let need = [
+            take * t * NUM_JOINTS * 3,
+            take * t * NUM_JOINTS * 6,
+            take * NUM_BETAS,
+            take * t * 3,
+        ];
+        if joints.len() < need[0]
+            || pose.len() < need[1]
+            || betas.len() < need[2]
+            || bias.len() < need[3]
+        {
             return Err(e("outputs are smaller than the interface says".into()));
         }
         let last = t - 1;
@@ -181,7 +239,8 @@ impl Network {
                 o.joints[j].copy_from_slice(&joints[(jf + j) * 3..(jf + j) * 3 + 3]);
                 o.pose6d[j].copy_from_slice(&pose[(jf + j) * 6..(jf + j) * 6 + 6]);
             }
-            o.betas.copy_from_slice(&betas[i * NUM_BETAS..(i + 1) * NUM_BETAS]);
+            o.betas
+                .copy_from_slice(&betas[i * NUM_BETAS..(i + 1) * NUM_BETAS]);
             let bf = (i * t + last) * 3;
             o.trans_bias.copy_from_slice(&bias[bf..bf + 3]);
         }

@@ -34,7 +34,10 @@ pub struct IpcError {
 }
 
 fn err(service: &str, e: impl core::fmt::Debug) -> IpcError {
-    IpcError { service: service.to_string(), detail: format!("{e:?}") }
+    IpcError {
+        service: service.to_string(),
+        detail: format!("{e:?}"),
+    }
 }
 
 /// The four service names of one sensor.
@@ -138,11 +141,23 @@ impl HumanPublisher {
             .notifier_builder()
             .create()
             .map_err(|e| err(&names.events, e))?;
-        Ok(HumanPublisher { _node: node, humans, points, stats, notifier, names, failures: 0 })
+        Ok(HumanPublisher {
+            _node: node,
+            humans,
+            points,
+            stats,
+            notifier,
+            names,
+            failures: 0,
+        })
     }
 
     fn wake(&mut self, id: usize) {
-        if self.notifier.notify_with_custom_event_id(EventId::new(id)).is_err() {
+        if self
+            .notifier
+            .notify_with_custom_event_id(EventId::new(id))
+            .is_err()
+        {
             self.failures += 1;
         }
     }
@@ -163,7 +178,9 @@ impl HumanPublisher {
 
     /// Publishes a scan's foreground points (at most [`MAX_POINTS`]).
     pub fn publish_points(&mut self, points: &[TrackPoint]) -> bool {
-        let Some(p) = self.points.as_ref() else { return false };
+        let Some(p) = self.points.as_ref() else {
+            return false;
+        };
         let n = points.len().min(MAX_POINTS);
         let ok = match p.loan_slice_uninit(n) {
             Ok(s) => s.write_from_slice(&points[..n]).send().is_ok(),
@@ -220,7 +237,12 @@ impl HumanSubscriber {
             .listener_builder()
             .create()
             .map_err(|e| err(&names.events, e))?;
-        Ok(HumanSubscriber { _node: node, humans, stats, listener })
+        Ok(HumanSubscriber {
+            _node: node,
+            humans,
+            stats,
+            listener,
+        })
     }
 
     /// Waits up to `timeout` for an event, then hands every pending frame to `on_frame` and

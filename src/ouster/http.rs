@@ -10,11 +10,24 @@ use std::time::Duration;
 #[derive(Debug, thiserror::Error)]
 pub enum HttpError {
     #[error("http://{host}{path}: {detail}")]
-    Io { host: String, path: String, detail: String },
+    Io {
+        host: String,
+        path: String,
+        detail: String,
+    },
     #[error("http://{host}{path}: HTTP {status}: {body}")]
-    Status { host: String, path: String, status: u16, body: String },
+    Status {
+        host: String,
+        path: String,
+        status: u16,
+        body: String,
+    },
     #[error("http://{host}{path}: malformed response: {detail}")]
-    Malformed { host: String, path: String, detail: String },
+    Malformed {
+        host: String,
+        path: String,
+        detail: String,
+    },
 }
 
 /// Largest response accepted (metadata of a 128-beam sensor is ~50 KB).
@@ -28,7 +41,11 @@ pub struct Response {
 /// `host` is "name", "name:port", "1.2.3.4", "[fe80::1]:80"; port 80 when absent.
 fn with_port(host: &str) -> String {
     let bracketed_v6 = host.starts_with('[');
-    let has_port = if bracketed_v6 { host.contains("]:") } else { host.matches(':').count() == 1 };
+    let has_port = if bracketed_v6 {
+        host.contains("]:")
+    } else {
+        host.matches(':').count() == 1
+    };
     if has_port {
         host.to_string()
     } else if !bracketed_v6 && host.contains(':') {
@@ -46,13 +63,21 @@ pub fn request(
     body: Option<&[u8]>,
     timeout: Duration,
 ) -> Result<Response, HttpError> {
-    let io = |e: std::io::Error| HttpError::Io { host: host.into(), path: path.into(), detail: e.to_string() };
+    let io = |e: std::io::Error| HttpError::Io {
+        host: host.into(),
+        path: path.into(),
+        detail: e.to_string(),
+    };
     let addr = with_port(host);
     let sock = addr
         .to_socket_addrs()
         .map_err(io)?
         .next()
-        .ok_or_else(|| HttpError::Io { host: host.into(), path: path.into(), detail: "no address".into() })?;
+        .ok_or_else(|| HttpError::Io {
+            host: host.into(),
+            path: path.into(),
+            detail: "no address".into(),
+        })?;
     let mut s = TcpStream::connect_timeout(&sock, timeout).map_err(io)?;
     s.set_read_timeout(Some(timeout)).map_err(io)?;
     s.set_write_timeout(Some(timeout)).map_err(io)?;
@@ -60,7 +85,10 @@ pub fn request(
         "{method} {path} HTTP/1.1\r\nHost: {host}\r\nUser-Agent: livehps\r\nAccept: application/json\r\nConnection: close\r\n"
     );
     if let Some(b) = body {
-        req.push_str(&format!("Content-Type: application/json\r\nContent-Length: {}\r\n", b.len()));
+        req.push_str(&format!(
+            "Content-Type: application/json\r\nContent-Length: {}\r\n",
+            b.len()
+        ));
     }
     req.push_str("\r\n");
     s.write_all(req.as_bytes()).map_err(io)?;
@@ -68,7 +96,10 @@ pub fn request(
         s.write_all(b).map_err(io)?;
     }
     let mut raw = Vec::new();
-    Read::by_ref(&mut s).take(MAX_RESPONSE as u64 + 1).read_to_end(&mut raw).map_err(io)?;
+    Read::by_ref(&mut s)
+        .take(MAX_RESPONSE as u64 + 1)
+        .read_to_end(&mut raw)
+        .map_err(io)?;
     let resp = parse_response(&raw).map_err(|detail| HttpError::Malformed {
         host: host.into(),
         path: path.into(),
@@ -114,7 +145,9 @@ pub fn parse_response(raw: &[u8]) -> Result<Response, String> {
     let mut length: Option<usize> = None;
     let mut chunked = false;
     for l in lines {
-        let Some((k, v)) = l.split_once(':') else { continue };
+        let Some((k, v)) = l.split_once(':') else {
+            continue;
+        };
         let (k, v) = (k.trim().to_ascii_lowercase(), v.trim());
         if k == "content-length" {
             length = Some(v.parse().map_err(|_| format!("bad Content-Length {v:?}"))?);
@@ -126,7 +159,9 @@ pub fn parse_response(raw: &[u8]) -> Result<Response, String> {
     let body = if chunked {
         dechunk(rest)?
     } else if let Some(n) = length {
-        rest.get(..n).ok_or_else(|| format!("body has {} of {n} bytes", rest.len()))?.to_vec()
+        rest.get(..n)
+            .ok_or_else(|| format!("body has {} of {n} bytes", rest.len()))?
+            .to_vec()
     } else {
         rest.to_vec()
     };
@@ -136,10 +171,14 @@ pub fn parse_response(raw: &[u8]) -> Result<Response, String> {
 fn dechunk(mut b: &[u8]) -> Result<Vec<u8>, String> {
     let mut out = Vec::new();
     loop {
-        let eol = b.windows(2).position(|w| w == b"\r\n").ok_or("chunk size line not terminated")?;
+        let eol = b
+            .windows(2)
+            .position(|w| w == b"\r\n")
+            .ok_or("chunk size line not terminated")?;
         let line = std::str::from_utf8(&b[..eol]).map_err(|_| "chunk size not text")?;
         let size_txt = line.split(';').next().unwrap_or("").trim();
-        let size = usize::from_str_radix(size_txt, 16).map_err(|_| format!("bad chunk size {size_txt:?}"))?;
+        let size = usize::from_str_radix(size_txt, 16)
+            .map_err(|_| format!("bad chunk size {size_txt:?}"))?;
         b = &b[eol + 2..];
         if size == 0 {
             return Ok(out);
@@ -171,28 +210,49 @@ mod tests {
     #[test]
     fn content_length_and_chunked_bodies() {
         let a = serve_once(b"HTTP/1.1 200 OK\r\nContent-Length: 5\r\n\r\nhello");
-        assert_eq!(get(&a, "/x", Duration::from_secs(2)).unwrap().body, b"hello");
+        assert_eq!(
+            get(&a, "/x", Duration::from_secs(2)).unwrap().body,
+            b"hello"
+        );
         let a = serve_once(b"HTTP/1.1 200 OK\r\nTransfer-Encoding: chunked\r\n\r\n3\r\nabc\r\n2;ext\r\nde\r\n0\r\n\r\n");
-        assert_eq!(get(&a, "/x", Duration::from_secs(2)).unwrap().body, b"abcde");
+        assert_eq!(
+            get(&a, "/x", Duration::from_secs(2)).unwrap().body,
+            b"abcde"
+        );
     }
 
     #[test]
     fn errors_name_the_url_and_status() {
         let a = serve_once(b"HTTP/1.1 404 Not Found\r\nContent-Length: 9\r\n\r\nnot found");
-        let e = get(&a, "/api/v1/sensor/metadata", Duration::from_secs(2)).err().unwrap().to_string();
-        assert!(e.contains("/api/v1/sensor/metadata") && e.contains("404"), "{e}");
+        let e = get(&a, "/api/v1/sensor/metadata", Duration::from_secs(2))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            e.contains("/api/v1/sensor/metadata") && e.contains("404"),
+            "{e}"
+        );
         let a = serve_once(b"garbage");
-        assert!(matches!(get(&a, "/", Duration::from_secs(2)), Err(HttpError::Malformed { .. })));
+        assert!(matches!(
+            get(&a, "/", Duration::from_secs(2)),
+            Err(HttpError::Malformed { .. })
+        ));
         // Nobody listening.
         let l = TcpListener::bind("127.0.0.1:0").unwrap();
         let dead = l.local_addr().unwrap().to_string();
         drop(l);
-        assert!(matches!(get(&dead, "/", Duration::from_millis(500)), Err(HttpError::Io { .. })));
+        assert!(matches!(
+            get(&dead, "/", Duration::from_millis(500)),
+            Err(HttpError::Io { .. })
+        ));
     }
 
     #[test]
     fn hosts_get_port_80_by_default() {
-        assert_eq!(with_port("os-122201000998.local"), "os-122201000998.local:80");
+        assert_eq!(
+            with_port("os-122201000998.local"),
+            "os-122201000998.local:80"
+        );
         assert_eq!(with_port("10.0.0.2:8080"), "10.0.0.2:8080");
         assert_eq!(with_port("fe80::1"), "[fe80::1]:80");
         assert_eq!(with_port("[fe80::1]:81"), "[fe80::1]:81");

@@ -730,7 +730,14 @@ mod tests {
     #[test]
     fn minimal_legacy_metadata_gets_ouster_defaults() {
         let m = SensorInfo::from_json(&minimal_flat().to_string(), "m.json").unwrap();
-        assert_eq!((m.columns_per_frame, m.pixels_per_column, m.columns_per_packet), (1024, 4, 16));
+        assert_eq!(
+            (
+                m.columns_per_frame,
+                m.pixels_per_column,
+                m.columns_per_packet
+            ),
+            (1024, 4, 16)
+        );
         assert_eq!(m.profile, LidarProfile::Legacy);
         assert_eq!(m.fps, 10);
         assert_eq!(m.column_window, (0, 1023));
@@ -768,18 +775,29 @@ mod tests {
         v["data_format"] = serde_json::json!({"udp_profile_lidar": "RNG99"});
         let e = SensorInfo::from_json(&v.to_string(), "s.json").unwrap_err();
         assert_eq!(e.field, "data_format.udp_profile_lidar");
-        assert!(e.problem.contains("RNG19_RFL8_SIG16_NIR16"), "lists the supported ones: {e}");
+        assert!(
+            e.problem.contains("RNG19_RFL8_SIG16_NIR16"),
+            "lists the supported ones: {e}"
+        );
 
         let mut v = minimal_flat();
         v["data_format"] = serde_json::json!({"column_window": [0, 5000]});
-        assert_eq!(SensorInfo::from_json(&v.to_string(), "s").unwrap_err().field, "data_format.column_window");
+        assert_eq!(
+            SensorInfo::from_json(&v.to_string(), "s")
+                .unwrap_err()
+                .field,
+            "data_format.column_window"
+        );
 
         let e = SensorInfo::from_json("{\"lidar_mode\": \"1024x10\"}", "s.json").unwrap_err();
         assert_eq!(e.field, "beam_intrinsics.beam_altitude_angles");
         assert!(e.problem.contains("missing"));
 
         let e = SensorInfo::from_json("not json", "s.json").unwrap_err();
-        assert!(e.to_string().starts_with("s.json: (json): not valid JSON"), "{e}");
+        assert!(
+            e.to_string().starts_with("s.json: (json): not valid JSON"),
+            "{e}"
+        );
         let e = SensorInfo::from_file(std::path::Path::new("/nonexistent/x.json")).unwrap_err();
         assert!(e.to_string().starts_with("/nonexistent/x.json"), "{e}");
     }
@@ -793,16 +811,23 @@ mod tests {
         }
         // Flat legacy form (firmware 2.x).
         let m = SensorInfo::from_file(&dir.join("OS-1-32-G_v2.1.1_1024x10.json")).unwrap();
-        assert_eq!((m.prod_line.as_str(), m.pixels_per_column, m.profile), ("OS-1-32-G", 32, LidarProfile::Legacy));
+        assert_eq!(
+            (m.prod_line.as_str(), m.pixels_per_column, m.profile),
+            ("OS-1-32-G", 32, LidarProfile::Legacy)
+        );
         assert_eq!(m.crc_mode(), CrcMode::Absent);
         // Current nested form, firmware 3.2, standard header: CRC checked.
         let m = SensorInfo::from_file(&dir.join("crc_test.json")).unwrap();
-        assert_eq!((m.columns_per_frame, m.profile), (512, LidarProfile::RNG15_RFL8_NIR8));
+        assert_eq!(
+            (m.columns_per_frame, m.profile),
+            (512, LidarProfile::RNG15_RFL8_NIR8)
+        );
         assert_eq!(m.firmware_version(), Some((3, 2)));
         assert_eq!(m.crc_mode(), CrcMode::Checked);
         assert_eq!(m.prod_sn, 122247000785);
         // FUSA profile without header_type: the FUSA header is implied.
-        let m = SensorInfo::from_file(&dir.join("OS-1-128_767798045_1024x10_20230712_120049.json")).unwrap();
+        let m = SensorInfo::from_file(&dir.join("OS-1-128_767798045_1024x10_20230712_120049.json"))
+            .unwrap();
         assert_eq!(m.header_type, HeaderType::Fusa);
         // Wrapping window.
         let m = SensorInfo::from_file(&dir.join("windowed_frame2_0.json")).unwrap();
@@ -812,7 +837,10 @@ mod tests {
         // IMU only: lidar off, a lidar profile we do not decode, 8 IMU samples per packet.
         let m = SensorInfo::from_file(&dir.join("imu_zm_no_lidar_0.json")).unwrap();
         assert!(!m.lidar_enabled);
-        assert_eq!((m.imu_profile, m.imu_measurements_per_packet), (ImuProfile::Accel32Gyro32Nmea, 8));
+        assert_eq!(
+            (m.imu_profile, m.imu_measurements_per_packet),
+            (ImuProfile::Accel32Gyro32Nmea, 8)
+        );
     }
 
     #[test]
@@ -827,7 +855,13 @@ mod tests {
     #[test]
     fn fetches_from_a_sensor_http_api() {
         use std::io::{Read, Write};
-        let info = synthetic_sensor("OS-1-64", 64, "1024x20", LidarProfile::RNG19_RFL8_SIG16_NIR16).unwrap();
+        let info = synthetic_sensor(
+            "OS-1-64",
+            64,
+            "1024x20",
+            LidarProfile::RNG19_RFL8_SIG16_NIR16,
+        )
+        .unwrap();
         let body = info.to_json();
         let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         let addr = l.local_addr().unwrap().to_string();
@@ -836,14 +870,30 @@ mod tests {
             let mut req = [0u8; 2048];
             let n = c.read(&mut req).unwrap();
             let req = String::from_utf8_lossy(&req[..n]).to_string();
-            let resp = format!("HTTP/1.1 200 OK\r\nContent-Length: {}\r\n\r\n{}", body.len(), body);
+            let resp = format!(
+                "HTTP/1.1 200 OK\r\nContent-Length: {}\r\n\r\n{}",
+                body.len(),
+                body
+            );
             c.write_all(resp.as_bytes()).unwrap();
             req
         });
         let got = SensorInfo::fetch(&addr, std::time::Duration::from_secs(2)).unwrap();
         let req = t.join().unwrap();
-        assert!(req.starts_with("GET /api/v1/sensor/metadata HTTP/1.1"), "{req}");
-        assert_eq!(got.source_name, format!("http://{addr}/api/v1/sensor/metadata"));
-        assert_eq!(SensorInfo { source_name: info.source_name.clone(), ..got }, info);
+        assert!(
+            req.starts_with("GET /api/v1/sensor/metadata HTTP/1.1"),
+            "{req}"
+        );
+        assert_eq!(
+            got.source_name,
+            format!("http://{addr}/api/v1/sensor/metadata")
+        );
+        assert_eq!(
+            SensorInfo {
+                source_name: info.source_name.clone(),
+                ..got
+            },
+            info
+        );
     }
 }

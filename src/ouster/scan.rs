@@ -294,7 +294,11 @@ impl ScanAssembler {
         }
         let f = &self.format;
         let first_pixel = f.packet_header_size + f.col_header_size;
-        let geometry = BlockGeometry { first_pixel, col_size: f.col_size, w };
+        let geometry = BlockGeometry {
+            first_pixel,
+            col_size: f.col_size,
+            w,
+        };
         write_block(f.profile, p.bytes(), &geometry, &valid, &mut self.current);
     }
 }

@@ -140,7 +140,12 @@ impl BackgroundModel {
 
     fn margin_at(&self, bg: f32) -> f32 {
         // An infinite background gets the zero-range margin: any return is nearer.
-        self.margin + if bg.is_finite() { self.margin_per_m * bg } else { 0.0 }
+        self.margin
+            + if bg.is_finite() {
+                self.margin_per_m * bg
+            } else {
+                0.0
+            }
     }
 
     /// Range noise tolerance for "reads the same" (a third of the foreground margin).
@@ -250,7 +255,10 @@ mod tests {
     use super::*;
 
     fn model(learn: u32) -> BackgroundModel {
-        let cfg = PerceptionConfig { bg_learn_scans: learn, ..Default::default() };
+        let cfg = PerceptionConfig {
+            bg_learn_scans: learn,
+            ..Default::default()
+        };
         BackgroundModel::new(4, &cfg)
     }
 
@@ -296,7 +304,10 @@ mod tests {
         for _ in 0..600 {
             m.update(&[5.0, 5.0, 10.0, 10.0], &[true, false, false, false]);
         }
-        assert_eq!(fg(&m, &[5.0, 5.0, 10.0, 10.0]), vec![true, false, false, false]);
+        assert_eq!(
+            fg(&m, &[5.0, 5.0, 10.0, 10.0]),
+            vec![true, false, false, false]
+        );
         // The person leaves: the wall reappears and is background again at once (pixel 1,
         // where the box was absorbed, re-learns the wall within a second).
         m.update(&[10.0; 4], &[false; 4]);
@@ -342,7 +353,10 @@ mod tests {
             m.update(&[4.0, 10.0, 10.0, 10.0], &[true, false, false, false]);
         }
         assert!(!m.learning());
-        assert_eq!(fg(&m, &[4.0, 10.0, 10.0, 10.0]), vec![true, false, false, false]);
+        assert_eq!(
+            fg(&m, &[4.0, 10.0, 10.0, 10.0]),
+            vec![true, false, false, false]
+        );
         // They walk off: the wall behind them is learned and settled within a second
         // (3 scans to adopt it, 5 to settle), not the 10 s a new untracked object takes.
         for _ in 0..10 {

@@ -115,13 +115,26 @@ impl Clusterer {
                 self.members.truncate(start);
                 self.dropped += 1;
             } else {
-                self.clusters.push(Cluster { start: start as u32, len: len as u32, min_z, max_z });
+                self.clusters.push(Cluster {
+                    start: start as u32,
+                    len: len as u32,
+                    min_z,
+                    max_z,
+                });
             }
         }
     }
 
     #[inline]
-    fn visit(&mut self, g: &ScanGeometry, fg: &[bool], label: u32, j: usize, p: [f32; 3], thr2: f32) {
+    fn visit(
+        &mut self,
+        g: &ScanGeometry,
+        fg: &[bool],
+        label: u32,
+        j: usize,
+        p: [f32; 3],
+        thr2: f32,
+    ) {
         if !fg[j] || self.labels[j] != 0 {
             return;
         }
@@ -154,7 +167,12 @@ mod tests {
         let (w, h) = (g.w, g.h);
         let mut range = vec![0u32; w * h];
         let mut fg = vec![false; w * h];
-        let set = |g: &ScanGeometry, r: usize, c: usize, mm: u32, range: &mut Vec<u32>, fg: &mut Vec<bool>| {
+        let set = |g: &ScanGeometry,
+                   r: usize,
+                   c: usize,
+                   mm: u32,
+                   range: &mut Vec<u32>,
+                   fg: &mut Vec<bool>| {
             let i = r * w + c;
             range[g.staggered[i] as usize] = mm;
             fg[i] = true;

@@ -245,7 +245,12 @@ pub struct ConfigError {
 impl PerceptionConfig {
     /// Rejects values the stage cannot run with (zero capacities, inverted ranges).
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |field: &'static str, problem: &str| Err(ConfigError { field, problem: problem.into() });
+        let bad = |field: &'static str, problem: &str| {
+            Err(ConfigError {
+                field,
+                problem: problem.into(),
+            })
+        };
         if self.window_frames == 0 {
             return bad("window_frames", "must be at least 1");
         }
@@ -253,10 +258,16 @@ impl PerceptionConfig {
             return bad("window_points", "must be at least 1");
         }
         if self.max_tracks == 0 || self.max_detections == 0 || self.max_clusters == 0 {
-            return bad("max_tracks/max_detections/max_clusters", "must be at least 1");
+            return bad(
+                "max_tracks/max_detections/max_clusters",
+                "must be at least 1",
+            );
         }
         if self.ground_sectors == 0 || self.ground_bin_m <= 0.0 || self.ground_max_range_m <= 0.0 {
-            return bad("ground_sectors/ground_bin_m/ground_max_range_m", "must be positive");
+            return bad(
+                "ground_sectors/ground_bin_m/ground_max_range_m",
+                "must be positive",
+            );
         }
         if self.person_min_height_m >= self.person_max_height_m {
             return bad("person_min_height_m", "must be below person_max_height_m");
@@ -264,7 +275,9 @@ impl PerceptionConfig {
         if self.person_width_m <= 0.0 || self.split_length_m <= 0.0 {
             return bad("person_width_m/split_length_m", "must be positive");
         }
-        if !(0.0..=1.0).contains(&self.bg_alpha) || !(0.0..=1.0).contains(&self.coast_velocity_decay) {
+        if !(0.0..=1.0).contains(&self.bg_alpha)
+            || !(0.0..=1.0).contains(&self.coast_velocity_decay)
+        {
             return bad("bg_alpha/coast_velocity_decay", "must be within 0..=1");
         }
         if self.birth_hits == 0 || self.strong_birth_hits == 0 {
@@ -283,7 +296,8 @@ mod tests {
 
     #[test]
     fn partial_toml_like_json_keeps_other_defaults() {
-        let c: PerceptionConfig = serde_json::from_str(r#"{"window_frames": 16, "gate_m": 1.5}"#).unwrap();
+        let c: PerceptionConfig =
+            serde_json::from_str(r#"{"window_frames": 16, "gate_m": 1.5}"#).unwrap();
         assert_eq!(c.window_frames, 16);
         assert_eq!(c.gate_m, 1.5);
         assert_eq!(c.birth_hits, PerceptionConfig::default().birth_hits);
@@ -297,7 +311,10 @@ mod tests {
 
     #[test]
     fn zero_window_is_rejected() {
-        let c = PerceptionConfig { window_frames: 0, ..Default::default() };
+        let c = PerceptionConfig {
+            window_frames: 0,
+            ..Default::default()
+        };
         assert_eq!(c.validate().unwrap_err().field, "window_frames");
     }
 }

@@ -83,7 +83,12 @@ fn shape(points: &[[f32; 3]], pixels: impl Iterator<Item = u32> + Clone) -> Shap
     // Principal axis of the 2x2 covariance.
     let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
     let axis = [theta.cos(), theta.sin()];
-    let (mut a0, mut a1, mut b0, mut b1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+    let (mut a0, mut a1, mut b0, mut b1) = (
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+    );
     for i in pixels {
         let p = points[i as usize];
         let a = p[0] * axis[0] + p[1] * axis[1];
@@ -93,7 +98,16 @@ fn shape(points: &[[f32; 3]], pixels: impl Iterator<Item = u32> + Clone) -> Shap
         b0 = b0.min(b);
         b1 = b1.max(b);
     }
-    Shape { n, mean, min_z, max_z, length: (a1 - a0).max(0.0), width: (b1 - b0).max(0.0), axis, min_proj: a0 }
+    Shape {
+        n,
+        mean,
+        min_z,
+        max_z,
+        length: (a1 - a0).max(0.0),
+        width: (b1 - b0).max(0.0),
+        axis,
+        min_proj: a0,
+    }
 }
 
 pub struct PersonDetector {
@@ -128,8 +142,10 @@ impl Test<'_> {
         let min_points = (c.person_min_point_fraction * expected).max(c.person_min_points as f32);
         // Near the sensor the lowest beam passes over the feet: a bottom at the edge of
         // the field of view is as low as could be seen.
-        let view_floor = (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt() * self.lowest_beam_tan;
-        let stands = bottom <= c.person_max_bottom_m || s.min_z <= view_floor + VIEW_FLOOR_TOLERANCE_M;
+        let view_floor =
+            (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt() * self.lowest_beam_tan;
+        let stands =
+            bottom <= c.person_max_bottom_m || s.min_z <= view_floor + VIEW_FLOOR_TOLERANCE_M;
         let ok = (s.n as f32) >= min_points
             && height >= c.person_min_height_m
             && height <= c.person_max_height_m
@@ -141,13 +157,21 @@ impl Test<'_> {
 
     /// The strong person test on a shape that passed `person` (ground `gz`): see the
     /// `strong_*` config. `pixels` are the shape's own.
-    fn strong(&self, g: &ScanGeometry, pixels: impl Iterator<Item = u32> + Clone, s: &Shape, gz: f32) -> bool {
+    fn strong(
+        &self,
+        g: &ScanGeometry,
+        pixels: impl Iterator<Item = u32> + Clone,
+        s: &Shape,
+        gz: f32,
+    ) -> bool {
         let c = self.cfg;
         let height = s.max_z - gz;
         let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
         // Near the sensor the beams see only the upper body: expect points for the part
         // above the lowest beam's reach only.
-        let rxy = (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt().max(1e-3);
+        let rxy = (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1])
+            .sqrt()
+            .max(1e-3);
         let floor = gz.max(rxy * self.lowest_beam_tan);
         let visible = ((s.max_z - floor) / height.max(1e-3)).clamp(0.0, 1.0);
         let expected = visible * c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
@@ -159,7 +183,9 @@ impl Test<'_> {
         // 32-beam OS1 puts three beams on a head, its static street capture still shows two
         // person-shaped things.
         let beam_spacing = self.beam_step_rad * d2.sqrt();
-        if beam_spacing > c.strong_head_m / 3.0 || self.beam_step_rad > c.strong_max_beam_step_deg.to_radians() {
+        if beam_spacing > c.strong_head_m / 3.0
+            || self.beam_step_rad > c.strong_max_beam_step_deg.to_radians()
+        {
             return false;
         }
         if (s.n as f32) < c.strong_min_point_fraction * expected
@@ -175,7 +201,10 @@ impl Test<'_> {
         // the top as below; a sign or a bush is wider.
         let u = [-s.mean[1] / rxy, s.mean[0] / rxy];
         let head_lo = s.max_z - c.strong_head_m;
-        let (sh_lo, sh_hi) = (s.max_z - 2.2 * c.strong_head_m, s.max_z - 1.2 * c.strong_head_m);
+        let (sh_lo, sh_hi) = (
+            s.max_z - 2.2 * c.strong_head_m,
+            s.max_z - 1.2 * c.strong_head_m,
+        );
         let (mut h0, mut h1, mut hn) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
         let (mut s0, mut s1, mut sn) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
         for i in pixels {
@@ -188,7 +217,9 @@ impl Test<'_> {
             }
         }
         // A head is several returns, and so are the shoulders.
-        hn >= HEAD_MIN_POINTS && sn >= HEAD_MIN_POINTS && (h1 - h0) <= c.strong_head_ratio * (s1 - s0)
+        hn >= HEAD_MIN_POINTS
+            && sn >= HEAD_MIN_POINTS
+            && (h1 - h0) <= c.strong_head_ratio * (s1 - s0)
     }
 }
 
@@ -269,13 +300,25 @@ impl PersonDetector {
             for (j, s) in seeds.iter_mut().enumerate().take(k) {
                 let a = whole.min_proj + (j as f32 + 0.5) * whole.length / k as f32;
                 let b = -whole.mean[0] * whole.axis[1] + whole.mean[1] * whole.axis[0];
-                *s = [a * whole.axis[0] - b * whole.axis[1], a * whole.axis[1] + b * whole.axis[0]];
+                *s = [
+                    a * whole.axis[0] - b * whole.axis[1],
+                    a * whole.axis[1] + b * whole.axis[0],
+                ];
             }
         }
         // Splits guessed from length alone must show heads: a dip in height between parts
         // (a hedge or a bench is as tall at every point along it).
         let need_dip = k >= 2 && seeds_from_tracks < 2;
-        if k >= 2 && self.split(g, px, &mut seeds[..k], ground, test, need_dip.then_some(&whole)) {
+        if k >= 2
+            && self.split(
+                g,
+                px,
+                &mut seeds[..k],
+                ground,
+                test,
+                need_dip.then_some(&whole),
+            )
+        {
             return;
         }
         match test.person(&whole, ground) {
@@ -318,7 +361,13 @@ impl PersonDetector {
         let mut shapes = [None; MAX_SPLIT];
         for q in 0..k {
             let part = &self.part;
-            let s = shape(&g.points, px.iter().zip(part).filter(|(_, p)| **p as usize == q).map(|(i, _)| *i));
+            let s = shape(
+                &g.points,
+                px.iter()
+                    .zip(part)
+                    .filter(|(_, p)| **p as usize == q)
+                    .map(|(i, _)| *i),
+            );
             if s.n > 0 {
                 ok[q] = test.person(&s, ground);
                 shapes[q] = Some(s);
@@ -332,7 +381,8 @@ impl PersonDetector {
         // that are halves of one person (two tracks that drifted onto the same body).
         for a in 0..k {
             for b in a + 1..k {
-                if let (Some(sa), Some(sb), Some(_), Some(_)) = (shapes[a], shapes[b], ok[a], ok[b]) {
+                if let (Some(sa), Some(sb), Some(_), Some(_)) = (shapes[a], shapes[b], ok[a], ok[b])
+                {
                     let d2 = (sa.mean[0] - sb.mean[0]).powi(2) + (sa.mean[1] - sb.mean[1]).powi(2);
                     if d2 < MIN_SEPARATION_M * MIN_SEPARATION_M {
                         return false;
@@ -365,7 +415,11 @@ impl PersonDetector {
         for q in 0..k {
             if let (Some((gz, h)), Some(_)) = (ok[q], shapes[q]) {
                 let part = std::mem::take(&mut self.part);
-                let it = px.iter().zip(&part).filter(|(_, p)| **p as usize == q).map(|(i, _)| *i);
+                let it = px
+                    .iter()
+                    .zip(&part)
+                    .filter(|(_, p)| **p as usize == q)
+                    .map(|(i, _)| *i);
                 let s = shape(&g.points, it.clone());
                 self.push(g, test, it, &s, gz, h);
                 self.part = part;
@@ -391,7 +445,14 @@ impl PersonDetector {
         let start = self.members.len();
         self.members.extend(px);
         let len = self.members.len() - start;
-        self.detections.push(Detection { start: start as u32, len: len as u32, centroid: s.mean, ground_z, height, strong });
+        self.detections.push(Detection {
+            start: start as u32,
+            len: len as u32,
+            centroid: s.mean,
+            ground_z,
+            height,
+            strong,
+        });
     }
 
     /// Keeps only the detections `keep` accepts (given the detection and its pixels);
@@ -399,7 +460,8 @@ impl PersonDetector {
     pub fn retain(&mut self, mut keep: impl FnMut(&Detection, &[u32]) -> bool) {
         let members = &self.members;
         let before = self.detections.len();
-        self.detections.retain(|d| keep(d, &members[d.start as usize..(d.start + d.len) as usize]));
+        self.detections
+            .retain(|d| keep(d, &members[d.start as usize..(d.start + d.len) as usize]));
         self.rejected += (before - self.detections.len()) as u32;
     }
 
@@ -416,7 +478,10 @@ fn heads_apart(g: &ScanGeometry, px: &[u32], parts: &[Option<Shape>], whole: &Sh
     let mut along = [(0.0f32, 0.0f32); MAX_SPLIT];
     let mut n = 0;
     for s in parts.iter().flatten() {
-        along[n] = (s.mean[0] * whole.axis[0] + s.mean[1] * whole.axis[1], s.max_z);
+        along[n] = (
+            s.mean[0] * whole.axis[0] + s.mean[1] * whole.axis[1],
+            s.max_z,
+        );
         n += 1;
     }
     let along = &mut along[..n];

@@ -59,7 +59,11 @@ impl ScanGeometry {
             .map(|d| d[2] / (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-6))
             .fold(f32::INFINITY, f32::min);
         ScanGeometry {
-            lowest_beam_tan: if lowest_beam_tan.is_finite() { lowest_beam_tan } else { -1.0 },
+            lowest_beam_tan: if lowest_beam_tan.is_finite() {
+                lowest_beam_tan
+            } else {
+                -1.0
+            },
             w,
             h,
             staggered,
@@ -126,7 +130,8 @@ mod tests {
             for r in 1..4 {
                 let a = az(c);
                 let b = az(r * g.w + c);
-                let diff = (a - b + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
+                let diff = (a - b + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU)
+                    - std::f32::consts::PI;
                 assert!(diff.abs() < g.col_step_rad, "col {c} row {r}: {diff}");
             }
         }

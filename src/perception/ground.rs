@@ -41,10 +41,16 @@ const MEAN_RANGE_M: f32 = 15.0;
 
 impl GroundModel {
     /// `col_azimuth(c)`: the azimuth (radians) of image column `c`.
-    pub fn new(w: usize, col_azimuth: impl Fn(usize) -> f32, cfg: &PerceptionConfig) -> GroundModel {
+    pub fn new(
+        w: usize,
+        col_azimuth: impl Fn(usize) -> f32,
+        cfg: &PerceptionConfig,
+    ) -> GroundModel {
         let bins = (cfg.ground_max_range_m / cfg.ground_bin_m).ceil() as usize;
         let sectors = cfg.ground_sectors;
-        let col_sector = (0..w).map(|c| sector_of(col_azimuth(c), sectors) as u16).collect();
+        let col_sector = (0..w)
+            .map(|c| sector_of(col_azimuth(c), sectors) as u16)
+            .collect();
         GroundModel {
             col_sector,
             mean_z: 0.0,
@@ -83,7 +89,16 @@ impl GroundModel {
             return Some(h);
         }
         for d in 1..=SEARCH_CELLS {
-            for (ds, db) in [(0, -d), (0, d), (-d, 0), (d, 0), (-d, -d), (d, -d), (-d, d), (d, d)] {
+            for (ds, db) in [
+                (0, -d),
+                (0, d),
+                (-d, 0),
+                (d, 0),
+                (-d, -d),
+                (d, -d),
+                (-d, d),
+                (d, d),
+            ] {
                 let ss = (s as isize + ds).rem_euclid(self.sectors as isize) as usize;
                 let bb = b as isize + db;
                 if bb < 0 || bb >= self.bins as isize {
@@ -103,7 +118,14 @@ impl GroundModel {
     /// Labels ground pixels of an image-order scan (`points`, h x w, zero = no return) into
     /// `ground`, and updates the elevation map with them, except for pixels marked in
     /// `keep_out` (foreground: a person's feet must not raise the map under them).
-    pub fn label(&mut self, w: usize, h: usize, points: &[[f32; 3]], keep_out: Option<&[bool]>, ground: &mut [bool]) {
+    pub fn label(
+        &mut self,
+        w: usize,
+        h: usize,
+        points: &[[f32; 3]],
+        keep_out: Option<&[bool]>,
+        ground: &mut [bool],
+    ) {
         self.last.fill([f32::NAN; 3]);
         ground.fill(false);
         // Rows bottom-up (row 0 is the highest beam), columns inner: cache-friendly, with
@@ -126,7 +148,11 @@ impl GroundModel {
                 };
                 let bin = ((rxy / self.bin_m) as usize).min(self.bins);
                 let cell = self.col_sector[c] as usize * self.bins + bin;
-                let map = if bin < self.bins { self.height[cell] } else { f32::NAN };
+                let map = if bin < self.bins {
+                    self.height[cell]
+                } else {
+                    f32::NAN
+                };
                 let fg = keep_out.is_some_and(|k| k[i]);
                 // A foreground point over known ground is judged by its height alone: far
                 // out, beams hit the ground metres apart, so a foot 15 cm up is a "gentle
@@ -138,14 +164,15 @@ impl GroundModel {
                 } else {
                     steps_flat
                         || if map.is_finite() {
-                        (p[2] - map).abs() <= self.clearance
-                    } else {
-                        // No map here: a column's first point seeds the walk if it is below
-                        // the sensor and near the ground seen elsewhere (not a person's leg
-                        // where the near ground is out of the beams' reach).
-                        prev[0].is_nan()
-                            && p[2] < SEED_BELOW_SENSOR_M
-                            && (self.mean_n == 0 || (p[2] - self.mean_z).abs() <= SEED_TOLERANCE_M)
+                            (p[2] - map).abs() <= self.clearance
+                        } else {
+                            // No map here: a column's first point seeds the walk if it is below
+                            // the sensor and near the ground seen elsewhere (not a person's leg
+                            // where the near ground is out of the beams' reach).
+                            prev[0].is_nan()
+                                && p[2] < SEED_BELOW_SENSOR_M
+                                && (self.mean_n == 0
+                                    || (p[2] - self.mean_z).abs() <= SEED_TOLERANCE_M)
                         }
                 };
                 if !is_ground {
@@ -155,7 +182,11 @@ impl GroundModel {
                 self.last[c] = p;
                 if bin < self.bins && !fg {
                     let z = &mut self.height[cell];
-                    *z = if z.is_finite() { *z + MAP_ALPHA * (p[2] - *z) } else { p[2] };
+                    *z = if z.is_finite() {
+                        *z + MAP_ALPHA * (p[2] - *z)
+                    } else {
+                        p[2]
+                    };
                     if rxy < MEAN_RANGE_M {
                         self.mean_n = self.mean_n.saturating_add(1);
                         let a = (1.0 / self.mean_n as f32).max(MAP_ALPHA * 0.01);

@@ -41,16 +41,31 @@ impl Hungarian {
     /// Solves for `rows` x `cols` costs given by `cost(r, c)` (both at most the capacity;
     /// larger inputs are truncated). Pairs whose cost is `FORBIDDEN` or more are left
     /// unassigned in `row_to_col`.
-    pub fn solve(&mut self, rows: usize, cols: usize, cost: impl Fn(usize, usize) -> f32) -> &[usize] {
+    pub fn solve(
+        &mut self,
+        rows: usize,
+        cols: usize,
+        cost: impl Fn(usize, usize) -> f32,
+    ) -> &[usize] {
         let (rows, cols) = (rows.min(self.cap), cols.min(self.cap));
         let n = rows.max(cols);
         for r in 0..n {
             for c in 0..n {
-                self.cost[r * n + c] = if r < rows && c < cols { cost(r, c).min(FORBIDDEN) } else { FORBIDDEN };
+                self.cost[r * n + c] = if r < rows && c < cols {
+                    cost(r, c).min(FORBIDDEN)
+                } else {
+                    FORBIDDEN
+                };
             }
         }
-        let (u, v, p, way, minv, used) =
-            (&mut self.u, &mut self.v, &mut self.p, &mut self.way, &mut self.minv, &mut self.used);
+        let (u, v, p, way, minv, used) = (
+            &mut self.u,
+            &mut self.v,
+            &mut self.p,
+            &mut self.way,
+            &mut self.minv,
+            &mut self.used,
+        );
         u[..=n].fill(0.0);
         v[..=n].fill(0.0);
         p[..=n].fill(0);

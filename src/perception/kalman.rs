@@ -17,7 +17,13 @@ const INIT_VEL_SIGMA: f32 = 1.5;
 
 impl Kalman {
     pub fn new(pos: [f32; 2], meas_sigma: f32) -> Kalman {
-        Kalman { pos, vel: [0.0; 2], pp: meas_sigma * meas_sigma, pv: 0.0, vv: INIT_VEL_SIGMA * INIT_VEL_SIGMA }
+        Kalman {
+            pos,
+            vel: [0.0; 2],
+            pp: meas_sigma * meas_sigma,
+            pv: 0.0,
+            vv: INIT_VEL_SIGMA * INIT_VEL_SIGMA,
+        }
     }
 
     /// Moves the state `dt` seconds ahead under white acceleration noise `accel_sigma`.

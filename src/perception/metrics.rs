@@ -22,7 +22,11 @@ pub struct EvalOptions {
 
 impl Default for EvalOptions {
     fn default() -> Self {
-        EvalOptions { match_dist_m: 1.0, min_points: 10, seg_max_range_m: 25.0 }
+        EvalOptions {
+            match_dist_m: 1.0,
+            min_points: 10,
+            seg_max_range_m: 25.0,
+        }
     }
 }
 
@@ -166,7 +170,9 @@ impl MotAccumulator {
                 }
             }
         }
-        let rows: Vec<usize> = (0..truth.len()).filter(|&i| t_match[i] == usize::MAX).collect();
+        let rows: Vec<usize> = (0..truth.len())
+            .filter(|&i| t_match[i] == usize::MAX)
+            .collect();
         let cols: Vec<usize> = (0..hyp.len()).filter(|&j| !h_used[j]).collect();
         if !rows.is_empty() && !cols.is_empty() {
             let mut h = Hungarian::new(rows.len().max(cols.len()));
@@ -210,7 +216,10 @@ impl MotAccumulator {
                     acc.labelled = true;
                     let (hp, inter) = match hi {
                         usize::MAX => (0, 0),
-                        _ => (hyp[hi].pixels.len() as u64, intersection(px, &hyp[hi].pixels)),
+                        _ => (
+                            hyp[hi].pixels.len() as u64,
+                            intersection(px, &hyp[hi].pixels),
+                        ),
                     };
                     acc.tp += inter;
                     acc.fp += hp - inter;
@@ -224,7 +233,13 @@ impl MotAccumulator {
     }
 
     pub fn report(&self) -> TrackingReport {
-        let ratio = |a: u64, b: u64| if b == 0 { None } else { Some(a as f64 / b as f64) };
+        let ratio = |a: u64, b: u64| {
+            if b == 0 {
+                None
+            } else {
+                Some(a as f64 / b as f64)
+            }
+        };
         let mut per_person = Vec::new();
         let (mut tp, mut fp, mut fn_, mut labelled) = (0, 0, 0, false);
         for (&id, a) in &self.people {
@@ -244,11 +259,20 @@ impl MotAccumulator {
                 tp_points: a.tp,
                 fp_points: a.fp,
                 fn_points: a.fn_,
-                precision: if a.labelled { ratio(a.tp, a.tp + a.fp) } else { None },
-                recall: if a.labelled { ratio(a.tp, a.tp + a.fn_) } else { None },
+                precision: if a.labelled {
+                    ratio(a.tp, a.tp + a.fp)
+                } else {
+                    None
+                },
+                recall: if a.labelled {
+                    ratio(a.tp, a.tp + a.fn_)
+                } else {
+                    None
+                },
             });
         }
-        let min = |f: fn(&PersonReport) -> Option<f64>| per_person.iter().filter_map(f).reduce(f64::min);
+        let min =
+            |f: fn(&PersonReport) -> Option<f64>| per_person.iter().filter_map(f).reduce(f64::min);
         TrackingReport {
             frames: self.frames,
             gt: self.gt,
@@ -256,10 +280,25 @@ impl MotAccumulator {
             false_positives: self.fp,
             misses: self.misses,
             id_switches: self.idsw,
-            mota: if self.gt == 0 { 0.0 } else { 1.0 - (self.misses + self.fp + self.idsw) as f64 / self.gt as f64 },
-            motp_m: if self.matches == 0 { 0.0 } else { self.dist_sum / self.matches as f64 },
-            id_switches_per_100_track_frames: if self.matches == 0 { 0.0 } else { 100.0 * self.idsw as f64 / self.matches as f64 },
-            mostly_tracked: per_person.iter().filter(|p| p.tracked_fraction >= 0.8).count(),
+            mota: if self.gt == 0 {
+                0.0
+            } else {
+                1.0 - (self.misses + self.fp + self.idsw) as f64 / self.gt as f64
+            },
+            motp_m: if self.matches == 0 {
+                0.0
+            } else {
+                self.dist_sum / self.matches as f64
+            },
+            id_switches_per_100_track_frames: if self.matches == 0 {
+                0.0
+            } else {
+                100.0 * self.idsw as f64 / self.matches as f64
+            },
+            mostly_tracked: per_person
+                .iter()
+                .filter(|p| p.tracked_fraction >= 0.8)
+                .count(),
             people: per_person.len(),
             point_precision: if labelled { ratio(tp, tp + fp) } else { None },
             point_recall: if labelled { ratio(tp, tp + fn_) } else { None },
@@ -275,24 +314,45 @@ mod tests {
     use super::*;
 
     fn t(id: u32, x: f32, px: &[u32]) -> TruthPerson {
-        TruthPerson { id, pos: [x, 0.0], num_points: px.len().max(50) as u32, pixels: Some(px.to_vec()) }
+        TruthPerson {
+            id,
+            pos: [x, 0.0],
+            num_points: px.len().max(50) as u32,
+            pixels: Some(px.to_vec()),
+        }
     }
     fn h(id: u32, x: f32, px: &[u32]) -> HypPerson {
-        HypPerson { id, pos: [x, 0.0], pixels: px.to_vec() }
+        HypPerson {
+            id,
+            pos: [x, 0.0],
+            pixels: px.to_vec(),
+        }
     }
 
     #[test]
     fn counts_misses_false_positives_switches_and_points() {
         let mut m = MotAccumulator::new(EvalOptions::default());
         // Frame 1: both found; track 10 has one extra pixel, track 11 misses one.
-        m.frame(&[t(1, 5.0, &[1, 2, 3]), t(2, 9.0, &[7, 8])], &[h(10, 5.1, &[1, 2, 3, 4]), h(11, 9.0, &[7])]);
+        m.frame(
+            &[t(1, 5.0, &[1, 2, 3]), t(2, 9.0, &[7, 8])],
+            &[h(10, 5.1, &[1, 2, 3, 4]), h(11, 9.0, &[7])],
+        );
         // Frame 2: person 1 now matched by another track (switch), person 2 missed, one ghost.
-        m.frame(&[t(1, 5.2, &[1, 2, 3]), t(2, 9.0, &[7, 8])], &[h(12, 5.2, &[1, 2, 3]), h(13, 20.0, &[])]);
+        m.frame(
+            &[t(1, 5.2, &[1, 2, 3]), t(2, 9.0, &[7, 8])],
+            &[h(12, 5.2, &[1, 2, 3]), h(13, 20.0, &[])],
+        );
         let r = m.report();
-        assert_eq!((r.gt, r.matches, r.misses, r.false_positives, r.id_switches), (4, 3, 1, 1, 1));
+        assert_eq!(
+            (r.gt, r.matches, r.misses, r.false_positives, r.id_switches),
+            (4, 3, 1, 1, 1)
+        );
         assert!((r.mota - (1.0 - 3.0 / 4.0)).abs() < 1e-9);
         let p1 = &r.per_person[0];
-        assert_eq!((p1.tp_points, p1.fp_points, p1.fn_points, p1.track_ids), (6, 1, 0, 2));
+        assert_eq!(
+            (p1.tp_points, p1.fp_points, p1.fn_points, p1.track_ids),
+            (6, 1, 0, 2)
+        );
         let p2 = &r.per_person[1];
         assert_eq!((p2.tp_points, p2.fn_points), (1, 3));
         assert_eq!(r.min_person_recall, Some(0.25));
@@ -301,7 +361,12 @@ mod tests {
     #[test]
     fn dont_care_people_are_neither_hits_nor_false_positives() {
         let mut m = MotAccumulator::new(EvalOptions::default());
-        let hidden = TruthPerson { id: 3, pos: [4.0, 0.0], num_points: 2, pixels: None };
+        let hidden = TruthPerson {
+            id: 3,
+            pos: [4.0, 0.0],
+            num_points: 2,
+            pixels: None,
+        };
         m.frame(&[hidden.clone()], &[h(20, 4.1, &[])]);
         m.frame(&[hidden], &[]);
         let r = m.report();

@@ -121,7 +121,12 @@ impl Perception {
             clusterer: Clusterer::new(n, &cfg),
             detector: PersonDetector::new(n, &cfg),
             tracker: Tracker::new(&cfg),
-            windows: WindowPool::new(cfg.max_tracks, cfg.window_frames, cfg.window_points, cfg.window_min_points),
+            windows: WindowPool::new(
+                cfg.max_tracks,
+                cfg.window_frames,
+                cfg.window_points,
+                cfg.window_min_points,
+            ),
             fg: vec![false; n],
             backed: vec![false; n],
             keep_out: vec![false; n],
@@ -150,15 +155,24 @@ impl Perception {
             ("max_tracks", c.max_tracks == cfg.max_tracks),
             ("window_frames", c.window_frames == cfg.window_frames),
             ("window_points", c.window_points == cfg.window_points),
-            ("window_min_points", c.window_min_points == cfg.window_min_points),
+            (
+                "window_min_points",
+                c.window_min_points == cfg.window_min_points,
+            ),
             ("max_clusters", c.max_clusters == cfg.max_clusters),
             ("max_detections", c.max_detections == cfg.max_detections),
             ("ground_sectors", c.ground_sectors == cfg.ground_sectors),
             ("ground_bin_m", c.ground_bin_m == cfg.ground_bin_m),
-            ("ground_max_range_m", c.ground_max_range_m == cfg.ground_max_range_m),
+            (
+                "ground_max_range_m",
+                c.ground_max_range_m == cfg.ground_max_range_m,
+            ),
         ];
         if let Some((field, _)) = fixed.iter().find(|(_, same)| !same) {
-            return Err(ConfigError { field, problem: "changes a capacity: needs a rebuild of the stage".into() });
+            return Err(ConfigError {
+                field,
+                problem: "changes a capacity: needs a rebuild of the stage".into(),
+            });
         }
         self.background.set_tunables(&cfg);
         self.clusterer.set_tunables(&cfg);
@@ -178,7 +192,9 @@ impl Perception {
         let time_ns = scan_time(scan, self.stats.timestamp_ns, self.cfg.default_dt_s);
         self.geom.project(&scan.range);
         let learning = self.background.learning();
-        let changed = self.background.foreground(&self.geom.range, &mut self.fg, &mut self.backed);
+        let changed = self
+            .background
+            .foreground(&self.geom.range, &mut self.fg, &mut self.backed);
         let returns = self.geom.range.iter().filter(|r| **r > 0.0).count() as u32;
         let foreground = self.fg.iter().filter(|f| **f).count() as u32;
         let relearn = !learning
@@ -192,7 +208,9 @@ impl Perception {
             self.backed.fill(false);
         }
         self.steady_scans = match changed {
-            Some(c) if !relearn && c <= self.cfg.learn_steady_fraction => self.steady_scans.saturating_add(1),
+            Some(c) if !relearn && c <= self.cfg.learn_steady_fraction => {
+                self.steady_scans.saturating_add(1)
+            }
             _ => 0,
         };
         let detecting = !relearn && (!learning || self.cfg.detect_while_learning);
@@ -204,14 +222,25 @@ impl Perception {
         let keep_out = if self.cfg.bg_learn_scans == 0 {
             None
         } else if learning {
-            for ((k, b), t) in self.keep_out.iter_mut().zip(&self.backed).zip(&self.tracked) {
+            for ((k, b), t) in self
+                .keep_out
+                .iter_mut()
+                .zip(&self.backed)
+                .zip(&self.tracked)
+            {
                 *k = *b || *t;
             }
             Some(&self.keep_out[..])
         } else {
             Some(&self.fg[..])
         };
-        self.ground.label(self.geom.w, self.geom.h, &self.geom.points, keep_out, &mut self.is_ground);
+        self.ground.label(
+            self.geom.w,
+            self.geom.h,
+            &self.geom.points,
+            keep_out,
+            &mut self.is_ground,
+        );
         let mut ground_removed = 0u32;
         for (f, g) in self.fg.iter_mut().zip(&self.is_ground) {
             if *f && *g {
@@ -222,7 +251,13 @@ impl Perception {
         self.clusterer.run(&self.geom, &self.fg);
         self.tracker.predict(time_ns, &self.cfg);
         self.tracker.predicted_confirmed(&mut self.predicted);
-        self.detector.run(&self.geom, &self.clusterer, &self.ground, &self.predicted, &self.cfg);
+        self.detector.run(
+            &self.geom,
+            &self.clusterer,
+            &self.ground,
+            &self.predicted,
+            &self.cfg,
+        );
         if learning && self.cfg.bg_learn_scans > 0 {
             // No settled background yet behind most pixels: a cluster is believed when its
             // shape alone is convincing, or when it stands in front of background that has
@@ -236,11 +271,13 @@ impl Perception {
             self.detector.retain(|d, px| {
                 steady
                     && ((d.strong && trust_shape)
-                        || px.iter().filter(|&&i| backed[i as usize]).count() as f32 >= BACKED_FRACTION * px.len() as f32)
+                        || px.iter().filter(|&&i| backed[i as usize]).count() as f32
+                            >= BACKED_FRACTION * px.len() as f32)
             });
         }
         let (detector, geom, windows) = (&self.detector, &self.geom, &mut self.windows);
-        self.tracker.update(&detector.detections, &self.cfg, |slot| windows.reset(slot));
+        self.tracker
+            .update(&detector.detections, &self.cfg, |slot| windows.reset(slot));
         // Windows, and the pixels the background must not absorb quickly.
         self.tracked.fill(false);
         for t in &self.tracker.tracks {
@@ -251,7 +288,9 @@ impl Perception {
             for &i in px {
                 self.tracked[i as usize] = true;
             }
-            windows.push(t.slot as usize, scan.frame_id, time_ns, px.len(), |k| geom.points[px[k] as usize]);
+            windows.push(t.slot as usize, scan.frame_id, time_ns, px.len(), |k| {
+                geom.points[px[k] as usize]
+            });
         }
         self.background.update(&self.geom.range, &self.tracked);
         self.stats = ScanStats {
@@ -269,7 +308,12 @@ impl Perception {
             detections: self.detector.detections.len() as u32,
             strong_detections: self.detector.detections.iter().filter(|d| d.strong).count() as u32,
             rejected: self.detector.rejected,
-            confirmed_tracks: self.tracker.tracks.iter().filter(|t| t.state == TrackState::Confirmed).count() as u32,
+            confirmed_tracks: self
+                .tracker
+                .tracks
+                .iter()
+                .filter(|t| t.state == TrackState::Confirmed)
+                .count() as u32,
         };
         &self.tracker.tracks
     }
@@ -281,7 +325,10 @@ impl Perception {
 
     /// Confirmed tracks: the people.
     pub fn people(&self) -> impl Iterator<Item = &Track> {
-        self.tracker.tracks.iter().filter(|t| t.state == TrackState::Confirmed)
+        self.tracker
+            .tracks
+            .iter()
+            .filter(|t| t.state == TrackState::Confirmed)
     }
 
     /// This scan's foreground mask after ground removal (image order: see `geometry`).
@@ -311,12 +358,16 @@ impl Perception {
     /// A track's pixels this scan as indices into the scan's (staggered) images,
     /// `row * w + measurement column`: the indexing of `LidarScan::range`.
     pub fn track_pixels<'a>(&'a self, t: &Track) -> impl Iterator<Item = u32> + 'a {
-        self.image_pixels(t).iter().map(|&i| self.geom.staggered[i as usize])
+        self.image_pixels(t)
+            .iter()
+            .map(|&i| self.geom.staggered[i as usize])
     }
 
     /// A track's points this scan (metres, sensor frame).
     pub fn track_points<'a>(&'a self, t: &Track) -> impl Iterator<Item = [f32; 3]> + 'a {
-        self.image_pixels(t).iter().map(|&i| self.geom.points[i as usize])
+        self.image_pixels(t)
+            .iter()
+            .map(|&i| self.geom.points[i as usize])
     }
 
     fn image_pixels(&self, t: &Track) -> &[u32] {
@@ -356,7 +407,13 @@ mod set_config_tests {
 
     #[test]
     fn tunables_apply_in_place_and_capacity_changes_are_refused() {
-        let info = synthetic_sensor("OS-1-32", 32, "512x10", LidarProfile::RNG19_RFL8_SIG16_NIR16).unwrap();
+        let info = synthetic_sensor(
+            "OS-1-32",
+            32,
+            "512x10",
+            LidarProfile::RNG19_RFL8_SIG16_NIR16,
+        )
+        .unwrap();
         let mut p = Perception::new(&info, PerceptionConfig::default()).unwrap();
         let mut cfg = PerceptionConfig::default();
         cfg.cluster_dist_m *= 1.5;
@@ -369,6 +426,10 @@ mod set_config_tests {
         bigger.max_tracks += 1;
         let e = p.set_config(bigger).unwrap_err();
         assert_eq!(e.field, "max_tracks");
-        assert_eq!(p.config().max_tracks, cfg.max_tracks, "a refused change leaves the running config");
+        assert_eq!(
+            p.config().max_tracks,
+            cfg.max_tracks,
+            "a refused change leaves the running config"
+        );
     }
 }

@@ -46,7 +46,14 @@ pub struct SynthScene {
 
 impl Default for SynthScene {
     fn default() -> Self {
-        SynthScene { sensor_height: 1.5, slope: [0.0; 2], boxes: Vec::new(), people: Vec::new(), noise_m: 0.02, max_range_m: 100.0 }
+        SynthScene {
+            sensor_height: 1.5,
+            slope: [0.0; 2],
+            boxes: Vec::new(),
+            people: Vec::new(),
+            noise_m: 0.02,
+            max_range_m: 100.0,
+        }
     }
 }
 
@@ -73,9 +80,17 @@ impl SynthScene {
 
     /// Renders the scene at time `t_s` into `scan` (range in mm, staggered, as decoded) and
     /// `labels` (per staggered pixel: the person id hit, 0 for anything else).
-    pub fn render(&self, lut: &XyzLut, t_s: f32, frame: u32, scan: &mut LidarScan, labels: &mut [u32]) {
+    pub fn render(
+        &self,
+        lut: &XyzLut,
+        t_s: f32,
+        frame: u32,
+        scan: &mut LidarScan,
+        labels: &mut [u32],
+    ) {
         let (w, h) = (lut.w, lut.h);
-        let people: Vec<([f32; 2], &SynthPerson)> = self.people.iter().map(|p| (p.at(t_s), p)).collect();
+        let people: Vec<([f32; 2], &SynthPerson)> =
+            self.people.iter().map(|p| (p.at(t_s), p)).collect();
         scan.frame_id = frame;
         for c in 0..w {
             scan.timestamp[c] = (t_s as f64 * 1e9) as u64 + c as u64 * 100_000_000 / w as u64;
@@ -183,7 +198,13 @@ mod tests {
         let info = synthetic_sensor("OS-1-64", 64, "1024x10", LidarProfile::Legacy).unwrap();
         let lut = XyzLut::new(&info, false);
         let mut scene = SynthScene::yard(15.0);
-        scene.people.push(SynthPerson { id: 7, pos: [5.0, 0.0], vel: [0.0; 2], radius: 0.25, height: 1.75 });
+        scene.people.push(SynthPerson {
+            id: 7,
+            pos: [5.0, 0.0],
+            vel: [0.0; 2],
+            radius: 0.25,
+            height: 1.75,
+        });
         let mut scan = LidarScan::new(lut.w, lut.h, LidarProfile::Legacy);
         let mut labels = vec![0; lut.w * lut.h];
         scene.render(&lut, 0.0, 0, &mut scan, &mut labels);

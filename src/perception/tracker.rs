@@ -100,13 +100,23 @@ impl Tracker {
     /// Predicted ground-plane positions of confirmed tracks (for splitting merged people).
     pub fn predicted_confirmed(&self, out: &mut Vec<[f32; 2]>) {
         out.clear();
-        out.extend(self.tracks.iter().filter(|t| t.state == TrackState::Confirmed).map(|t| t.kf.pos));
+        out.extend(
+            self.tracks
+                .iter()
+                .filter(|t| t.state == TrackState::Confirmed)
+                .map(|t| t.kf.pos),
+        );
     }
 
     /// Associates this scan's detections, updates, confirms, ages and deletes tracks, and
     /// starts tentative tracks from what is left. Calls `on_slot_reset` for each window slot
     /// handed to a new track.
-    pub fn update(&mut self, dets: &[Detection], cfg: &PerceptionConfig, mut on_slot_reset: impl FnMut(usize)) {
+    pub fn update(
+        &mut self,
+        dets: &[Detection],
+        cfg: &PerceptionConfig,
+        mut on_slot_reset: impl FnMut(usize),
+    ) {
         self.taken.clear();
         self.taken.resize(dets.len(), false);
         for t in &mut self.tracks {
@@ -133,7 +143,11 @@ impl Tracker {
                 // A track seen last scan is preferred over one coasting at the same
                 // distance, so a stale duplicate does not take over a person.
                 let stale = COAST_PENALTY_M * t.misses.min(COAST_PENALTY_MAX_SCANS) as f32;
-                if dist <= gate(t, dt, cfg) { dist + stale } else { FORBIDDEN }
+                if dist <= gate(t, dt, cfg) {
+                    dist + stale
+                } else {
+                    FORBIDDEN
+                }
             });
             for (r, &c) in assignment.iter().enumerate() {
                 if c != usize::MAX {
@@ -156,7 +170,11 @@ impl Tracker {
                     t.hits += 1;
                     t.misses = 0;
                     t.all_strong &= d.strong;
-                    let need = if t.all_strong { cfg.strong_birth_hits.min(cfg.birth_hits) } else { cfg.birth_hits };
+                    let need = if t.all_strong {
+                        cfg.strong_birth_hits.min(cfg.birth_hits)
+                    } else {
+                        cfg.birth_hits
+                    };
                     if t.state == TrackState::Tentative && t.hits >= need as u32 {
                         t.state = TrackState::Confirmed;
                         t.id = self.next_id;
@@ -187,13 +205,23 @@ impl Tracker {
             if self.taken[c] {
                 continue;
             }
-            let Some(slot) = self.free_slots.pop() else { break };
+            let Some(slot) = self.free_slots.pop() else {
+                break;
+            };
             on_slot_reset(slot as usize);
-            let need = if d.strong { cfg.strong_birth_hits.min(cfg.birth_hits) } else { cfg.birth_hits };
+            let need = if d.strong {
+                cfg.strong_birth_hits.min(cfg.birth_hits)
+            } else {
+                cfg.birth_hits
+            };
             self.tracks.push(Track {
                 id: 0,
                 all_strong: d.strong,
-                state: if need <= 1 { TrackState::Confirmed } else { TrackState::Tentative },
+                state: if need <= 1 {
+                    TrackState::Confirmed
+                } else {
+                    TrackState::Tentative
+                },
                 detection: Some(c as u32),
                 kf: Kalman::new([d.centroid[0], d.centroid[1]], cfg.kf_meas_sigma),
                 num_points: d.len,
@@ -225,7 +253,14 @@ mod tests {
     use super::*;
 
     fn det(x: f32, y: f32) -> Detection {
-        Detection { start: 0, len: 100, centroid: [x, y, 0.0], ground_z: -1.5, height: 1.7, strong: false }
+        Detection {
+            start: 0,
+            len: 100,
+            centroid: [x, y, 0.0],
+            ground_z: -1.5,
+            height: 1.7,
+            strong: false,
+        }
     }
 
     fn step(tr: &mut Tracker, k: u64, dets: &[Detection], cfg: &PerceptionConfig) {

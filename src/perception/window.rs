@@ -124,7 +124,14 @@ impl WindowPool {
 
     /// Appends a frame of `n` points given by `point(k)`, k in 0..n; more than the capacity
     /// are downsampled evenly (every n/cap-th, deterministic, so replays are identical).
-    pub fn push(&mut self, slot: usize, frame_id: u32, timestamp_ns: u64, n: usize, point: impl Fn(usize) -> [f32; 3]) {
+    pub fn push(
+        &mut self,
+        slot: usize,
+        frame_id: u32,
+        timestamp_ns: u64,
+        n: usize,
+        point: impl Fn(usize) -> [f32; 3],
+    ) {
         let f = self.head[slot];
         let m = slot * self.frames + f;
         let base = m * self.cap;
@@ -166,7 +173,9 @@ mod tests {
         let mut pool = WindowPool::new(2, 4, 8, 3);
         for f in 0..6u32 {
             let n = if f == 5 { 20 } else { f as usize };
-            pool.push(1, 100 + f, 1_000 * f as u64, n, |k| [k as f32, f as f32, 0.0]);
+            pool.push(1, 100 + f, 1_000 * f as u64, n, |k| {
+                [k as f32, f as f32, 0.0]
+            });
         }
         let w = pool.view(1, 7);
         assert!(w.is_full());
@@ -176,7 +185,10 @@ mod tests {
         assert_eq!(first.points.len(), 2);
         assert!(first.too_few);
         let last = w.latest().unwrap();
-        assert_eq!((last.points.len(), last.raw_len, last.too_few), (8, 20, false));
+        assert_eq!(
+            (last.points.len(), last.raw_len, last.too_few),
+            (8, 20, false)
+        );
         // Even spread over the 20 points: 0, 2, 5, 7, 10, 12, 15, 17.
         assert_eq!(last.points[7][0], 17.0);
         assert_eq!(last.timestamp_ns, 5_000);

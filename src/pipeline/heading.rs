@@ -25,19 +25,30 @@ impl Heading {
         let mx = loc.iter().map(|l| l[0]).sum::<f32>() / n;
         let my = loc.iter().map(|l| l[1]).sum::<f32>() / n;
         let norm = (mx * mx + my * my).sqrt().max(1e-6);
-        Heading { c: mx / norm, s: my / norm }
+        Heading {
+            c: mx / norm,
+            s: my / norm,
+        }
     }
 
     /// Sensor frame -> canonical frame (rotation by minus the bearing).
     #[inline]
     pub fn to_canonical(&self, p: [f32; 3]) -> [f32; 3] {
-        [self.c * p[0] + self.s * p[1], -self.s * p[0] + self.c * p[1], p[2]]
+        [
+            self.c * p[0] + self.s * p[1],
+            -self.s * p[0] + self.c * p[1],
+            p[2],
+        ]
     }
 
     /// Canonical frame -> sensor frame.
     #[inline]
     pub fn to_sensor_vec(&self, p: [f32; 3]) -> [f32; 3] {
-        [self.c * p[0] - self.s * p[1], self.s * p[0] + self.c * p[1], p[2]]
+        [
+            self.c * p[0] - self.s * p[1],
+            self.s * p[0] + self.c * p[1],
+            p[2],
+        ]
     }
 
     /// Turns a network estimate back into the sensor frame. `rest_pelvis` is the shaped rest
@@ -50,7 +61,11 @@ impl Heading {
         }
         let b = self.to_sensor_vec(e.trans_bias);
         let r = self.to_sensor_vec(rest_pelvis);
-        e.trans_bias = [b[0] + r[0] - rest_pelvis[0], b[1] + r[1] - rest_pelvis[1], b[2] + r[2] - rest_pelvis[2]];
+        e.trans_bias = [
+            b[0] + r[0] - rest_pelvis[0],
+            b[1] + r[1] - rest_pelvis[1],
+            b[2] + r[2] - rest_pelvis[2],
+        ];
         // The root rotation's first two rows (the 6D): a rotation about z mixes only those.
         let p = &mut e.pose6d[0];
         let (r0, r1) = ([p[0], p[1], p[2]], [p[3], p[4], p[5]]);
@@ -70,8 +85,14 @@ mod tests {
     fn a_person_at_plus_y_is_turned_onto_plus_x_and_back() {
         let h = Heading::of_window(&[[0.0, 5.0, 1.0], [0.0, 5.2, 1.0]]);
         let q = h.to_canonical([0.0, 5.0, 1.0]);
-        assert!((q[0] - 5.0).abs() < 1e-6 && q[1].abs() < 1e-6 && q[2] == 1.0, "{q:?}");
-        assert_eq!(h.to_sensor_vec(q).map(|v| (v * 1e5).round()), [0.0, 5e5, 1e5]);
+        assert!(
+            (q[0] - 5.0).abs() < 1e-6 && q[1].abs() < 1e-6 && q[2] == 1.0,
+            "{q:?}"
+        );
+        assert_eq!(
+            h.to_sensor_vec(q).map(|v| (v * 1e5).round()),
+            [0.0, 5e5, 1e5]
+        );
     }
 
     #[test]

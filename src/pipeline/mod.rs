@@ -159,14 +159,18 @@ impl Pipeline {
             }
             let latest = w.latest().map(|f| f.raw_len).unwrap_or(0);
             let filled = w.frames().filter(|f| !f.too_few).count() as f32 / t as f32;
-            self.ids.push((w.track_id, latest, filled.min(1.0), w.len() as u32));
+            self.ids
+                .push((w.track_id, latest, filled.min(1.0), w.len() as u32));
         }
         let n = self.ids.len();
         for (k, &(id, ..)) in self.ids.iter().enumerate() {
-            let Some(w) = self.perception.windows().find(|w| w.track_id == id) else { continue };
+            let Some(w) = self.perception.windows().find(|w| w.track_id == id) else {
+                continue;
+            };
             // A young track has fewer than T frames: its oldest frame stands in for the rest.
             let len = w.len();
-            let frames = (0..t).filter_map(|i| w.frame((i + len).saturating_sub(t)).map(|f| f.points));
+            let frames =
+                (0..t).filter_map(|i| w.frame((i + len).saturating_sub(t)).map(|f| f.points));
             let pts = &mut self.input[k * t * NUM_FPS..(k + 1) * t * NUM_FPS];
             let loc = &mut self.loc[k * t..(k + 1) * t];
             sample_window(frames, &mut self.scratch, pts, loc);
@@ -178,7 +182,8 @@ impl Pipeline {
             self.headings[k] = h;
         }
         if n > 0 {
-            self.network.run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
+            self.network
+                .run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
         }
         let t2 = Instant::now();
 
@@ -188,20 +193,33 @@ impl Pipeline {
         let mut frame = HumanFrame::EMPTY;
         frame.sensor_id = self.sensor_id;
         frame.frame_id = scan.frame_id as u64;
-        frame.timestamp_ns = scan.timestamp.iter().copied().find(|&t| t != 0).unwrap_or(0);
+        frame.timestamp_ns = scan
+            .timestamp
+            .iter()
+            .copied()
+            .find(|&t| t != 0)
+            .unwrap_or(0);
         frame.n_persons = n as u32;
         for k in 0..n {
             let (id, num_points, confidence, frames) = self.ids[k];
             let mut est = self.estimates[k];
             let rest_pelvis = self.body.rest_joints(&est.betas)[0];
             self.headings[k].to_sensor(&mut est, rest_pelvis);
-            let betas = self.fuse_betas(id, &est.betas, num_points.max(1) as f32 * confidence.max(0.05));
+            let betas = self.fuse_betas(
+                id,
+                &est.betas,
+                num_points.max(1) as f32 * confidence.max(0.05),
+            );
             let mut pose: [Mat3; NUM_JOINTS] = [[[0.0; 3]; 3]; NUM_JOINTS];
             for j in 0..NUM_JOINTS {
                 pose[j] = sixd_to_matrix(&est.pose6d[j]);
             }
             let l = self.loc[k * t + t - 1];
-            let trans = [l[0] + est.trans_bias[0], l[1] + est.trans_bias[1], l[2] + est.trans_bias[2]];
+            let trans = [
+                l[0] + est.trans_bias[0],
+                l[1] + est.trans_bias[1],
+                l[2] + est.trans_bias[2],
+            ];
             self.body.forward(&pose, &betas, trans, &mut self.body_out);
             let p = &mut frame.persons[k];
             *p = Person::ZERO;
@@ -232,7 +250,11 @@ impl Pipeline {
         let f = match pos {
             Some(i) => &mut self.fused[i],
             None => {
-                let entry = FusedBetas { track_id: id, weight: 0.0, betas: [0.0; NUM_BETAS] };
+                let entry = FusedBetas {
+                    track_id: id,
+                    weight: 0.0,
+                    betas: [0.0; NUM_BETAS],
+                };
                 if self.fused.push(entry).is_err() {
                     return *betas;
                 }

@@ -52,7 +52,11 @@ impl Bvh {
         let cent: Vec<V3> = boxes.iter().map(|b| b.center()).collect();
         let mut idx: Vec<u32> = (0..n as u32).collect();
         let mut nodes = Vec::with_capacity(2 * n.max(1));
-        nodes.push(Node { bb: Aabb::EMPTY, first: 0, count: n as u32 });
+        nodes.push(Node {
+            bb: Aabb::EMPTY,
+            first: 0,
+            count: n as u32,
+        });
         // Work list of nodes to split (depth-first order keeps children after parents).
         let mut stack = vec![0usize];
         while let Some(ni) = stack.pop() {
@@ -67,19 +71,32 @@ impl Bvh {
             if count <= LEAF_MAX {
                 continue;
             }
-            let Some(mid) = sah_split(&mut idx[first..first + count], &boxes, &cent, &cb, &bb) else {
+            let Some(mid) = sah_split(&mut idx[first..first + count], &boxes, &cent, &cb, &bb)
+            else {
                 continue;
             };
             let left = nodes.len() as u32;
-            nodes.push(Node { bb: Aabb::EMPTY, first: first as u32, count: mid as u32 });
-            nodes.push(Node { bb: Aabb::EMPTY, first: (first + mid) as u32, count: (count - mid) as u32 });
+            nodes.push(Node {
+                bb: Aabb::EMPTY,
+                first: first as u32,
+                count: mid as u32,
+            });
+            nodes.push(Node {
+                bb: Aabb::EMPTY,
+                first: (first + mid) as u32,
+                count: (count - mid) as u32,
+            });
             nodes[ni].first = left;
             nodes[ni].count = 0;
             stack.push(left as usize + 1);
             stack.push(left as usize);
         }
         let faces_sorted = idx.iter().map(|&t| faces[t as usize]).collect();
-        Bvh { nodes, faces: faces_sorted, tri_id: idx }
+        Bvh {
+            nodes,
+            faces: faces_sorted,
+            tri_id: idx,
+        }
     }
 
     pub fn bounds(&self) -> Aabb {
@@ -133,10 +150,17 @@ impl Bvh {
                 let s = n.first as usize;
                 for k in s..s + n.count as usize {
                     let f = self.faces[k];
-                    let (a, b, c) = (vertices[f[0] as usize], vertices[f[1] as usize], vertices[f[2] as usize]);
+                    let (a, b, c) = (
+                        vertices[f[0] as usize],
+                        vertices[f[1] as usize],
+                        vertices[f[2] as usize],
+                    );
                     if let Some(t) = ray_triangle(o, d, a, b, c, best) {
                         best = t;
-                        hit = Some(Hit { t, tri: self.tri_id[k] });
+                        hit = Some(Hit {
+                            t,
+                            tri: self.tri_id[k],
+                        });
                     }
                 }
             } else {
@@ -144,7 +168,11 @@ impl Bvh {
                 let tl = self.nodes[l as usize].bb.ray_entry(o, inv, best);
                 let tr = self.nodes[r as usize].bb.ray_entry(o, inv, best);
                 // Visit the nearer child first; push the farther one if it is hit at all.
-                let (near, tn, far, tf) = if tl <= tr { (l, tl, r, tr) } else { (r, tr, l, tl) };
+                let (near, tn, far, tf) = if tl <= tr {
+                    (l, tl, r, tr)
+                } else {
+                    (r, tr, l, tl)
+                };
                 if tn.is_finite() {
                     if tf.is_finite() && sp < stack.len() {
                         stack[sp] = far;
@@ -161,7 +189,11 @@ impl Bvh {
                 }
                 sp -= 1;
                 let c = stack[sp];
-                if self.nodes[c as usize].bb.ray_entry(o, inv, best).is_finite() {
+                if self.nodes[c as usize]
+                    .bb
+                    .ray_entry(o, inv, best)
+                    .is_finite()
+                {
                     cur = c;
                     break;
                 }
@@ -244,9 +276,17 @@ mod tests {
         let mut v: Vec<V3> = Vec::new();
         let mut f = Vec::new();
         for i in 0..600u32 {
-            let c = [rng.range(-5.0, 5.0), rng.range(-5.0, 5.0), rng.range(-5.0, 5.0)];
+            let c = [
+                rng.range(-5.0, 5.0),
+                rng.range(-5.0, 5.0),
+                rng.range(-5.0, 5.0),
+            ];
             for _ in 0..3 {
-                v.push([c[0] + rng.range(-0.4, 0.4), c[1] + rng.range(-0.4, 0.4), c[2] + rng.range(-0.4, 0.4)]);
+                v.push([
+                    c[0] + rng.range(-0.4, 0.4),
+                    c[1] + rng.range(-0.4, 0.4),
+                    c[2] + rng.range(-0.4, 0.4),
+                ]);
             }
             f.push([3 * i, 3 * i + 1, 3 * i + 2]);
         }
@@ -255,14 +295,28 @@ mod tests {
             let mut hits = 0;
             for _ in 0..2000 {
                 let o = [rng.range(-8.0, 8.0), rng.range(-8.0, 8.0), 9.0];
-                let d = super::super::geom::normalize([rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), -1.0]);
-                let brute = f.iter().enumerate().fold(None, |best: Option<Hit>, (i, t)| {
-                    let tm = best.map_or(100.0, |h| h.t);
-                    match ray_triangle(o, d, v[t[0] as usize], v[t[1] as usize], v[t[2] as usize], tm) {
-                        Some(t) => Some(Hit { t, tri: i as u32 }),
-                        None => best,
-                    }
-                });
+                let d = super::super::geom::normalize([
+                    rng.range(-0.5, 0.5),
+                    rng.range(-0.5, 0.5),
+                    -1.0,
+                ]);
+                let brute = f
+                    .iter()
+                    .enumerate()
+                    .fold(None, |best: Option<Hit>, (i, t)| {
+                        let tm = best.map_or(100.0, |h| h.t);
+                        match ray_triangle(
+                            o,
+                            d,
+                            v[t[0] as usize],
+                            v[t[1] as usize],
+                            v[t[2] as usize],
+                            tm,
+                        ) {
+                            Some(t) => Some(Hit { t, tri: i as u32 }),
+                            None => best,
+                        }
+                    });
                 let got = bvh.intersect(&v, o, d, 100.0);
                 assert_eq!(got.map(|h| h.tri), brute.map(|h| h.tri), "round {round}");
                 hits += got.is_some() as usize;

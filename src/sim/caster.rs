@@ -62,12 +62,17 @@ impl RayTable {
         let az = |d: V3| d[1].atan2(d[0]);
         let el = |d: V3| d[2].atan2((d[0] * d[0] + d[1] * d[1]).sqrt());
         // The sign of the per-column step: from column 0 to 1 of row 0.
-        let step = if w > 1 { wrap_pi(az(dir[1]) - az(dir[0])) } else { 0.0 };
+        let step = if w > 1 {
+            wrap_pi(az(dir[1]) - az(dir[0]))
+        } else {
+            0.0
+        };
         let step = step.signum() * 2.0 * PI / w as f32;
         let rows = (0..h)
             .map(|r| {
                 let az0 = az(dir[r * w]);
-                let (mut el_min, mut el_max, mut regular) = (f32::INFINITY, f32::NEG_INFINITY, true);
+                let (mut el_min, mut el_max, mut regular) =
+                    (f32::INFINITY, f32::NEG_INFINITY, true);
                 for c in 0..w {
                     let d = dir[r * w + c];
                     let e = el(d);
@@ -78,11 +83,28 @@ impl RayTable {
                     }
                 }
                 regular &= el_max - el_min < 1e-3;
-                RowAngles { az0, el_min, el_max, regular }
+                RowAngles {
+                    az0,
+                    el_min,
+                    el_max,
+                    regular,
+                }
             })
             .collect();
-        let origin_pad = origin.iter().flat_map(|o| o.iter()).fold(0.0f32, |m, x| m.max(x.abs())) + 1e-3;
-        RayTable { w, h, dir, origin, rows, step, origin_pad }
+        let origin_pad = origin
+            .iter()
+            .flat_map(|o| o.iter())
+            .fold(0.0f32, |m, x| m.max(x.abs()))
+            + 1e-3;
+        RayTable {
+            w,
+            h,
+            dir,
+            origin,
+            rows,
+            step,
+            origin_pad,
+        }
     }
 
     /// Calls `f(pixel)` for every pixel (row-major, staggered index) whose ray may hit `bb`
@@ -99,11 +121,22 @@ impl RayTable {
             [bb.min[0], bb.max[1]],
             [bb.max[0], bb.max[1]],
         ];
-        let d_max = corners.iter().map(|c| (c[0] * c[0] + c[1] * c[1]).sqrt()).fold(0.0, f32::max);
+        let d_max = corners
+            .iter()
+            .map(|c| (c[0] * c[0] + c[1] * c[1]).sqrt())
+            .fold(0.0, f32::max);
         let (z0, z1) = (bb.min[2], bb.max[2]);
         let eps = 2e-4;
-        let el_hi = if z1 >= 0.0 { z1.atan2(d_min) } else { z1.atan2(d_max) } + eps;
-        let el_lo = if z0 >= 0.0 { z0.atan2(d_max) } else { z0.atan2(d_min) } - eps;
+        let el_hi = if z1 >= 0.0 {
+            z1.atan2(d_min)
+        } else {
+            z1.atan2(d_max)
+        } + eps;
+        let el_lo = if z0 >= 0.0 {
+            z0.atan2(d_max)
+        } else {
+            z0.atan2(d_min)
+        } - eps;
         // The azimuth interval; all of it when the footprint contains the axis.
         let all_az = d_min <= 1e-6;
         let (mut a_lo, mut a_hi, mut a_c) = (0.0f32, 0.0f32, 0.0f32);
@@ -134,7 +167,11 @@ impl RayTable {
             // first such column counted from 0, then as many as the span covers.
             let (a0, span) = (a_c + a_lo, a_hi - a_lo);
             let s = self.step.abs();
-            let start = if self.step > 0.0 { a0 - ra.az0 } else { ra.az0 - a0 - span };
+            let start = if self.step > 0.0 {
+                a0 - ra.az0
+            } else {
+                ra.az0 - a0 - span
+            };
             let start = start.rem_euclid(2.0 * PI);
             let lo = (start / s).floor() as i64;
             let hi = ((start + span) / s).ceil() as i64;
@@ -162,7 +199,12 @@ pub struct HitBuffer {
 
 impl HitBuffer {
     pub fn new(n: usize) -> HitBuffer {
-        HitBuffer { t: vec![f32::INFINITY; n], id: vec![NONE; n], cos: vec![0.0; n], touched: Vec::new() }
+        HitBuffer {
+            t: vec![f32::INFINITY; n],
+            id: vec![NONE; n],
+            cos: vec![0.0; n],
+            touched: Vec::new(),
+        }
     }
 
     /// Resets the pixels written since the last clear.
@@ -233,11 +275,21 @@ impl RayTable {
 
     /// Casts one pixel against `mesh`; `id_of(triangle)` names the object hit.
     #[inline]
-    pub fn cast_labelled(&self, mesh: &MeshRef<'_>, id_of: impl Fn(u32) -> u32, p: usize, hits: &mut HitBuffer) {
+    pub fn cast_labelled(
+        &self,
+        mesh: &MeshRef<'_>,
+        id_of: impl Fn(u32) -> u32,
+        p: usize,
+        hits: &mut HitBuffer,
+    ) {
         let (o, dir) = (self.origin[p], self.dir[p]);
         if let Some(h) = mesh.bvh.intersect(mesh.vertices, o, dir, hits.t[p]) {
             let f = mesh.faces[h.tri as usize];
-            let (a, b, c) = (mesh.vertices[f[0] as usize], mesh.vertices[f[1] as usize], mesh.vertices[f[2] as usize]);
+            let (a, b, c) = (
+                mesh.vertices[f[0] as usize],
+                mesh.vertices[f[1] as usize],
+                mesh.vertices[f[2] as usize],
+            );
             let n = normalize(cross(sub(b, a), sub(c, a)));
             hits.offer(p, h.t, id_of(h.tri), dot(n, dir).abs());
         }
@@ -254,17 +306,34 @@ mod tests {
     /// around the sensor (including across the +-pi seam and right above it).
     #[test]
     fn pixel_window_is_conservative() {
-        let info = synthetic_sensor("OS-1-64", 64, "512x10", LidarProfile::RNG19_RFL8_SIG16_NIR16).unwrap();
+        let info = synthetic_sensor(
+            "OS-1-64",
+            64,
+            "512x10",
+            LidarProfile::RNG19_RFL8_SIG16_NIR16,
+        )
+        .unwrap();
         let rt = RayTable::new(&info);
         let mut rng = super::super::rng::Rng::new(5);
         for k in 0..60 {
             let c = if k == 0 {
                 [-4.0, 0.0, 0.0]
             } else {
-                [rng.range(-8.0, 8.0), rng.range(-8.0, 8.0), rng.range(-2.0, 2.0)]
+                [
+                    rng.range(-8.0, 8.0),
+                    rng.range(-8.0, 8.0),
+                    rng.range(-2.0, 2.0),
+                ]
             };
-            let half = [rng.range(0.05, 1.0), rng.range(0.05, 1.0), rng.range(0.05, 1.0)];
-            let bb = Aabb { min: sub(c, half), max: super::super::geom::add(c, half) };
+            let half = [
+                rng.range(0.05, 1.0),
+                rng.range(0.05, 1.0),
+                rng.range(0.05, 1.0),
+            ];
+            let bb = Aabb {
+                min: sub(c, half),
+                max: super::super::geom::add(c, half),
+            };
             let mut inside = vec![false; rt.w * rt.h];
             rt.for_each_pixel_in(&bb, |p| inside[p] = true);
             let mut hits = 0;
@@ -272,11 +341,17 @@ mod tests {
                 let inv = rt.dir[p].map(|x| 1.0 / x);
                 if bb.ray_entry(rt.origin[p], inv, 1e3).is_finite() {
                     hits += 1;
-                    assert!(inside[p], "box {k} at {c:?}: pixel {p} hits but is outside the window");
+                    assert!(
+                        inside[p],
+                        "box {k} at {c:?}: pixel {p} hits but is outside the window"
+                    );
                 }
             }
             let n_in = inside.iter().filter(|x| **x).count();
-            assert!(n_in <= 4 * hits + 4 * rt.h, "box {k}: window {n_in} far larger than hits {hits}");
+            assert!(
+                n_in <= 4 * hits + 4 * rt.h,
+                "box {k}: window {n_in} far larger than hits {hits}"
+            );
         }
     }
 }

@@ -11,12 +11,12 @@ mod outlet;
 use super::frame::SceneSim;
 use super::http::{ApiState, serve};
 use super::packets::{PacketGen, Port};
-use outlet::{Flow, Outlet};
-pub use outlet::StreamOptions;
 use super::scene::SceneSpec;
 use crate::capture::pcap::PcapReader;
 use crate::capture::{DatagramSource, Next};
 use crate::ouster::metadata::SensorInfo;
+pub use outlet::StreamOptions;
+use outlet::{Flow, Outlet};
 use serde_json::{Value, json};
 use std::net::{IpAddr, SocketAddr, TcpListener, UdpSocket};
 use std::path::PathBuf;
@@ -25,8 +25,14 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 pub enum EmuSource {
-    Scene { spec: SceneSpec, default_body: PathBuf },
-    Pcap { path: PathBuf, info: SensorInfo },
+    Scene {
+        spec: SceneSpec,
+        default_body: PathBuf,
+    },
+    Pcap {
+        path: PathBuf,
+        info: SensorInfo,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -67,10 +73,19 @@ pub struct Emulator {
     http: Option<std::thread::JoinHandle<()>>,
 }
 
-fn config_for(info: &SensorInfo, dest: IpAddr, lidar: u16, imu: u16) -> serde_json::Map<String, Value> {
+fn config_for(
+    info: &SensorInfo,
+    dest: IpAddr,
+    lidar: u16,
+    imu: u16,
+) -> serde_json::Map<String, Value> {
     let w = info.columns_per_frame as u64;
     let (a, b) = info.column_window;
-    let window = if (a, b) == (0, info.columns_per_frame - 1) { json!([0, 360000]) } else { json!([a as u64 * 360000 / w, (b as u64 + 1) * 360000 / w]) };
+    let window = if (a, b) == (0, info.columns_per_frame - 1) {
+        json!([0, 360000])
+    } else {
+        json!([a as u64 * 360000 / w, (b as u64 + 1) * 360000 / w])
+    };
     let v = json!({
         "udp_dest": dest.to_string(),
         "udp_port_lidar": lidar,
@@ -111,7 +126,11 @@ struct Route {
 }
 
 fn route_of(cfg: &serde_json::Map<String, Value>, fallback: IpAddr) -> Route {
-    let ip = cfg.get("udp_dest").and_then(|v| v.as_str()).and_then(|s| s.parse().ok()).unwrap_or(fallback);
+    let ip = cfg
+        .get("udp_dest")
+        .and_then(|v| v.as_str())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(fallback);
     let port = |k: &str| cfg.get(k).and_then(|v| v.as_u64()).unwrap_or(0) as u16;
     Route {
         lidar: SocketAddr::new(ip, port("udp_port_lidar")),
@@ -132,17 +151,29 @@ fn pace(due: Instant, stats: &EmuStats) {
 
 impl Emulator {
     /// Starts sending (and serving HTTP on `http`, if given) in background threads.
-    pub fn start(source: EmuSource, opts: EmuOptions, http: Option<SocketAddr>) -> Result<Emulator, String> {
+    pub fn start(
+        source: EmuSource,
+        opts: EmuOptions,
+        http: Option<SocketAddr>,
+    ) -> Result<Emulator, String> {
         Emulator::start_with(source, opts, StreamOptions::default(), http)
     }
 
     /// [`Emulator::start`] with an init_id, loss, a foreign flood or a frame limit.
-    pub fn start_with(source: EmuSource, opts: EmuOptions, stream: StreamOptions, http: Option<SocketAddr>) -> Result<Emulator, String> {
+    pub fn start_with(
+        source: EmuSource,
+        opts: EmuOptions,
+        stream: StreamOptions,
+        http: Option<SocketAddr>,
+    ) -> Result<Emulator, String> {
         if !(0.0..=1.0).contains(&stream.drop_rate) {
             return Err(format!("drop rate {}: must be in [0, 1]", stream.drop_rate));
         }
         let (info, rebuildable) = match &source {
-            EmuSource::Scene { spec, .. } => (super::frame::scene_sensor(spec).map_err(|e| e.to_string())?, true),
+            EmuSource::Scene { spec, .. } => (
+                super::frame::scene_sensor(spec).map_err(|e| e.to_string())?,
+                true,
+            ),
             EmuSource::Pcap { info, .. } => (info.clone(), false),
         };
         let state = Arc::new(Mutex::new(ApiState {
@@ -157,20 +188,37 @@ impl Emulator {
             Some(a) => {
                 let l = TcpListener::bind(a).map_err(|e| format!("--http {a}: {e}"))?;
                 let addr = l.local_addr().map_err(|e| e.to_string())?;
-                (Some(addr), Some(serve(l, state.clone(), stop.clone()).map_err(|e| e.to_string())?))
+                (
+                    Some(addr),
+                    Some(serve(l, state.clone(), stop.clone()).map_err(|e| e.to_string())?),
+                )
             }
             None => (None, None),
         };
-        let sock = UdpSocket::bind(if opts.dest.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).map_err(|e| e.to_string())?;
+        let sock = UdpSocket::bind(if opts.dest.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        })
+        .map_err(|e| e.to_string())?;
         // Built here so that a bad --foreign-src fails the start, not the sender thread.
         let outlet = Outlet::new(sock, stats.clone(), info.packet_format(), info.fps, &stream)?;
         let (st, sp, ss) = (state.clone(), stop.clone(), stats.clone());
         let init_id = stream.init_id;
         let sender = std::thread::spawn(move || match source {
-            EmuSource::Scene { spec, default_body } => send_scene(spec, &default_body, &opts, init_id, outlet, &st, &sp, &ss),
+            EmuSource::Scene { spec, default_body } => {
+                send_scene(spec, &default_body, &opts, init_id, outlet, &st, &sp, &ss)
+            }
             EmuSource::Pcap { path, info } => send_pcap(&path, &info, &opts, outlet, &st, &sp, &ss),
         });
-        Ok(Emulator { http_addr, state, stats, stop, sender: Some(sender), http: http_thread })
+        Ok(Emulator {
+            http_addr,
+            state,
+            stats,
+            stop,
+            sender: Some(sender),
+            http: http_thread,
+        })
     }
 
     /// Whether the sender has finished (the source ended and `repeat` is off, or it failed).
@@ -234,8 +282,16 @@ fn send_scene(
         if let Some((g, cfg)) = cfg {
             seen_gen = g;
             route = route_of(&cfg, opts.dest.ip());
-            let mode = cfg.get("lidar_mode").and_then(|v| v.as_str()).unwrap_or(&spec.sensor.mode).to_string();
-            let profile = cfg.get("udp_profile_lidar").and_then(|v| v.as_str()).unwrap_or(&spec.sensor.profile).to_string();
+            let mode = cfg
+                .get("lidar_mode")
+                .and_then(|v| v.as_str())
+                .unwrap_or(&spec.sensor.mode)
+                .to_string();
+            let profile = cfg
+                .get("udp_profile_lidar")
+                .and_then(|v| v.as_str())
+                .unwrap_or(&spec.sensor.profile)
+                .to_string();
             if mode != spec.sensor.mode || profile != spec.sensor.profile {
                 spec.sensor.mode = mode;
                 spec.sensor.profile = profile;
@@ -243,7 +299,8 @@ fn send_scene(
                 packets = PacketGen::new(&sim, spec.sensor.imu);
                 outlet.reinit(sim.info.packet_format(), sim.info.fps);
                 let mut st = lock(state);
-                st.metadata = metadata_json(&sim.info, route.lidar.port(), route.imu.port(), init_id);
+                st.metadata =
+                    metadata_json(&sim.info, route.lidar.port(), route.imu.port(), init_id);
                 pass_start_ns = (start.elapsed().as_nanos() as f64 * opts.speed) as u64;
                 k = 0;
             }
@@ -263,7 +320,10 @@ fn send_scene(
                 return;
             }
             let sensor_ns = pass_start_ns + ts.saturating_sub(t0);
-            pace(start + Duration::from_nanos((sensor_ns as f64 / opts.speed) as u64), stats);
+            pace(
+                start + Duration::from_nanos((sensor_ns as f64 / opts.speed) as u64),
+                stats,
+            );
             match port {
                 Port::Lidar => done = outlet.lidar(sensor_ns, route.lidar, bytes) == Flow::Done,
                 Port::Imu => outlet.imu(sensor_ns, route.imu, route.lidar, bytes),
@@ -316,7 +376,10 @@ fn send_pcap(
             let t0 = *first_ts.get_or_insert(d.timestamp_ns);
             last_rel = d.timestamp_ns.saturating_sub(t0);
             let sensor_ns = pass_start_ns + last_rel;
-            pace(start + Duration::from_nanos((sensor_ns as f64 / opts.speed) as u64), stats);
+            pace(
+                start + Duration::from_nanos((sensor_ns as f64 / opts.speed) as u64),
+                stats,
+            );
             if route.standby {
                 // The capture's time goes on unsent; the flood is not the sensor's and
                 // goes on too.

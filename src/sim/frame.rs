@@ -98,8 +98,9 @@ pub struct SceneSim {
 /// The sensor a scene asks for, as metadata.
 pub fn scene_sensor(spec: &SceneSpec) -> Result<SensorInfo, SimError> {
     let s = &spec.sensor;
-    let profile = LidarProfile::from_name(&s.profile)
-        .ok_or_else(|| SimError::Sensor(format!("`sensor.profile`: unknown profile {:?}", s.profile)))?;
+    let profile = LidarProfile::from_name(&s.profile).ok_or_else(|| {
+        SimError::Sensor(format!("`sensor.profile`: unknown profile {:?}", s.profile))
+    })?;
     let mut info = synthetic_sensor(&s.prod_line, s.beams, &s.mode, profile)
         .map_err(|e| SimError::Sensor(format!("`sensor.{}`: {}", e.field, e.problem)))?;
     if let Some([a, b]) = s.column_window {
@@ -120,7 +121,12 @@ impl SceneSim {
         let info = scene_sensor(spec)?;
         let body = BodyModel::load(spec.body_model.as_deref().unwrap_or(default_body))?;
         let s = &spec.sensor;
-        let s2w = Rigid::from_ypr(s.position, s.yaw_deg.to_radians(), s.pitch_deg.to_radians(), s.roll_deg.to_radians());
+        let s2w = Rigid::from_ypr(
+            s.position,
+            s.yaw_deg.to_radians(),
+            s.pitch_deg.to_radians(),
+            s.roll_deg.to_radians(),
+        );
         let w2s = s2w.inverse();
         let mut world = Vec::new();
         let mut albedo = vec![spec.ground.albedo];
@@ -147,7 +153,10 @@ impl SceneSim {
             .people
             .iter()
             .enumerate()
-            .map(|(i, p)| Person::new(p, &body, info.fps as f64).map_err(|e| SimError::Sensor(format!("people[{i}].clip: {e}"))))
+            .map(|(i, p)| {
+                Person::new(p, &body, info.fps as f64)
+                    .map_err(|e| SimError::Sensor(format!("people[{i}].clip: {e}")))
+            })
             .collect::<Result<Vec<_>, _>>()?;
         let n = info.columns_per_frame * info.pixels_per_column;
         let frames = (spec.duration_s * info.fps as f32).round().max(1.0) as usize;
@@ -187,19 +196,35 @@ impl SceneSim {
             self.rays.cast_plane(n, d, GROUND, &mut self.hits);
         }
         for (id, mesh, bvh) in &self.world {
-            let m = MeshRef { vertices: &mesh.vertices, faces: &mesh.faces, bvh };
+            let m = MeshRef {
+                vertices: &mesh.vertices,
+                faces: &mesh.faces,
+                bvh,
+            };
             self.rays.cast_mesh(&m, *id, &mut self.hits);
         }
         let mut persons = Vec::new();
         for (i, p) in self.people.iter_mut().enumerate() {
-            let Some(truth) = p.update(&self.body, t, &self.w2s) else { continue };
+            let Some(truth) = p.update(&self.body, t, &self.w2s) else {
+                continue;
+            };
             if let Some(bvh) = &p.bvh {
-                let m = MeshRef { vertices: &p.vertices, faces: self.body.faces(), bvh };
-                self.rays.cast_mesh(&m, PERSON_BASE + i as u32, &mut self.hits);
+                let m = MeshRef {
+                    vertices: &p.vertices,
+                    faces: self.body.faces(),
+                    bvh,
+                };
+                self.rays
+                    .cast_mesh(&m, PERSON_BASE + i as u32, &mut self.hits);
             }
             if let Some((mesh, bvh)) = &p.carried {
-                let m = MeshRef { vertices: &mesh.vertices, faces: &mesh.faces, bvh };
-                self.rays.cast_mesh(&m, CARRIED_BASE + i as u32, &mut self.hits);
+                let m = MeshRef {
+                    vertices: &mesh.vertices,
+                    faces: &mesh.faces,
+                    bvh,
+                };
+                self.rays
+                    .cast_mesh(&m, CARRIED_BASE + i as u32, &mut self.hits);
             }
             persons.push(PersonFrame {
                 track_id: i as u32 + 1,
@@ -215,12 +240,15 @@ impl SceneSim {
             if id >= CARRIED_BASE {
                 0.3
             } else if id >= PERSON_BASE {
-                people.get((id - PERSON_BASE) as usize).map_or(0.4, |p| p.albedo)
+                people
+                    .get((id - PERSON_BASE) as usize)
+                    .map_or(0.4, |p| p.albedo)
             } else {
                 albedo.get(id as usize).copied().unwrap_or(0.4)
             }
         };
-        self.returns.fill(&self.model, self.code, &self.hits, albedo_of, &mut rng);
+        self.returns
+            .fill(&self.model, self.code, &self.hits, albedo_of, &mut rng);
         // Only columns inside the window are sent: returns elsewhere do not exist.
         let w = self.info.columns_per_frame;
         for (p, l) in self.returns.label.iter_mut().enumerate() {
@@ -235,7 +263,9 @@ impl SceneSim {
         }
         for (px, l) in self.returns.label.iter().enumerate() {
             if (PERSON_BASE..CARRIED_BASE).contains(l)
-                && let Some(pf) = slot.get((l - PERSON_BASE) as usize).and_then(|&k| persons.get_mut(k))
+                && let Some(pf) = slot
+                    .get((l - PERSON_BASE) as usize)
+                    .and_then(|&k| persons.get_mut(k))
             {
                 pf.pixels.push(px as u32);
             }
@@ -243,6 +273,10 @@ impl SceneSim {
         for pf in &mut persons {
             pf.num_points = pf.pixels.len() as u32;
         }
-        FrameTruth { frame_id: k as u32, timestamp_ns: T0_NS + (k as f64 * 1e9 / fps) as u64, persons }
+        FrameTruth {
+            frame_id: k as u32,
+            timestamp_ns: T0_NS + (k as f64 * 1e9 / fps) as u64,
+            persons,
+        }
     }
 }

@@ -23,7 +23,11 @@ pub fn dot(a: V3, b: V3) -> f32 {
 }
 #[inline(always)]
 pub fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 #[inline(always)]
 pub fn norm(a: V3) -> f32 {
@@ -61,13 +65,19 @@ pub struct Rigid {
 }
 
 impl Rigid {
-    pub const IDENTITY: Rigid = Rigid { r: crate::body::rotation::IDENTITY, t: [0.0; 3] };
+    pub const IDENTITY: Rigid = Rigid {
+        r: crate::body::rotation::IDENTITY,
+        t: [0.0; 3],
+    };
 
     /// Yaw (about Z), then pitch (about Y), then roll (about X), in the usual vehicle
     /// convention `R = Rz(yaw) Ry(pitch) Rx(roll)`, at `t`.
     pub fn from_ypr(t: V3, yaw: f32, pitch: f32, roll: f32) -> Rigid {
         use crate::body::rotation::mat_mul;
-        Rigid { r: mat_mul(&mat_mul(&rot_z(yaw), &rot_y(pitch)), &rot_x(roll)), t }
+        Rigid {
+            r: mat_mul(&mat_mul(&rot_z(yaw), &rot_y(pitch)), &rot_x(roll)),
+            t,
+        }
     }
     #[inline(always)]
     pub fn apply(&self, p: V3) -> V3 {
@@ -80,7 +90,10 @@ impl Rigid {
     pub fn inverse(&self) -> Rigid {
         let rt = crate::body::rotation::transpose(&self.r);
         let t = crate::body::rotation::mat_vec(&rt, self.t);
-        Rigid { r: rt, t: [-t[0], -t[1], -t[2]] }
+        Rigid {
+            r: rt,
+            t: [-t[0], -t[1], -t[2]],
+        }
     }
 }
 
@@ -91,7 +104,10 @@ pub struct Aabb {
 }
 
 impl Aabb {
-    pub const EMPTY: Aabb = Aabb { min: [f32::INFINITY; 3], max: [f32::NEG_INFINITY; 3] };
+    pub const EMPTY: Aabb = Aabb {
+        min: [f32::INFINITY; 3],
+        max: [f32::NEG_INFINITY; 3],
+    };
 
     #[inline(always)]
     pub fn grow(&mut self, p: V3) {
@@ -111,7 +127,10 @@ impl Aabb {
         self.min[0] > self.max[0]
     }
     pub fn expanded(&self, m: f32) -> Aabb {
-        Aabb { min: self.min.map(|x| x - m), max: self.max.map(|x| x + m) }
+        Aabb {
+            min: self.min.map(|x| x - m),
+            max: self.max.map(|x| x + m),
+        }
     }
     pub fn center(&self) -> V3 {
         std::array::from_fn(|k| 0.5 * (self.min[k] + self.max[k]))
@@ -175,13 +194,23 @@ mod tests {
         let (a, b, c) = ([5.0, -1.0, -1.0], [5.0, 1.0, -1.0], [5.0, 0.0, 1.0]);
         let t = ray_triangle([0.0; 3], [1.0, 0.0, 0.0], a, b, c, 100.0);
         assert!((t.unwrap_or(0.0) - 5.0).abs() < 1e-5);
-        assert_eq!(ray_triangle([0.0; 3], [0.0, 1.0, 0.0], a, b, c, 100.0), None);
-        assert_eq!(ray_triangle([0.0; 3], [1.0, 0.0, 0.0], a, b, c, 4.0), None, "beyond tmax");
+        assert_eq!(
+            ray_triangle([0.0; 3], [0.0, 1.0, 0.0], a, b, c, 100.0),
+            None
+        );
+        assert_eq!(
+            ray_triangle([0.0; 3], [1.0, 0.0, 0.0], a, b, c, 4.0),
+            None,
+            "beyond tmax"
+        );
     }
 
     #[test]
     fn box_entry_and_inverse_transform() {
-        let bx = Aabb { min: [2.0, -1.0, -1.0], max: [3.0, 1.0, 1.0] };
+        let bx = Aabb {
+            min: [2.0, -1.0, -1.0],
+            max: [3.0, 1.0, 1.0],
+        };
         let inv = [1.0, f32::INFINITY, f32::INFINITY];
         assert!((bx.ray_entry([0.0; 3], inv, 100.0) - 2.0).abs() < 1e-6);
         assert!(bx.ray_entry([0.0, 2.0, 0.0], inv, 100.0).is_infinite());

@@ -9,17 +9,17 @@
 
 pub mod bvh;
 pub mod caster;
-pub mod geom;
-pub mod rng;
-pub mod sensor;
+pub mod dataset;
+pub mod emulate;
 pub mod frame;
+pub mod geom;
+pub mod http;
 pub mod motion;
 pub mod packets;
 pub mod person;
 pub mod record;
-pub mod scene;
-pub mod world;
-pub mod dataset;
-pub mod emulate;
-pub mod http;
 pub mod render;
+pub mod rng;
+pub mod scene;
+pub mod sensor;
+pub mod world;

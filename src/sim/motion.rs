@@ -69,7 +69,12 @@ impl GaitStyle {
         let (hip, knee, arm, twist) = if self.kind == MotionKind::Stand {
             // Weight shifts and a little arm movement, about every 4 s.
             let s = (t * 1.6).sin();
-            (0.04 * s, 0.08 + 0.04 * (t * 0.9).cos().abs(), 0.05 * (t * 1.1).sin(), 0.03 * s)
+            (
+                0.04 * s,
+                0.08 + 0.04 * (t * 0.9).cos().abs(),
+                0.05 * (t * 1.1).sin(),
+                0.03 * s,
+            )
         } else {
             (self.hip, self.knee, self.arm, self.twist)
         };
@@ -78,7 +83,11 @@ impl GaitStyle {
             let (hip_j, knee_j, ankle_j) = [(1, 4, 7), (2, 5, 8)][side];
             let flex = hip * ph.sin();
             // The knee bends most in mid-swing (hip moving forward), little in stance.
-            let k = if stand { knee } else { 0.08 + knee * ph.cos().max(0.0).powf(1.5) + 0.1 * (2.0 * ph).sin().max(0.0) };
+            let k = if stand {
+                knee
+            } else {
+                0.08 + knee * ph.cos().max(0.0).powf(1.5) + 0.1 * (2.0 * ph).sin().max(0.0)
+            };
             p[hip_j] = rot_x(-flex);
             p[knee_j] = rot_x(k);
             p[ankle_j] = rot_x(-0.15 * ph.sin() - 0.05);
@@ -88,7 +97,12 @@ impl GaitStyle {
         let down = PI / 2.0 - self.arm_out;
         p[16] = mat_mul(&rot_x(sway), &rot_z(-down));
         p[17] = mat_mul(&rot_x(-sway), &rot_z(down));
-        let elbow = self.elbow + if stand { 0.0 } else { 0.3 * self.elbow * phase.sin() };
+        let elbow = self.elbow
+            + if stand {
+                0.0
+            } else {
+                0.3 * self.elbow * phase.sin()
+            };
         p[18] = rot_y(-elbow);
         p[19] = rot_y(elbow);
         // Trunk: forward lean, counter-rotation of shoulders against the pelvis.

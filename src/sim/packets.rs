@@ -36,14 +36,22 @@ impl PacketGen {
         let cpp = emitter.format().columns_per_packet;
         let w = info.columns_per_frame;
         // The first column of every packet the emitter sends (those overlapping the window).
-        let packet_first = (0..w).step_by(cpp).filter(|&f| (f..(f + cpp).min(w)).any(|m| info.in_window(m))).collect();
+        let packet_first = (0..w)
+            .step_by(cpp)
+            .filter(|&f| (f..(f + cpp).min(w)).any(|m| info.in_window(m)))
+            .collect();
         // The accelerometer reads +1 g along the world's up axis, expressed in the IMU frame.
         let up_s = sim.w2s.rotate([0.0, 0.0, 1.0]);
         let i2s = &info.imu_to_sensor_transform;
-        let r = [[i2s[0], i2s[1], i2s[2]], [i2s[4], i2s[5], i2s[6]], [i2s[8], i2s[9], i2s[10]]];
+        let r = [
+            [i2s[0], i2s[1], i2s[2]],
+            [i2s[4], i2s[5], i2s[6]],
+            [i2s[8], i2s[9], i2s[10]],
+        ];
         // IMU frame = R^T (sensor frame) for the rotation part of imu_to_sensor.
         let g = crate::ouster::packet::imu::G;
-        let gravity_imu = std::array::from_fn(|k| (0..3).map(|i| r[i][k] * up_s[i] as f64).sum::<f64>() * g);
+        let gravity_imu =
+            std::array::from_fn(|k| (0..3).map(|i| r[i][k] * up_s[i] as f64).sum::<f64>() * g);
         PacketGen {
             emitter,
             imu_next_ns: T0_NS,
@@ -56,7 +64,12 @@ impl PacketGen {
 
     /// Simulates frame `k` and hands every datagram to `sink(timestamp_ns, port, bytes)` in
     /// time order. Returns the frame's truth.
-    pub fn frame(&mut self, sim: &mut SceneSim, k: usize, mut sink: impl FnMut(u64, Port, &[u8])) -> FrameTruth {
+    pub fn frame(
+        &mut self,
+        sim: &mut SceneSim,
+        k: usize,
+        mut sink: impl FnMut(u64, Port, &[u8]),
+    ) -> FrameTruth {
         let truth = sim.step(k);
         let info = &sim.info;
         let w = info.columns_per_frame;
@@ -67,10 +80,16 @@ impl PacketGen {
         let pixels = &sim.returns.pixels;
         let mut i = 0usize;
         let (firsts, imu_on) = (&self.packet_first, self.imu);
-        let (imu_next, imu_buf, grav) = (&mut self.imu_next_ns, &mut self.imu_buf, self.gravity_imu);
+        let (imu_next, imu_buf, grav) =
+            (&mut self.imu_next_ns, &mut self.imu_buf, self.gravity_imu);
         let mut emit_imu_until = |ts: u64, sink: &mut dyn FnMut(u64, Port, &[u8])| {
             while imu_on && *imu_next <= ts {
-                let s = ImuRepr { timestamp_ns: *imu_next, gyro_timestamp_ns: *imu_next, accel: grav, gyro: [0.0; 3] };
+                let s = ImuRepr {
+                    timestamp_ns: *imu_next,
+                    gyro_timestamp_ns: *imu_next,
+                    accel: grav,
+                    gyro: [0.0; 3],
+                };
                 s.emit_legacy(*imu_next, imu_buf);
                 sink(*imu_next, Port::Imu, &imu_buf[..]);
                 *imu_next += IMU_PERIOD_NS;

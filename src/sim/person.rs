@@ -33,7 +33,10 @@ impl GroundPath {
             let d = ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt();
             cum.push(cum.last().copied().unwrap_or(0.0) + d);
         }
-        GroundPath { pts: pts.to_vec(), cum }
+        GroundPath {
+            pts: pts.to_vec(),
+            cum,
+        }
     }
 
     pub fn length(&self) -> f32 {
@@ -43,7 +46,11 @@ impl GroundPath {
     /// The point at arc length `s` (clamped to the path).
     pub fn at(&self, s: f32) -> [f32; 2] {
         let s = s.clamp(0.0, self.length());
-        let i = self.cum.partition_point(|&c| c <= s).saturating_sub(1).min(self.pts.len().saturating_sub(2));
+        let i = self
+            .cum
+            .partition_point(|&c| c <= s)
+            .saturating_sub(1)
+            .min(self.pts.len().saturating_sub(2));
         if self.pts.len() < 2 {
             return self.pts.first().copied().unwrap_or([0.0; 2]);
         }
@@ -127,9 +134,14 @@ impl Person {
 
     fn with_gait(spec: &PersonSpec, model: &BodyModel) -> Person {
         let mut betas = [0.0; NUM_BETAS];
-        betas[..spec.betas.len().min(NUM_BETAS)].copy_from_slice(&spec.betas[..spec.betas.len().min(NUM_BETAS)]);
+        betas[..spec.betas.len().min(NUM_BETAS)]
+            .copy_from_slice(&spec.betas[..spec.betas.len().min(NUM_BETAS)]);
         let gait = GaitStyle::new(spec.motion, spec.style);
-        let speed = spec.speed.unwrap_or(if spec.motion == MotionKind::Run { 3.0 } else { 1.3 });
+        let speed = spec.speed.unwrap_or(if spec.motion == MotionKind::Run {
+            3.0
+        } else {
+            1.3
+        });
         Person {
             name: spec.name.clone(),
             betas,
@@ -158,14 +170,23 @@ impl Person {
         }
         let len = self.path.length();
         if self.gait.kind == MotionKind::Stand || len <= 0.0 {
-            return Some(Placement { xy: self.path.at(0.0), heading: self.heading0, phase: 0.0, kind: MotionKind::Stand });
+            return Some(Placement {
+                xy: self.path.at(0.0),
+                heading: self.heading0,
+                phase: 0.0,
+                kind: MotionKind::Stand,
+            });
         }
         let travelled = dt * self.speed;
         let (s, dir, walking) = match self.end {
             PathEnd::Bounce => {
                 let k = (travelled / len).floor();
                 let r = travelled - k * len;
-                if (k as i64) % 2 == 0 { (r, 1.0, true) } else { (len - r, -1.0, true) }
+                if (k as i64) % 2 == 0 {
+                    (r, 1.0, true)
+                } else {
+                    (len - r, -1.0, true)
+                }
             }
             PathEnd::Stop => (travelled.min(len), 1.0, travelled < len),
             PathEnd::Leave => {
@@ -182,8 +203,17 @@ impl Person {
             heading = self.heading0;
         }
         let phase = std::f32::consts::TAU * travelled / self.gait.stride_m;
-        let kind = if walking { self.gait.kind } else { MotionKind::Stand };
-        Some(Placement { xy: self.path.at(s), heading, phase, kind })
+        let kind = if walking {
+            self.gait.kind
+        } else {
+            MotionKind::Stand
+        };
+        Some(Placement {
+            xy: self.path.at(s),
+            heading,
+            phase,
+            kind,
+        })
     }
 
     /// Poses the body at time `t` and moves it into the sensor frame (`w2s`: world to
@@ -205,17 +235,50 @@ impl Person {
             let mut pose = f.pose;
             pose[0] = mat_mul(&c.turn, &f.pose[0]);
             let j0 = model.rest_joints(&self.betas)[0];
-            let rel = mat_vec(&c.turn, sub(super::geom::add(f.trans, j0), [c.pelvis0[0], c.pelvis0[1], 0.0]));
+            let rel = mat_vec(
+                &c.turn,
+                sub(
+                    super::geom::add(f.trans, j0),
+                    [c.pelvis0[0], c.pelvis0[1], 0.0],
+                ),
+            );
             let root = [rel[0] + c.at[0], rel[1] + c.at[1], rel[2] + c.dz];
             let trans = sub(root, j0);
             let heading = self.heading0;
-            (place_posed(model, &pose, &self.betas, trans, w2s, &mut self.out, &mut self.vertices), heading)
+            (
+                place_posed(
+                    model,
+                    &pose,
+                    &self.betas,
+                    trans,
+                    w2s,
+                    &mut self.out,
+                    &mut self.vertices,
+                ),
+                heading,
+            )
         } else {
             let pl = self.placement(t)?;
-            let style = if pl.kind == MotionKind::Stand { &self.idle } else { &self.gait };
+            let style = if pl.kind == MotionKind::Stand {
+                &self.idle
+            } else {
+                &self.gait
+            };
             let mut pose = style.pose(pl.phase, t);
             pose[0] = upright(pl.heading);
-            (pose_into(model, &pose, &self.betas, pl.xy, style.bob(pl.phase), w2s, &mut self.out, &mut self.vertices), pl.heading)
+            (
+                pose_into(
+                    model,
+                    &pose,
+                    &self.betas,
+                    pl.xy,
+                    style.bob(pl.phase),
+                    w2s,
+                    &mut self.out,
+                    &mut self.vertices,
+                ),
+                pl.heading,
+            )
         };
         match &mut self.bvh {
             Some(b) => b.refit(&self.vertices),
@@ -226,11 +289,16 @@ impl Person {
             let r = mat_mul(&w2s.r, &super::geom::rot_z(heading));
             let (center, half) = match c {
                 // Hanging from the right wrist.
-                Carry::Bag => (sub(truth.joints[21], mat_vec(&w2s.r, [0.0, 0.0, 0.2])), [0.06, 0.17, 0.15]),
+                Carry::Bag => (
+                    sub(truth.joints[21], mat_vec(&w2s.r, [0.0, 0.0, 0.2])),
+                    [0.06, 0.17, 0.15],
+                ),
                 // In front of the chest, between the hands.
                 Carry::Box => {
                     let fwd = mat_vec(&r, [0.3, 0.0, 0.0]);
-                    let mid: V3 = std::array::from_fn(|k| 0.5 * (truth.joints[3][k] + truth.joints[6][k]) + fwd[k]);
+                    let mid: V3 = std::array::from_fn(|k| {
+                        0.5 * (truth.joints[3][k] + truth.joints[6][k]) + fwd[k]
+                    });
                     (mid, [0.15, 0.22, 0.18])
                 }
             };
@@ -274,7 +342,9 @@ pub fn pose_into(
         pose_aa: to_axis_angle(&pose_s),
         betas: *betas,
         trans,
-        joints: std::array::from_fn(|j| w2s.apply([out.joints[j][0], out.joints[j][1], out.joints[j][2] + dz])),
+        joints: std::array::from_fn(|j| {
+            w2s.apply([out.joints[j][0], out.joints[j][1], out.joints[j][2] + dz])
+        }),
     }
 }
 

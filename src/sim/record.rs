@@ -27,7 +27,10 @@ pub struct RecordError {
 }
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
-    move |e| RecordError { path: path.display().to_string(), msg: e.to_string() }
+    move |e| RecordError {
+        path: path.display().to_string(),
+        msg: e.to_string(),
+    }
 }
 
 /// Writes `out/capture.pcap`, `out/metadata.json`, `out/truth.jsonl` and, with `labels`,
@@ -46,16 +49,23 @@ pub fn record(
     let meta_path = out.join("metadata.json");
     std::fs::write(&meta_path, sim.info.to_json()).map_err(io_err(&meta_path))?;
     let pcap_path = out.join("capture.pcap");
-    let mut pcap = PcapWriter::create(&pcap_path, WriterOptions::default())
-        .map_err(|e| RecordError { path: pcap_path.display().to_string(), msg: e.to_string() })?;
+    let mut pcap =
+        PcapWriter::create(&pcap_path, WriterOptions::default()).map_err(|e| RecordError {
+            path: pcap_path.display().to_string(),
+            msg: e.to_string(),
+        })?;
     let truth_path = out.join("truth.jsonl");
-    let mut truth = std::io::BufWriter::new(std::fs::File::create(&truth_path).map_err(io_err(&truth_path))?);
+    let mut truth =
+        std::io::BufWriter::new(std::fs::File::create(&truth_path).map_err(io_err(&truth_path))?);
     let labels_path = out.join("labels.npy");
     let (w, h) = (sim.info.columns_per_frame, sim.info.pixels_per_column);
     let n_frames = frames.unwrap_or(sim.frames).min(sim.frames);
     let mut label_file = if labels {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(&labels_path).map_err(io_err(&labels_path))?);
-        crate::npy::write_header_fixed(&mut f, crate::npy::Dtype::I32, &[n_frames, h, w]).map_err(io_err(&labels_path))?;
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(&labels_path).map_err(io_err(&labels_path))?,
+        );
+        crate::npy::write_header_fixed(&mut f, crate::npy::Dtype::I32, &[n_frames, h, w])
+            .map_err(io_err(&labels_path))?;
         Some(f)
     } else {
         None
@@ -88,7 +98,10 @@ pub fn record(
             }
         });
         if let Some(e) = write_err.take() {
-            return Err(RecordError { path: pcap_path.display().to_string(), msg: e.to_string() });
+            return Err(RecordError {
+                path: pcap_path.display().to_string(),
+                msg: e.to_string(),
+            });
         }
         for p in &t.persons {
             let i = p.track_id as usize - 1;
@@ -99,13 +112,17 @@ pub fn record(
         if let Some(f) = label_file.as_mut() {
             for &l in &sim.returns.label {
                 let v = if l == NONE_LABEL { -1i32 } else { l as i32 };
-                f.write_all(&v.to_le_bytes()).map_err(io_err(&labels_path))?;
+                f.write_all(&v.to_le_bytes())
+                    .map_err(io_err(&labels_path))?;
             }
         }
         summary.frames += 1;
     }
     summary.pcap_records = pcap.frames_written();
-    pcap.finish().map_err(|e| RecordError { path: pcap_path.display().to_string(), msg: e.to_string() })?;
+    pcap.finish().map_err(|e| RecordError {
+        path: pcap_path.display().to_string(),
+        msg: e.to_string(),
+    })?;
     truth.flush().map_err(io_err(&truth_path))?;
     if let Some(mut f) = label_file {
         f.flush().map_err(io_err(&labels_path))?;

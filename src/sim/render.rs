@@ -37,17 +37,30 @@ fn write_png(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), String> 
     let mut enc = png::Encoder::new(std::io::BufWriter::new(f), w as u32, h as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    let mut wr = enc.write_header().map_err(|e| format!("{}: {e}", path.display()))?;
-    wr.write_image_data(rgb).map_err(|e| format!("{}: {e}", path.display()))
+    let mut wr = enc
+        .write_header()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    wr.write_image_data(rgb)
+        .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// Writes the last simulated frame: `top` (x-y plane over `extent` = [xmin, xmax, ymin,
 /// ymax] world metres around the sensor's ground point, `px_per_m`) and `view` (the range
 /// image, destaggered, each row drawn `row_scale` times).
-pub fn render_frame(sim: &SceneSim, top: &Path, view: &Path, extent: [f32; 4], px_per_m: f32, row_scale: usize) -> Result<(), String> {
+pub fn render_frame(
+    sim: &SceneSim,
+    top: &Path,
+    view: &Path,
+    extent: [f32; 4],
+    px_per_m: f32,
+    row_scale: usize,
+) -> Result<(), String> {
     let (w, h) = (sim.info.columns_per_frame, sim.info.pixels_per_column);
     let s2w = sim.w2s.inverse();
-    let (tw, th) = (((extent[1] - extent[0]) * px_per_m) as usize, ((extent[3] - extent[2]) * px_per_m) as usize);
+    let (tw, th) = (
+        ((extent[1] - extent[0]) * px_per_m) as usize,
+        ((extent[3] - extent[2]) * px_per_m) as usize,
+    );
     let mut img = vec![12u8; tw * th * 3];
     // People last so that they draw over the ground.
     for pass in 0..2 {
@@ -84,7 +97,11 @@ pub fn render_frame(sim: &SceneSim, top: &Path, view: &Path, extent: [f32; 4], p
         for col in 0..w {
             let src = row * w + ((col as i64 - s).rem_euclid(w as i64)) as usize;
             let (l, r) = (sim.returns.label[src], sim.returns.pixels[src].range);
-            let c = if l == NONE || r == 0 { [0, 0, 0] } else { colour(l, 1.0 - (r as f32 / 40_000.0).clamp(0.0, 1.0)) };
+            let c = if l == NONE || r == 0 {
+                [0, 0, 0]
+            } else {
+                colour(l, 1.0 - (r as f32 / 40_000.0).clamp(0.0, 1.0))
+            };
             for k in 0..row_scale {
                 let i = ((row * row_scale + k) * w + col) * 3;
                 view_img[i..i + 3].copy_from_slice(&c);

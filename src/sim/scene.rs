@@ -85,7 +85,10 @@ pub struct GroundSpec {
 
 impl Default for GroundSpec {
     fn default() -> Self {
-        GroundSpec { enabled: true, albedo: 0.25 }
+        GroundSpec {
+            enabled: true,
+            albedo: 0.25,
+        }
     }
 }
 
@@ -241,7 +244,10 @@ fn check(ok: bool, path: &Path, key: &str, what: &str) -> Result<(), SceneError>
     if ok {
         Ok(())
     } else {
-        Err(SceneError { path: path.display().to_string(), msg: format!("`{key}`: {what}") })
+        Err(SceneError {
+            path: path.display().to_string(),
+            msg: format!("`{key}`: {what}"),
+        })
     }
 }
 
@@ -251,8 +257,10 @@ fn finite<const N: usize>(v: &[f32; N]) -> bool {
 
 impl SceneSpec {
     pub fn load(path: &Path) -> Result<SceneSpec, SceneError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SceneError { path: path.display().to_string(), msg: format!("cannot read: {e}") })?;
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
+            path: path.display().to_string(),
+            msg: format!("cannot read: {e}"),
+        })?;
         SceneSpec::parse(&text, path)
     }
 
@@ -280,46 +288,130 @@ impl SceneSpec {
     }
 
     fn validate(&self, p: &Path) -> Result<(), SceneError> {
-        check(self.duration_s.is_finite() && self.duration_s > 0.0, p, "duration_s", "must be > 0")?;
+        check(
+            self.duration_s.is_finite() && self.duration_s > 0.0,
+            p,
+            "duration_s",
+            "must be > 0",
+        )?;
         check(self.duration_s <= 3600.0, p, "duration_s", "at most 3600 s")?;
         let s = &self.sensor;
         check(finite(&s.position), p, "sensor.position", "must be finite")?;
         check(
-            [s.yaw_deg, s.pitch_deg, s.roll_deg].iter().all(|x| x.is_finite()),
+            [s.yaw_deg, s.pitch_deg, s.roll_deg]
+                .iter()
+                .all(|x| x.is_finite()),
             p,
             "sensor.yaw_deg/pitch_deg/roll_deg",
             "must be finite",
         )?;
-        check(s.ip.parse::<std::net::Ipv4Addr>().is_ok(), p, "sensor.ip", "not an IPv4 address")?;
-        check(s.dest_ip.parse::<std::net::Ipv4Addr>().is_ok(), p, "sensor.dest_ip", "not an IPv4 address")?;
+        check(
+            s.ip.parse::<std::net::Ipv4Addr>().is_ok(),
+            p,
+            "sensor.ip",
+            "not an IPv4 address",
+        )?;
+        check(
+            s.dest_ip.parse::<std::net::Ipv4Addr>().is_ok(),
+            p,
+            "sensor.dest_ip",
+            "not an IPv4 address",
+        )?;
         let n = &s.noise;
-        check(n.range_noise_m >= 0.0 && n.range_noise_m < 1.0, p, "sensor.noise.range_noise_m", "must be in [0, 1)")?;
-        check(n.max_range_m > 0.0, p, "sensor.noise.max_range_m", "must be > 0")?;
-        check((0.0..=90.0).contains(&n.grazing_deg), p, "sensor.noise.grazing_deg", "must be in [0, 90]")?;
-        check((0.0..=1.0).contains(&n.dropout), p, "sensor.noise.dropout", "must be in [0, 1]")?;
-        check(self.ground.albedo > 0.0 && self.ground.albedo <= 1.0, p, "ground.albedo", "must be in (0, 1]")?;
+        check(
+            n.range_noise_m >= 0.0 && n.range_noise_m < 1.0,
+            p,
+            "sensor.noise.range_noise_m",
+            "must be in [0, 1)",
+        )?;
+        check(
+            n.max_range_m > 0.0,
+            p,
+            "sensor.noise.max_range_m",
+            "must be > 0",
+        )?;
+        check(
+            (0.0..=90.0).contains(&n.grazing_deg),
+            p,
+            "sensor.noise.grazing_deg",
+            "must be in [0, 90]",
+        )?;
+        check(
+            (0.0..=1.0).contains(&n.dropout),
+            p,
+            "sensor.noise.dropout",
+            "must be in [0, 1]",
+        )?;
+        check(
+            self.ground.albedo > 0.0 && self.ground.albedo <= 1.0,
+            p,
+            "ground.albedo",
+            "must be in (0, 1]",
+        )?;
         for (i, o) in self.objects.iter().enumerate() {
             let key = |k: &str| format!("objects[{i}].{k}");
             let (albedo, ok_dims) = match o {
-                ObjectSpec::Box { center, size, yaw_deg, albedo } => {
-                    (*albedo, finite(center) && yaw_deg.is_finite() && size.iter().all(|x| *x > 0.0 && x.is_finite()))
-                }
-                ObjectSpec::Wall { from, to, height, thickness, albedo } => (
+                ObjectSpec::Box {
+                    center,
+                    size,
+                    yaw_deg,
+                    albedo,
+                } => (
+                    *albedo,
+                    finite(center)
+                        && yaw_deg.is_finite()
+                        && size.iter().all(|x| *x > 0.0 && x.is_finite()),
+                ),
+                ObjectSpec::Wall {
+                    from,
+                    to,
+                    height,
+                    thickness,
+                    albedo,
+                } => (
                     *albedo,
                     finite(from) && finite(to) && from != to && *height > 0.0 && *thickness > 0.0,
                 ),
-                ObjectSpec::Pole { at, radius, height, albedo } => (*albedo, finite(at) && *radius > 0.0 && *height > 0.0),
-                ObjectSpec::Bench { at, yaw_deg, length, albedo } => {
-                    (*albedo, finite(at) && yaw_deg.is_finite() && *length > 0.2)
-                }
+                ObjectSpec::Pole {
+                    at,
+                    radius,
+                    height,
+                    albedo,
+                } => (*albedo, finite(at) && *radius > 0.0 && *height > 0.0),
+                ObjectSpec::Bench {
+                    at,
+                    yaw_deg,
+                    length,
+                    albedo,
+                } => (*albedo, finite(at) && yaw_deg.is_finite() && *length > 0.2),
             };
-            check(ok_dims, p, &key("size/position"), "sizes must be > 0 and positions finite (walls need from != to)")?;
-            check(albedo > 0.0 && albedo <= 1.0, p, &key("albedo"), "must be in (0, 1]")?;
+            check(
+                ok_dims,
+                p,
+                &key("size/position"),
+                "sizes must be > 0 and positions finite (walls need from != to)",
+            )?;
+            check(
+                albedo > 0.0 && albedo <= 1.0,
+                p,
+                &key("albedo"),
+                "must be in (0, 1]",
+            )?;
         }
         for (i, h) in self.people.iter().enumerate() {
             let key = |k: &str| format!("people[{i}].{k}");
-            check(!h.path.is_empty(), p, &key("path"), "needs at least one [x, y] point")?;
-            check(h.path.iter().all(finite), p, &key("path"), "points must be finite")?;
+            check(
+                !h.path.is_empty(),
+                p,
+                &key("path"),
+                "needs at least one [x, y] point",
+            )?;
+            check(
+                h.path.iter().all(finite),
+                p,
+                &key("path"),
+                "points must be finite",
+            )?;
             check(
                 h.motion == MotionKind::Stand || h.clip.is_some() || h.path.len() >= 2,
                 p,
@@ -327,12 +419,32 @@ impl SceneSpec {
                 "a walking or running person needs at least two points",
             )?;
             check(h.betas.len() <= 10, p, &key("betas"), "at most 10 values")?;
-            check(h.betas.iter().all(|b| b.is_finite() && b.abs() <= 5.0), p, &key("betas"), "values must be in [-5, 5]")?;
+            check(
+                h.betas.iter().all(|b| b.is_finite() && b.abs() <= 5.0),
+                p,
+                &key("betas"),
+                "values must be in [-5, 5]",
+            )?;
             if let Some(v) = h.speed {
-                check(v > 0.0 && v < 12.0, p, &key("speed"), "must be in (0, 12) m/s")?;
+                check(
+                    v > 0.0 && v < 12.0,
+                    p,
+                    &key("speed"),
+                    "must be in (0, 12) m/s",
+                )?;
             }
-            check(h.start_s.is_finite() && h.start_s >= 0.0, p, &key("start_s"), "must be >= 0")?;
-            check(h.albedo > 0.0 && h.albedo <= 1.0, p, &key("albedo"), "must be in (0, 1]")?;
+            check(
+                h.start_s.is_finite() && h.start_s >= 0.0,
+                p,
+                &key("start_s"),
+                "must be >= 0",
+            )?;
+            check(
+                h.albedo > 0.0 && h.albedo <= 1.0,
+                p,
+                &key("albedo"),
+                "must be in (0, 1]",
+            )?;
         }
         Ok(())
     }
@@ -357,9 +469,13 @@ mod tests {
 
     #[test]
     fn errors_name_the_key() {
-        let e = parse("duration_s = 1.0\n[sensor]\nbeems = 64\n").unwrap_err().to_string();
+        let e = parse("duration_s = 1.0\n[sensor]\nbeems = 64\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("beems") && e.starts_with("t.toml"), "{e}");
-        let e = parse("duration_s = 1.0\n[[people]]\npath = [[1, 2]]\n").unwrap_err().to_string();
+        let e = parse("duration_s = 1.0\n[[people]]\npath = [[1, 2]]\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("people[0].path"), "{e}");
         let e = parse("duration_s = 1.0\n[[objects]]\nkind = \"pole\"\nat = [1, 2]\nradius = -1\n")
             .unwrap_err()
@@ -367,7 +483,9 @@ mod tests {
         assert!(e.contains("objects[0]"), "{e}");
         let e = parse("duration_s = 0\n").unwrap_err().to_string();
         assert!(e.contains("duration_s"), "{e}");
-        let e = parse("duration_s = 1\n[[objects]]\nkind = \"tree\"\nat = [1, 2]\n").unwrap_err().to_string();
+        let e = parse("duration_s = 1\n[[objects]]\nkind = \"tree\"\nat = [1, 2]\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("tree"), "{e}");
     }
 }

@@ -54,8 +54,14 @@ pub struct RangeCode {
 impl RangeCode {
     pub fn of(profile: LidarProfile) -> RangeCode {
         match profile.channel(Channel::Range) {
-            Some(l) => RangeCode { step_mm: 1 << l.shift, max_mm: l.mask << l.shift },
-            None => RangeCode { step_mm: 1, max_mm: 0 },
+            Some(l) => RangeCode {
+                step_mm: 1 << l.shift,
+                max_mm: l.mask << l.shift,
+            },
+            None => RangeCode {
+                step_mm: 1,
+                max_mm: 0,
+            },
         }
     }
 
@@ -82,7 +88,14 @@ pub struct Return {
 impl SensorModel {
     /// The return for a hit at `t` metres with incidence cosine `cos` on a surface of
     /// `albedo` (0..1), or `None` when the sensor would report nothing.
-    pub fn sense(&self, t: f32, cos: f32, albedo: f32, code: RangeCode, rng: &mut Rng) -> Option<Return> {
+    pub fn sense(
+        &self,
+        t: f32,
+        cos: f32,
+        albedo: f32,
+        code: RangeCode,
+        rng: &mut Rng,
+    ) -> Option<Return> {
         let cos_limit = self.grazing_deg.to_radians().cos();
         if cos < cos_limit {
             // Linear fade from the limit to grazing: the return weakens below the detection
@@ -120,7 +133,10 @@ impl SensorModel {
     /// NIR of a pixel with no return (sky or beyond range): ambient light only.
     pub fn sky(&self, rng: &mut Rng) -> PixelRepr {
         let nir = (self.ambient * 0.3 * (1.0 + 0.2 * rng.normal_fast())).clamp(0.0, 65_535.0);
-        PixelRepr { near_ir: nir as u32, ..PixelRepr::default() }
+        PixelRepr {
+            near_ir: nir as u32,
+            ..PixelRepr::default()
+        }
     }
 }
 
@@ -134,7 +150,10 @@ pub struct FrameReturns {
 
 impl FrameReturns {
     pub fn new(n: usize) -> FrameReturns {
-        FrameReturns { pixels: vec![PixelRepr::default(); n], label: vec![NONE; n] }
+        FrameReturns {
+            pixels: vec![PixelRepr::default(); n],
+            label: vec![NONE; n],
+        }
     }
 
     /// Turns every pixel's closest hit into a return; `albedo(id)` gives an object's albedo.
@@ -148,7 +167,11 @@ impl FrameReturns {
     ) {
         for p in 0..self.pixels.len() {
             let id = hits.id[p];
-            let ret = if id == NONE { None } else { model.sense(hits.t[p], hits.cos[p], albedo(id), code, rng) };
+            let ret = if id == NONE {
+                None
+            } else {
+                model.sense(hits.t[p], hits.cos[p], albedo(id), code, rng)
+            };
             match ret {
                 Some(r) => {
                     self.pixels[p] = r.repr;
@@ -170,7 +193,13 @@ mod tests {
     #[test]
     fn ranges_quantise_as_each_profile_carries_them() {
         let r19 = RangeCode::of(LidarProfile::RNG19_RFL8_SIG16_NIR16);
-        assert_eq!(r19, RangeCode { step_mm: 1, max_mm: (1 << 19) - 1 });
+        assert_eq!(
+            r19,
+            RangeCode {
+                step_mm: 1,
+                max_mm: (1 << 19) - 1
+            }
+        );
         assert_eq!(r19.quantise(12.3456), Some(12346));
         assert_eq!(r19.quantise(600.0), None, "beyond 19 bits");
         let r15 = RangeCode::of(LidarProfile::RNG15_RFL8_NIR8);
@@ -182,15 +211,26 @@ mod tests {
 
     #[test]
     fn returns_fade_with_grazing_and_signal_falls_with_range() {
-        let m = SensorModel { dropout: 0.0, ..SensorModel::default() };
+        let m = SensorModel {
+            dropout: 0.0,
+            ..SensorModel::default()
+        };
         let code = RangeCode::of(LidarProfile::RNG19_RFL8_SIG16_NIR16);
         let mut rng = Rng::new(1);
-        let count = |cos: f32, rng: &mut Rng| (0..2000).filter(|_| m.sense(10.0, cos, 0.5, code, rng).is_some()).count();
+        let count = |cos: f32, rng: &mut Rng| {
+            (0..2000)
+                .filter(|_| m.sense(10.0, cos, 0.5, code, rng).is_some())
+                .count()
+        };
         assert_eq!(count(1.0, &mut rng), 2000);
         assert!(count(0.05, &mut rng) < 1200);
         assert_eq!(count(0.0, &mut rng), 0);
-        let sig = |t: f32, rng: &mut Rng| m.sense(t, 1.0, 0.5, code, rng).map_or(0, |r| r.repr.signal);
+        let sig =
+            |t: f32, rng: &mut Rng| m.sense(t, 1.0, 0.5, code, rng).map_or(0, |r| r.repr.signal);
         assert!(sig(5.0, &mut rng) > 2 * sig(10.0, &mut rng));
-        assert!(m.sense(200.0, 1.0, 0.5, code, &mut rng).is_none(), "past max range");
+        assert!(
+            m.sense(200.0, 1.0, 0.5, code, &mut rng).is_none(),
+            "past max range"
+        );
     }
 }

@@ -27,9 +27,18 @@ impl Mesh {
         }
         // Two triangles per face (winding is irrelevant: the caster is two-sided).
         const F: [[u32; 3]; 12] = [
-            [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5],
-            [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
-            [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3],
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
         ];
         for f in F {
             self.faces.push([b + f[0], b + f[1], b + f[2]]);
@@ -52,7 +61,8 @@ impl Mesh {
         for i in 0..SEG {
             let j = (i + 1) % SEG;
             let (l0, h0, l1, h1) = (b + 2 * i, b + 2 * i + 1, b + 2 * j, b + 2 * j + 1);
-            self.faces.extend([[l0, l1, h1], [l0, h1, h0], [h0, h1, top]]);
+            self.faces
+                .extend([[l0, l1, h1], [l0, h1, h0], [h0, h1, top]]);
             self.tri_obj.extend([obj; 3]);
         }
     }
@@ -60,22 +70,56 @@ impl Mesh {
     /// Adds one scene object, as object `obj`.
     pub fn add_object(&mut self, o: &ObjectSpec, obj: u32) {
         match *o {
-            ObjectSpec::Box { center, size, yaw_deg, .. } => {
-                let pose = Rigid { r: rot_z(yaw_deg.to_radians()), t: center };
+            ObjectSpec::Box {
+                center,
+                size,
+                yaw_deg,
+                ..
+            } => {
+                let pose = Rigid {
+                    r: rot_z(yaw_deg.to_radians()),
+                    t: center,
+                };
                 self.add_box(&pose, size.map(|s| s / 2.0), obj);
             }
-            ObjectSpec::Wall { from, to, height, thickness, .. } => {
+            ObjectSpec::Wall {
+                from,
+                to,
+                height,
+                thickness,
+                ..
+            } => {
                 let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
                 let len = (dx * dx + dy * dy).sqrt();
-                let c = [(from[0] + to[0]) / 2.0, (from[1] + to[1]) / 2.0, height / 2.0];
-                let pose = Rigid { r: rot_z(dy.atan2(dx)), t: c };
+                let c = [
+                    (from[0] + to[0]) / 2.0,
+                    (from[1] + to[1]) / 2.0,
+                    height / 2.0,
+                ];
+                let pose = Rigid {
+                    r: rot_z(dy.atan2(dx)),
+                    t: c,
+                };
                 self.add_box(&pose, [len / 2.0, thickness / 2.0, height / 2.0], obj);
             }
-            ObjectSpec::Pole { at, radius, height, .. } => self.add_cylinder([at[0], at[1], 0.0], radius, height, obj),
-            ObjectSpec::Bench { at, yaw_deg, length, .. } => {
+            ObjectSpec::Pole {
+                at, radius, height, ..
+            } => self.add_cylinder([at[0], at[1], 0.0], radius, height, obj),
+            ObjectSpec::Bench {
+                at,
+                yaw_deg,
+                length,
+                ..
+            } => {
                 let r = rot_z(yaw_deg.to_radians());
-                let base = Rigid { r, t: [at[0], at[1], 0.0] };
-                let place = |local: V3| Rigid { r, t: base.apply(local) };
+                let base = Rigid {
+                    r,
+                    t: [at[0], at[1], 0.0],
+                };
+                let place = |local: V3| Rigid {
+                    r,
+                    t: base.apply(local),
+                };
                 // Seat 0.45 m high, back rest behind it, a leg under each corner.
                 self.add_box(&place([0.0, 0.0, 0.45]), [length / 2.0, 0.22, 0.03], obj);
                 self.add_box(&place([0.0, -0.2, 0.75]), [length / 2.0, 0.02, 0.2], obj);
@@ -108,9 +152,34 @@ mod tests {
     #[test]
     fn objects_stand_where_the_scene_puts_them() {
         let mut m = Mesh::default();
-        m.add_object(&ObjectSpec::Wall { from: [0.0, 5.0], to: [4.0, 5.0], height: 2.0, thickness: 0.2, albedo: 0.4 }, 1);
-        m.add_object(&ObjectSpec::Pole { at: [-3.0, 1.0], radius: 0.1, height: 3.0, albedo: 0.4 }, 2);
-        m.add_object(&ObjectSpec::Bench { at: [2.0, -2.0], yaw_deg: 90.0, length: 1.8, albedo: 0.4 }, 3);
+        m.add_object(
+            &ObjectSpec::Wall {
+                from: [0.0, 5.0],
+                to: [4.0, 5.0],
+                height: 2.0,
+                thickness: 0.2,
+                albedo: 0.4,
+            },
+            1,
+        );
+        m.add_object(
+            &ObjectSpec::Pole {
+                at: [-3.0, 1.0],
+                radius: 0.1,
+                height: 3.0,
+                albedo: 0.4,
+            },
+            2,
+        );
+        m.add_object(
+            &ObjectSpec::Bench {
+                at: [2.0, -2.0],
+                yaw_deg: 90.0,
+                length: 1.8,
+                albedo: 0.4,
+            },
+            3,
+        );
         let bvh = m.build_bvh();
         let bb = |obj: u32| {
             let mut b = super::super::geom::Aabb::EMPTY;
@@ -122,13 +191,22 @@ mod tests {
             b
         };
         let w = bb(1);
-        assert!((w.min[0] - 0.0).abs() < 1e-5 && (w.max[0] - 4.0).abs() < 1e-5 && (w.max[2] - 2.0).abs() < 1e-5);
+        assert!(
+            (w.min[0] - 0.0).abs() < 1e-5
+                && (w.max[0] - 4.0).abs() < 1e-5
+                && (w.max[2] - 2.0).abs() < 1e-5
+        );
         assert!((w.min[1] - 4.9).abs() < 1e-5);
         let b = bb(3);
-        assert!((b.max[1] - b.min[1] - 1.8).abs() < 1e-4, "bench turned 90 degrees runs along y");
+        assert!(
+            (b.max[1] - b.min[1] - 1.8).abs() < 1e-4,
+            "bench turned 90 degrees runs along y"
+        );
         assert!(b.min[2].abs() < 1e-5, "bench legs reach the ground");
         // A ray along +y at 1 m height hits the wall at y = 4.9.
-        let h = bvh.intersect(&m.vertices, [2.0, 0.0, 1.0], [0.0, 1.0, 0.0], 100.0).unwrap();
+        let h = bvh
+            .intersect(&m.vertices, [2.0, 0.0, 1.0], [0.0, 1.0, 0.0], 100.0)
+            .unwrap();
         assert!((h.t - 4.9).abs() < 1e-4 && m.tri_obj[h.tri as usize] == 1);
     }
 }

@@ -16,7 +16,14 @@ pub struct Emulator {
 impl Emulator {
     /// Starts `livehps emulate --pcap CAPTURE` to 127.0.0.1:`lidar` (IMU on `imu`), serving
     /// HTTP on `http` (port 0 for any) when given, plus `extra` options; returns once it sends.
-    pub fn start(pcap: &Path, meta: &Path, lidar: u16, imu: u16, http: Option<&str>, extra: &[&str]) -> Emulator {
+    pub fn start(
+        pcap: &Path,
+        meta: &Path,
+        lidar: u16,
+        imu: u16,
+        http: Option<&str>,
+        extra: &[&str],
+    ) -> Emulator {
         let (dest, imu) = (format!("127.0.0.1:{lidar}"), imu.to_string());
         let mut args = vec![
             "emulate",
@@ -38,7 +45,11 @@ impl Emulator {
         let http = http.map(|_| {
             // stdout and stderr are read by separate threads: the address line may come later.
             proc.wait_for("http: ", 1, Duration::from_secs(5));
-            let line = proc.lines().into_iter().find(|l| l.starts_with("http: ")).unwrap_or_default();
+            let line = proc
+                .lines()
+                .into_iter()
+                .find(|l| l.starts_with("http: "))
+                .unwrap_or_default();
             line["http: ".len()..].trim().to_string()
         });
         Emulator { proc, http }
@@ -53,16 +64,36 @@ impl Emulator {
     /// Waits for it to exit (0) and returns the counts of its summary line.
     pub fn wait_summary(&mut self, timeout: Duration) -> HashMap<String, u64> {
         let (st, _) = self.proc.wait_exit(timeout);
-        let st = st.unwrap_or_else(|| panic!("emulator still running after {timeout:?}:\n{}", self.proc.lines().join("\n")));
-        assert!(st.success(), "emulator exit {st}:\n{}", self.proc.lines().join("\n"));
+        let st = st.unwrap_or_else(|| {
+            panic!(
+                "emulator still running after {timeout:?}:\n{}",
+                self.proc.lines().join("\n")
+            )
+        });
+        assert!(
+            st.success(),
+            "emulator exit {st}:\n{}",
+            self.proc.lines().join("\n")
+        );
         // The summary is its last stdout line; the reader thread may still be on its way.
         let t0 = Instant::now();
         while self.proc.count("emulate: frames=") == 0 && t0.elapsed() < Duration::from_secs(2) {
             std::thread::sleep(Duration::from_millis(20));
         }
         let c = self.proc.counters("emulate: frames=");
-        for k in ["frames", "lidar_sent", "imu_sent", "dropped", "foreign_sent", "send_errors"] {
-            assert!(c.contains_key(k), "no {k} in the emulator's summary:\n{}", self.proc.lines().join("\n"));
+        for k in [
+            "frames",
+            "lidar_sent",
+            "imu_sent",
+            "dropped",
+            "foreign_sent",
+            "send_errors",
+        ] {
+            assert!(
+                c.contains_key(k),
+                "no {k} in the emulator's summary:\n{}",
+                self.proc.lines().join("\n")
+            );
         }
         c
     }

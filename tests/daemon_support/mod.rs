@@ -38,16 +38,28 @@ pub fn model() -> Option<PathBuf> {
     if tiny.is_file() {
         return Some(tiny);
     }
-    let py = [root().join(".venv-anny/bin/python"), PathBuf::from("python3")]
-        .into_iter()
-        .find(|p| p.is_file() || p.as_os_str() == "python3")?;
+    let py = [
+        root().join(".venv-anny/bin/python"),
+        PathBuf::from("python3"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file() || p.as_os_str() == "python3")?;
     let script = format!(
         "import torch; torch.manual_seed(0)\nfrom livehps_train.model import LiveHPS\nfrom livehps_train.config import preset\n\
          from livehps_train.export import export_onnx\nexport_onnx(LiveHPS(preset('tiny')).eval(), {:?})\n",
         tiny.display().to_string()
     );
-    let ok = Command::new(py).arg("-c").arg(script).current_dir(root().join("training")).status().is_ok_and(|s| s.success());
-    if ok && tiny.is_file() { Some(tiny) } else { None }
+    let ok = Command::new(py)
+        .arg("-c")
+        .arg(script)
+        .current_dir(root().join("training"))
+        .status()
+        .is_ok_and(|s| s.success());
+    if ok && tiny.is_file() {
+        Some(tiny)
+    } else {
+        None
+    }
 }
 
 /// A short simulated capture (scenes/test-small.toml: OS1-32 512x10, two people):
@@ -81,19 +93,28 @@ pub fn free_port_pair() -> (u16, u16) {
 }
 
 pub fn free_tcp_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").expect("bind").local_addr().expect("addr").port()
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("bind")
+        .local_addr()
+        .expect("addr")
+        .port()
 }
 
 /// The example config with `edits` applied: ("table.key", TOML value text).
 pub fn config_from_example(dir: &Path, name: &str, edits: &[(&str, String)]) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("config/livehps.example.toml")).expect("example config");
+    let text = std::fs::read_to_string(root().join("config/livehps.example.toml"))
+        .expect("example config");
     let mut doc: toml::Table = toml::from_str(&text).expect("example config parses");
     for (key, value) in edits {
         let parts: Vec<&str> = key.split('.').collect();
         let (last, tables) = parts.split_last().expect("key");
         let mut t = &mut doc;
         for p in tables {
-            t = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().expect("table");
+            t = t
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .expect("table");
         }
         let v: toml::Table = toml::from_str(&format!("v = {value}")).expect("edit value");
         t.insert(last.to_string(), v["v"].clone());
@@ -114,7 +135,9 @@ fn write_table(t: &toml::Table, prefix: &str, out: &mut String) {
             toml::Value::Integer(i) => i.to_string(),
             toml::Value::Float(f) => format!("{f:?}"),
             toml::Value::Boolean(b) => b.to_string(),
-            toml::Value::Array(a) => format!("[{}]", a.iter().map(value).collect::<Vec<_>>().join(", ")),
+            toml::Value::Array(a) => {
+                format!("[{}]", a.iter().map(value).collect::<Vec<_>>().join(", "))
+            }
             other => panic!("unsupported TOML value {other:?}"),
         }
     }
@@ -123,7 +146,11 @@ fn write_table(t: &toml::Table, prefix: &str, out: &mut String) {
     }
     for (k, v) in t.iter() {
         if let toml::Value::Table(sub) = v {
-            let name = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            let name = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
             out.push_str(&format!("\n[{name}]\n"));
             write_table(sub, &name, out);
         }
@@ -138,6 +165,13 @@ pub fn unique_name(tag: &str) -> String {
 /// Does an iceoryx2 publish-subscribe service of this name exist (its shared memory)?
 pub fn service_exists(name: &str) -> bool {
     use iceoryx2::prelude::*;
-    let Ok(n) = ServiceName::new(name) else { return false };
-    ipc::Service::does_exist(&n, Config::global_config(), MessagingPattern::PublishSubscribe).unwrap_or(false)
+    let Ok(n) = ServiceName::new(name) else {
+        return false;
+    };
+    ipc::Service::does_exist(
+        &n,
+        Config::global_config(),
+        MessagingPattern::PublishSubscribe,
+    )
+    .unwrap_or(false)
 }

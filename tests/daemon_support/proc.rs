@@ -23,7 +23,19 @@ impl Proc {
             .spawn()
             .expect("start livehps");
         let log = Arc::new(Mutex::new(Vec::new()));
-        for stream in [child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>), child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>)].into_iter().flatten() {
+        for stream in [
+            child
+                .stderr
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+            child
+                .stdout
+                .take()
+                .map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+        ]
+        .into_iter()
+        .flatten()
+        {
             let l = log.clone();
             std::thread::spawn(move || {
                 for line in BufReader::new(stream).lines().map_while(Result::ok) {
@@ -38,7 +50,10 @@ impl Proc {
     }
 
     pub fn daemon(config: &Path) -> Proc {
-        Proc::spawn("daemon", &["run", "--config", config.to_str().expect("utf-8 path")])
+        Proc::spawn(
+            "daemon",
+            &["run", "--config", config.to_str().expect("utf-8 path")],
+        )
     }
 
     pub fn pid(&self) -> i32 {
@@ -51,7 +66,12 @@ impl Proc {
 
     /// Lines containing `pat`.
     pub fn count(&self, pat: &str) -> usize {
-        self.log.lock().unwrap().iter().filter(|l| l.contains(pat)).count()
+        self.log
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|l| l.contains(pat))
+            .count()
     }
 
     /// Waits until at least `n` lines contain `pat`; panics with the log on timeout.
@@ -63,11 +83,19 @@ impl Proc {
             }
             if let Ok(Some(st)) = self.child.try_wait() {
                 std::thread::sleep(Duration::from_millis(100));
-                panic!("{} exited ({st}) while waiting for {pat:?}:\n{}", self.name, self.lines().join("\n"));
+                panic!(
+                    "{} exited ({st}) while waiting for {pat:?}:\n{}",
+                    self.name,
+                    self.lines().join("\n")
+                );
             }
             std::thread::sleep(Duration::from_millis(50));
         }
-        panic!("{}: no {pat:?} (x{n}) within {timeout:?}:\n{}", self.name, self.lines().join("\n"));
+        panic!(
+            "{}: no {pat:?} (x{n}) within {timeout:?}:\n{}",
+            self.name,
+            self.lines().join("\n")
+        );
     }
 
     pub fn signal(&self, sig: i32) {
@@ -91,16 +119,31 @@ impl Proc {
     /// VmRSS of the child in KiB.
     pub fn rss_kib(&self) -> Option<u64> {
         let s = std::fs::read_to_string(format!("/proc/{}/status", self.pid())).ok()?;
-        s.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()
+        s.lines()
+            .find(|l| l.starts_with("VmRSS:"))?
+            .split_whitespace()
+            .nth(1)?
+            .parse()
+            .ok()
     }
 
     /// key=value pairs of the last line containing `pat` (the daemon's counter lines).
     pub fn counters(&self, pat: &str) -> std::collections::HashMap<String, u64> {
         let lines = self.lines();
-        let line = lines.iter().rev().find(|l| l.contains(pat)).cloned().unwrap_or_default();
+        let line = lines
+            .iter()
+            .rev()
+            .find(|l| l.contains(pat))
+            .cloned()
+            .unwrap_or_default();
         line.split_whitespace()
             .filter_map(|w| w.split_once('='))
-            .filter_map(|(k, v)| v.trim_end_matches(|c: char| !c.is_ascii_digit()).parse().ok().map(|v| (k.to_string(), v)))
+            .filter_map(|(k, v)| {
+                v.trim_end_matches(|c: char| !c.is_ascii_digit())
+                    .parse()
+                    .ok()
+                    .map(|v| (k.to_string(), v))
+            })
             .collect()
     }
 }

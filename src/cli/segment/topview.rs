@@ -27,7 +27,11 @@ fn colour(id: u32) -> [u8; 3] {
         4 => (x, 0.0, 1.0),
         _ => (1.0, 0.0, x),
     };
-    [(55.0 + 200.0 * r) as u8, (55.0 + 200.0 * g) as u8, (55.0 + 200.0 * b) as u8]
+    [
+        (55.0 + 200.0 * r) as u8,
+        (55.0 + 200.0 * g) as u8,
+        (55.0 + 200.0 * b) as u8,
+    ]
 }
 
 impl TopView {
@@ -48,10 +52,19 @@ impl TopView {
             }
         };
         // x forward is up, y left is left (a map seen from above).
-        let to_px = |p: [f32; 2]| ((side as f32 / 2.0 - p[1] * scale) as i64, (side as f32 / 2.0 - p[0] * scale) as i64);
+        let to_px = |p: [f32; 2]| {
+            (
+                (side as f32 / 2.0 - p[1] * scale) as i64,
+                (side as f32 / 2.0 - p[0] * scale) as i64,
+            )
+        };
         let metres = extent as i64;
         for m in -metres..=metres {
-            let c = if m % 10 == 0 { [70, 70, 70] } else { [34, 34, 34] };
+            let c = if m % 10 == 0 {
+                [70, 70, 70]
+            } else {
+                [34, 34, 34]
+            };
             for k in 0..side as i64 {
                 let (x, _) = to_px([0.0, m as f32]);
                 let (_, y) = to_px([m as f32, 0.0]);

@@ -83,9 +83,17 @@ mod tests {
 
     #[test]
     fn simd_and_table_implementations_agree() {
-        let data: Vec<u8> = (0..30_000u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect();
-        for n in [0, 1, 7, 8, 9, 15, 16, 63, 64, 127, 128, 129, 1000, 8448, 24832, 30_000] {
-            assert_eq!(crc64_xz(&data[..n]), crc64_xz_tables(&data[..n]), "length {n}");
+        let data: Vec<u8> = (0..30_000u32)
+            .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+            .collect();
+        for n in [
+            0, 1, 7, 8, 9, 15, 16, 63, 64, 127, 128, 129, 1000, 8448, 24832, 30_000,
+        ] {
+            assert_eq!(
+                crc64_xz(&data[..n]),
+                crc64_xz_tables(&data[..n]),
+                "length {n}"
+            );
         }
     }
 

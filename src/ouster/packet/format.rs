@@ -165,7 +165,12 @@ impl ChannelLayout {
         let raw = match self.bytes {
             1 => px[o & 15] as u32,
             2 => u16::from_le_bytes([px[o & 15], px[(o + 1) & 15]]) as u32,
-            _ => u32::from_le_bytes([px[o & 15], px[(o + 1) & 15], px[(o + 2) & 15], px[(o + 3) & 15]]),
+            _ => u32::from_le_bytes([
+                px[o & 15],
+                px[(o + 1) & 15],
+                px[(o + 2) & 15],
+                px[(o + 3) & 15],
+            ]),
         };
         (raw & self.mask) << self.shift
     }

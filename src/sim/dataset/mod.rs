@@ -60,11 +60,15 @@ pub struct Clip {
 /// part of the name before the first underscore (CMU's "NN_MM").
 fn subjects_from_manifest(dir: &Path) -> BTreeMap<String, String> {
     let mut map = BTreeMap::new();
-    let Ok(text) = std::fs::read_to_string(dir.join("MANIFEST.tsv")) else { return map };
+    let Ok(text) = std::fs::read_to_string(dir.join("MANIFEST.tsv")) else {
+        return map;
+    };
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap_or("").split('\t').collect();
-    let (Some(fi), Some(si)) = (header.iter().position(|h| *h == "file"), header.iter().position(|h| *h == "subject"))
-    else {
+    let (Some(fi), Some(si)) = (
+        header.iter().position(|h| *h == "file"),
+        header.iter().position(|h| *h == "subject"),
+    ) else {
         return map;
     };
     for l in lines {
@@ -78,9 +82,17 @@ fn subjects_from_manifest(dir: &Path) -> BTreeMap<String, String> {
 
 /// Loads and retargets every .bvh in `dir` (sorted by name) at `fps`; clips shorter than
 /// `min_frames` are skipped and reported.
-pub fn load_clips(dir: &Path, model: &BodyModel, fps: f64, min_frames: usize) -> Result<Vec<Clip>, DatasetError> {
+pub fn load_clips(
+    dir: &Path,
+    model: &BodyModel,
+    fps: f64,
+    min_frames: usize,
+) -> Result<Vec<Clip>, DatasetError> {
     let rd = std::fs::read_dir(dir).map_err(|e| err(format!("{}: {e}", dir.display())))?;
-    let mut files: Vec<PathBuf> = rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "bvh")).collect();
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "bvh"))
+        .collect();
     files.sort();
     if files.is_empty() {
         return Err(err(format!("{}: no .bvh files", dir.display())));
@@ -89,18 +101,32 @@ pub fn load_clips(dir: &Path, model: &BodyModel, fps: f64, min_frames: usize) ->
     let mut clips = Vec::new();
     let mut short = Vec::new();
     for f in files {
-        let file = f.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let file = f
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
         let name = file.trim_end_matches(".bvh").to_string();
-        let subject = manifest.get(&file).cloned().unwrap_or_else(|| name.split('_').next().unwrap_or(&name).to_string());
+        let subject = manifest
+            .get(&file)
+            .cloned()
+            .unwrap_or_else(|| name.split('_').next().unwrap_or(&name).to_string());
         let motion = crate::mocap::retarget_file(&f, model, fps).map_err(DatasetError)?;
         if motion.frames.len() < min_frames {
             short.push(name);
             continue;
         }
-        clips.push(Clip { name, subject, motion });
+        clips.push(Clip {
+            name,
+            subject,
+            motion,
+        });
     }
     if !short.is_empty() {
-        eprintln!("dataset: {} clips shorter than {min_frames} frames skipped: {}", short.len(), short.join(" "));
+        eprintln!(
+            "dataset: {} clips shorter than {min_frames} frames skipped: {}",
+            short.len(),
+            short.join(" ")
+        );
     }
     Ok(clips)
 }
@@ -197,8 +223,13 @@ pub struct DatasetSummary {
 
 /// The sensor of every sequence.
 pub fn dataset_sensor(o: &DatasetOptions) -> Result<SensorInfo, DatasetError> {
-    synthetic_sensor(&o.prod_line, o.beams, &o.mode, LidarProfile::RNG19_RFL8_SIG16_NIR16)
-        .map_err(|e| err(format!("sensor `{}`: {}", e.field, e.problem)))
+    synthetic_sensor(
+        &o.prod_line,
+        o.beams,
+        &o.mode,
+        LidarProfile::RNG19_RFL8_SIG16_NIR16,
+    )
+    .map_err(|e| err(format!("sensor `{}`: {}", e.field, e.problem)))
 }
 
 /// Generates the whole dataset.
@@ -212,7 +243,12 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
     let rays = RayTable::new(&info);
     let clips = load_clips(&o.mocap_dir, &model, o.fps, o.frames)?;
     if clips.is_empty() {
-        return Err(err(format!("{}: no clip has {} frames at {} Hz", o.mocap_dir.display(), o.frames, o.fps)));
+        return Err(err(format!(
+            "{}: no clip has {} frames at {} Hz",
+            o.mocap_dir.display(),
+            o.frames,
+            o.fps
+        )));
     }
     let subjects: Vec<String> = {
         let mut s: Vec<String> = clips.iter().map(|c| c.subject.clone()).collect();
@@ -226,13 +262,24 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
     }
     for s in val.iter().chain(&test) {
         if !subjects.contains(s) {
-            return Err(err(format!("--split: unknown subject {s:?} (subjects: {})", subjects.join(", "))));
+            return Err(err(format!(
+                "--split: unknown subject {s:?} (subjects: {})",
+                subjects.join(", ")
+            )));
         }
     }
     if val.iter().any(|s| test.contains(s)) {
         return Err(err("--split: a subject cannot be in both val and test"));
     }
-    let split_of = |s: &str| if test.iter().any(|x| x == s) { 2 } else if val.iter().any(|x| x == s) { 1 } else { 0 };
+    let split_of = |s: &str| {
+        if test.iter().any(|x| x == s) {
+            2
+        } else if val.iter().any(|x| x == s) {
+            1
+        } else {
+            0
+        }
+    };
     let names = ["train", "val", "test"];
     let mut by_split: [Vec<usize>; 3] = Default::default();
     for (i, c) in clips.iter().enumerate() {
@@ -243,10 +290,20 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
             return Err(err(format!("split {}: no clips (check --split)", names[k])));
         }
     }
-    let n_val = if o.sequences >= 10 { o.sequences / 10 } else { 0 };
+    let n_val = if o.sequences >= 10 {
+        o.sequences / 10
+    } else {
+        0
+    };
     let counts = [o.sequences - 2 * n_val, n_val, n_val];
     std::fs::create_dir_all(&o.out).map_err(|e| err(format!("{}: {e}", o.out.display())))?;
-    eprintln!("dataset: split by subject: train {:?}, val {val:?}, test {test:?}", subjects.iter().filter(|s| split_of(s) == 0).collect::<Vec<_>>());
+    eprintln!(
+        "dataset: split by subject: train {:?}, val {val:?}, test {test:?}",
+        subjects
+            .iter()
+            .filter(|s| split_of(s) == 0)
+            .collect::<Vec<_>>()
+    );
     let setup = Setup {
         model: &model,
         rays: &rays,
@@ -262,7 +319,10 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
     let mut index = 0u64;
     for (k, list) in by_split.iter().enumerate() {
         // Clips weighted by their usable start frames, so every moment of motion is as likely.
-        let weights: Vec<usize> = list.iter().map(|&c| clips[c].motion.frames.len() + 1 - o.frames).collect();
+        let weights: Vec<usize> = list
+            .iter()
+            .map(|&c| clips[c].motion.frames.len() + 1 - o.frames)
+            .collect();
         let total: usize = weights.iter().sum();
         let mut shard = Shard::default();
         let mut shard_no = 0usize;
@@ -278,12 +338,17 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
             let clip = &clips[list[ci]];
             let start = pick;
             let seq = sequence::generate(&setup, &mut ws, &clip.motion, start, &mut rng);
-            let subject = subjects.iter().position(|s| *s == clip.subject).unwrap_or(0) as i32;
+            let subject = subjects
+                .iter()
+                .position(|s| *s == clip.subject)
+                .unwrap_or(0) as i32;
             shard.push(&seq, subject, list[ci] as i32, start as i32);
             if shard.n == o.per_shard || i + 1 == counts[k] {
                 let file = format!("{}-{shard_no:05}.npz", names[k]);
                 let path = o.out.join(&file);
-                shard.write(&path, o.frames, o.max_points).map_err(|e| err(format!("{}: {e}", path.display())))?;
+                shard
+                    .write(&path, o.frames, o.max_points)
+                    .map_err(|e| err(format!("{}: {e}", path.display())))?;
                 shards.push(serde_json::json!({ "file": file, "split": names[k], "n": shard.n }));
                 shard = Shard::default();
                 shard_no += 1;
@@ -291,7 +356,13 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
         }
     }
     let generate_seconds = gen_started.elapsed().as_secs_f64();
-    let subj_list = |k: usize| subjects.iter().filter(|s| split_of(s) == k).cloned().collect::<Vec<_>>();
+    let subj_list = |k: usize| {
+        subjects
+            .iter()
+            .filter(|s| split_of(s) == k)
+            .cloned()
+            .collect::<Vec<_>>()
+    };
     let manifest = serde_json::json!({
         "format": FORMAT,
         "seed": o.seed,
@@ -312,5 +383,11 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
     let mpath = o.out.join("manifest.json");
     let text = serde_json::to_string_pretty(&manifest).map_err(|e| err(e.to_string()))?;
     std::fs::write(&mpath, text).map_err(|e| err(format!("{}: {e}", mpath.display())))?;
-    Ok(DatasetSummary { counts, seconds: started.elapsed().as_secs_f64(), generate_seconds, val, test })
+    Ok(DatasetSummary {
+        counts,
+        seconds: started.elapsed().as_secs_f64(),
+        generate_seconds,
+        val,
+        test,
+    })
 }

@@ -20,11 +20,19 @@ impl Default for VertexGrid {
 
 impl VertexGrid {
     pub fn new() -> VertexGrid {
-        VertexGrid { cell: 0.05, origin: [0.0; 3], dims: [1; 3], start: Vec::new(), items: Vec::new() }
+        VertexGrid {
+            cell: 0.05,
+            origin: [0.0; 3],
+            dims: [1; 3],
+            start: Vec::new(),
+            items: Vec::new(),
+        }
     }
 
     fn cell_of(&self, p: V3) -> [usize; 3] {
-        std::array::from_fn(|k| (((p[k] - self.origin[k]) / self.cell).max(0.0) as usize).min(self.dims[k] - 1))
+        std::array::from_fn(|k| {
+            (((p[k] - self.origin[k]) / self.cell).max(0.0) as usize).min(self.dims[k] - 1)
+        })
     }
 
     fn index(&self, c: [usize; 3]) -> usize {
@@ -37,7 +45,8 @@ impl VertexGrid {
         verts.iter().for_each(|v| bb.grow(*v));
         self.cell = cell;
         self.origin = bb.min;
-        self.dims = std::array::from_fn(|k| (((bb.max[k] - bb.min[k]) / cell) as usize + 1).clamp(1, 512));
+        self.dims =
+            std::array::from_fn(|k| (((bb.max[k] - bb.min[k]) / cell) as usize + 1).clamp(1, 512));
         let n = self.dims.iter().product::<usize>();
         self.start.clear();
         self.start.resize(n + 1, 0);
@@ -72,7 +81,12 @@ impl VertexGrid {
                 for y in lo[1]..=hi[1] {
                     for x in lo[0]..=hi[0] {
                         // Only the shell of this ring; inner cells were searched already.
-                        let shell = x == lo[0] || x == hi[0] || y == lo[1] || y == hi[1] || z == lo[2] || z == hi[2];
+                        let shell = x == lo[0]
+                            || x == hi[0]
+                            || y == lo[1]
+                            || y == hi[1]
+                            || z == lo[2]
+                            || z == hi[2];
                         if r > 0 && !shell {
                             continue;
                         }
@@ -105,12 +119,26 @@ mod tests {
     #[test]
     fn nearest_matches_brute_force() {
         let mut rng = Rng::new(9);
-        let verts: Vec<V3> = (0..3000).map(|_| [rng.range(-0.3, 0.3), rng.range(-0.2, 0.2), rng.range(0.0, 1.8)]).collect();
+        let verts: Vec<V3> = (0..3000)
+            .map(|_| {
+                [
+                    rng.range(-0.3, 0.3),
+                    rng.range(-0.2, 0.2),
+                    rng.range(0.0, 1.8),
+                ]
+            })
+            .collect();
         let mut g = VertexGrid::new();
         g.build(&verts, 0.05);
         for _ in 0..500 {
-            let p = [rng.range(-0.6, 0.6), rng.range(-0.5, 0.5), rng.range(-0.3, 2.1)];
-            let brute = (0..verts.len()).min_by(|&a, &b| dist2(verts[a], p).total_cmp(&dist2(verts[b], p))).unwrap();
+            let p = [
+                rng.range(-0.6, 0.6),
+                rng.range(-0.5, 0.5),
+                rng.range(-0.3, 2.1),
+            ];
+            let brute = (0..verts.len())
+                .min_by(|&a, &b| dist2(verts[a], p).total_cmp(&dist2(verts[b], p)))
+                .unwrap();
             let got = g.nearest(&verts, p) as usize;
             assert_eq!(dist2(verts[got], p), dist2(verts[brute], p));
         }

@@ -103,7 +103,13 @@ const PERSON: u32 = 1;
 const OCCLUDER: u32 = 2;
 
 /// Generates the sequence of `clip` frames `start..start + T` with `rng`'s draws.
-pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, rng: &mut Rng) -> Sequence {
+pub fn generate(
+    s: &Setup<'_>,
+    ws: &mut Workspace,
+    clip: &Motion,
+    start: usize,
+    rng: &mut Rng,
+) -> Sequence {
     let (t_len, p_max, a) = (s.t, s.max_points, &s.aug);
     let mut betas = [0.0f32; NUM_BETAS];
     for b in &mut betas {
@@ -120,7 +126,12 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
     let target = [dist * bearing.cos(), dist * bearing.sin()];
     let height = rng.range(a.sensor_height_m[0], a.sensor_height_m[1]);
     let tilt = a.tilt_deg.to_radians();
-    let s2w = Rigid::from_ypr([0.0, 0.0, height], 0.0, rng.range(-tilt, tilt), rng.range(-tilt, tilt));
+    let s2w = Rigid::from_ypr(
+        [0.0, 0.0, height],
+        0.0,
+        rng.range(-tilt, tilt),
+        rng.range(-tilt, tilt),
+    );
     let w2s = s2w.inverse();
     // Clip world -> placed world: rotate about the first pelvis, move it to the target.
     let place = |p: V3| -> V3 {
@@ -139,7 +150,11 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
         let root = place(add(f.trans, j0));
         let trans = sub(root, j0);
         s.model.forward(&pose, &betas, trans, &mut ws.out);
-        let vz = ws.out.vertices.iter().fold(f32::INFINITY, |m, v| m.min(v[2]));
+        let vz = ws
+            .out
+            .vertices
+            .iter()
+            .fold(f32::INFINITY, |m, v| m.min(v[2]));
         min_z = min_z.min(vz);
         ws.verts[k].copy_from_slice(&ws.out.vertices);
         pose_mats.push((pose, trans, ws.out.joints));
@@ -176,21 +191,38 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
     }
     // Augmentation draws for the whole sequence (so occlusions persist over time).
     let crop = rng.chance(a.crop_prob).then(|| {
-        (rng.below(s.model.num_vertices()), rng.range(a.crop_radius_m[0], a.crop_radius_m[1]))
+        (
+            rng.below(s.model.num_vertices()),
+            rng.range(a.crop_radius_m[0], a.crop_radius_m[1]),
+        )
     });
     let occluder = rng.chance(a.occluder_prob).then(|| {
         let f = rng.range(0.35, 0.85);
         let side = rng.range(-0.6, 0.6);
-        let (bx, by) = (target[0] * f - side * bearing.sin(), target[1] * f + side * bearing.cos());
-        let size = [rng.range(0.3, 1.2), rng.range(0.3, 1.2), rng.range(0.5, 1.6)];
+        let (bx, by) = (
+            target[0] * f - side * bearing.sin(),
+            target[1] * f + side * bearing.cos(),
+        );
+        let size = [
+            rng.range(0.3, 1.2),
+            rng.range(0.3, 1.2),
+            rng.range(0.5, 1.6),
+        ];
         let mut m = Mesh::default();
-        let pose = Rigid { r: rot_z(rng.range(0.0, std::f32::consts::PI)), t: [bx, by, size[2] / 2.0] };
+        let pose = Rigid {
+            r: rot_z(rng.range(0.0, std::f32::consts::PI)),
+            t: [bx, by, size[2] / 2.0],
+        };
         m.add_box(&pose, size.map(|x| x / 2.0), OCCLUDER);
         m.transform(&w2s);
         let bvh = m.build_bvh();
         (m, bvh)
     });
-    let noise_frac = if rng.chance(a.noise_prob) { rng.range(0.0, a.noise_max_fraction) } else { 0.0 };
+    let noise_frac = if rng.chance(a.noise_prob) {
+        rng.range(0.0, a.noise_max_fraction)
+    } else {
+        0.0
+    };
     let faces = s.model.faces();
     for k in 0..t_len {
         let verts = &ws.verts[k];
@@ -199,9 +231,17 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
             slot => *slot = Some(Bvh::build(verts, faces)),
         }
         let Some(bvh) = ws.bvh.as_ref() else { continue };
-        let person = MeshRef { vertices: verts, faces, bvh };
+        let person = MeshRef {
+            vertices: verts,
+            faces,
+            bvh,
+        };
         ws.hits.clear();
-        let occ = occluder.as_ref().map(|(m, b)| MeshRef { vertices: &m.vertices, faces: &m.faces, bvh: b });
+        let occ = occluder.as_ref().map(|(m, b)| MeshRef {
+            vertices: &m.vertices,
+            faces: &m.faces,
+            bvh: b,
+        });
         let hits = &mut ws.hits;
         s.rays.for_each_pixel_in(&bvh.bounds(), |p| {
             if let Some(o) = &occ {
@@ -216,7 +256,9 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
             if hits.id[p] != PERSON {
                 continue;
             }
-            let Some(ret) = s.sensor.sense(hits.t[p], hits.cos[p], 0.45, s.code, rng) else { continue };
+            let Some(ret) = s.sensor.sense(hits.t[p], hits.cos[p], 0.45, s.code, rng) else {
+                continue;
+            };
             // Exactly what decoding the packet gives: range (mm) * direction + offset.
             let m = ret.range_mm as f32 * 1e-3;
             let (d, o) = (s.rays.dir[p], s.rays.origin[p]);
@@ -255,7 +297,8 @@ pub fn generate(s: &Setup<'_>, ws: &mut Workspace, clip: &Motion, start: usize, 
                 let (q, noise) = ws.cand[i];
                 seq.points.push(q);
                 seq.is_noise.push(noise as u8);
-                seq.nearest_vertex.push(verts[ws.grid.nearest(verts, q) as usize]);
+                seq.nearest_vertex
+                    .push(verts[ws.grid.nearest(verts, q) as usize]);
             } else {
                 seq.points.push([0.0; 3]);
                 seq.is_noise.push(0);

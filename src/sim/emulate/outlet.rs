@@ -85,7 +85,13 @@ pub enum Flow {
 }
 
 impl Outlet {
-    pub fn new(sock: UdpSocket, stats: Arc<EmuStats>, format: PacketFormat, fps: u32, o: &StreamOptions) -> Result<Outlet, String> {
+    pub fn new(
+        sock: UdpSocket,
+        stats: Arc<EmuStats>,
+        format: PacketFormat,
+        fps: u32,
+        o: &StreamOptions,
+    ) -> Result<Outlet, String> {
         let flood = match (o.foreign_rate > 0.0, o.foreign_src) {
             (false, _) => None,
             (true, None) => return Err("--foreign-flood needs --foreign-src".into()),
@@ -205,7 +211,9 @@ impl Outlet {
         let f = &self.format;
         let p = LidarPacket::new_unchecked(bytes, f);
         let init_id = self.init_id.filter(|_| f.header.is_some());
-        let patch = self.frame_offset != 0 || self.ts_offset != 0 || init_id.is_some_and(|i| p.init_id() != Some(i));
+        let patch = self.frame_offset != 0
+            || self.ts_offset != 0
+            || init_id.is_some_and(|i| p.init_id() != Some(i));
         let out = if patch {
             // A CRC that was wrong in the source stays wrong: only a valid one is refilled.
             let crc_ok = p.crc_ok();
@@ -241,7 +249,9 @@ impl Outlet {
 
     /// Sends the foreign datagrams due by `sensor_ns`, from the flood's own address.
     pub fn foreign_until(&mut self, sensor_ns: u64, to: SocketAddr) {
-        let Some(fl) = self.flood.as_mut() else { return };
+        let Some(fl) = self.flood.as_mut() else {
+            return;
+        };
         let due = (sensor_ns as f64 * fl.per_ns) as u64;
         while fl.sent < due {
             let len = 1 + fl.rng.below(FOREIGN_MAX_LEN);
@@ -261,7 +271,9 @@ impl Outlet {
 
 /// The lesser of `--frames` and `--duration` in frames (at least one, if either is given).
 fn frames_limit(o: &StreamOptions, fps: u32) -> Option<u64> {
-    let by_time = o.duration_s.map(|s| ((s * fps.max(1) as f64).round() as u64).max(1));
+    let by_time = o
+        .duration_s
+        .map(|s| ((s * fps.max(1) as f64).round() as u64).max(1));
     match (o.frames, by_time) {
         (Some(a), Some(b)) => Some(a.min(b)),
         (a, b) => a.or(b),
@@ -294,23 +306,44 @@ mod tests {
 
     /// Three frames of a synthetic OS-1-32 sent twice (a looped source) through an outlet.
     fn run(o: &StreamOptions) -> (Seen, Arc<EmuStats>) {
-        let info = synthetic_sensor("OS-1-32", 32, "512x10", LidarProfile::RNG19_RFL8_SIG16_NIR16).unwrap();
+        let info = synthetic_sensor(
+            "OS-1-32",
+            32,
+            "512x10",
+            LidarProfile::RNG19_RFL8_SIG16_NIR16,
+        )
+        .unwrap();
         let format = info.packet_format();
         let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
         rx.set_nonblocking(true).unwrap();
         let to = rx.local_addr().unwrap();
         let stats = Arc::new(EmuStats::default());
-        let mut out = Outlet::new(UdpSocket::bind("127.0.0.1:0").unwrap(), stats.clone(), format.clone(), 10, o).unwrap();
+        let mut out = Outlet::new(
+            UdpSocket::bind("127.0.0.1:0").unwrap(),
+            stats.clone(),
+            format.clone(),
+            10,
+            o,
+        )
+        .unwrap();
         let mut packets = Vec::new();
         let mut em = PacketEmitter::new(&info);
         for k in 0..3u64 {
             let t = 1_000_000_000 + k * 100_000_000;
             // Due times spread over the frame, as the sensor sends them.
             let mut j = 0;
-            em.emit_frame(k as u32, |m| t + m as u64 * 100_000_000 / 512, |_, _| PixelRepr { range: 5000, ..Default::default() }, |b| {
-                packets.push((t + j * 100_000_000 / 32, b.to_vec()));
-                j += 1;
-            });
+            em.emit_frame(
+                k as u32,
+                |m| t + m as u64 * 100_000_000 / 512,
+                |_, _| PixelRepr {
+                    range: 5000,
+                    ..Default::default()
+                },
+                |b| {
+                    packets.push((t + j * 100_000_000 / 32, b.to_vec()));
+                    j += 1;
+                },
+            );
         }
         let mut seen = Seen::default();
         let mut buf = vec![0u8; 65536];
@@ -321,7 +354,12 @@ mod tests {
                     continue;
                 }
                 let p = LidarPacket::new_unchecked(&buf[..n], &format);
-                seen.lidar.push((p.frame_id(), p.init_id().unwrap_or(0), p.column(0).timestamp(), p.crc_ok()));
+                seen.lidar.push((
+                    p.frame_id(),
+                    p.init_id().unwrap_or(0),
+                    p.column(0).timestamp(),
+                    p.crc_ok(),
+                ));
             }
         };
         'passes: for pass in 0..2u64 {
@@ -341,40 +379,91 @@ mod tests {
 
     #[test]
     fn a_looped_source_reads_as_one_stream_with_the_new_init_id() {
-        let (seen, stats) = run(&StreamOptions { init_id: Some(222), ..Default::default() });
-        assert_eq!(seen.lidar.len(), 6 * 32, "every packet of both passes arrives");
+        let (seen, stats) = run(&StreamOptions {
+            init_id: Some(222),
+            ..Default::default()
+        });
+        assert_eq!(
+            seen.lidar.len(),
+            6 * 32,
+            "every packet of both passes arrives"
+        );
         assert_eq!(stats.frames.load(Relaxed), 6);
         let ids: Vec<u32> = seen.lidar.iter().step_by(32).map(|p| p.0).collect();
-        assert_eq!(ids, [0, 1, 2, 3, 4, 5], "frame ids carry on across the loop");
-        assert!(seen.lidar.iter().all(|p| p.1 == 222 && p.3), "init_id written, CRC refilled");
-        assert!(seen.lidar.windows(2).all(|w| w[1].2 > w[0].2), "timestamps keep increasing");
+        assert_eq!(
+            ids,
+            [0, 1, 2, 3, 4, 5],
+            "frame ids carry on across the loop"
+        );
+        assert!(
+            seen.lidar.iter().all(|p| p.1 == 222 && p.3),
+            "init_id written, CRC refilled"
+        );
+        assert!(
+            seen.lidar.windows(2).all(|w| w[1].2 > w[0].2),
+            "timestamps keep increasing"
+        );
         // The second pass starts one frame period after the first pass's last frame.
         assert_eq!(seen.lidar[3 * 32].2 - seen.lidar[2 * 32].2, 100_000_000);
     }
 
     #[test]
     fn loss_and_flood_are_seeded_and_counted() {
-        let o = StreamOptions { drop_rate: 0.25, seed: 7, foreign_rate: 1000.0, foreign_src: Some([127, 0, 0, 2].into()), ..Default::default() };
+        let o = StreamOptions {
+            drop_rate: 0.25,
+            seed: 7,
+            foreign_rate: 1000.0,
+            foreign_src: Some([127, 0, 0, 2].into()),
+            ..Default::default()
+        };
         let (seen, stats) = run(&o);
-        let (sent, dropped) = (stats.lidar_packets.load(Relaxed), stats.lidar_dropped.load(Relaxed));
+        let (sent, dropped) = (
+            stats.lidar_packets.load(Relaxed),
+            stats.lidar_dropped.load(Relaxed),
+        );
         assert_eq!(sent + dropped, 6 * 32);
-        assert_eq!(seen.lidar.len() as u64, sent, "what was not dropped arrived");
-        assert!((25..=75).contains(&dropped), "about a quarter of 192 dropped: {dropped}");
+        assert_eq!(
+            seen.lidar.len() as u64,
+            sent,
+            "what was not dropped arrived"
+        );
+        assert!(
+            (25..=75).contains(&dropped),
+            "about a quarter of 192 dropped: {dropped}"
+        );
         // 1000/s over the ~0.6 s of sensor time up to the last packet's due time.
         let foreign = stats.foreign_packets.load(Relaxed);
         assert_eq!(seen.foreign, foreign);
-        assert!((580..=600).contains(&foreign), "{foreign} foreign datagrams");
+        assert!(
+            (580..=600).contains(&foreign),
+            "{foreign} foreign datagrams"
+        );
         let (again, _) = run(&o);
         let frames = |s: &Seen| s.lidar.iter().map(|p| (p.0, p.2)).collect::<Vec<_>>();
-        assert_eq!(frames(&again), frames(&seen), "the same seed drops the same packets");
+        assert_eq!(
+            frames(&again),
+            frames(&seen),
+            "the same seed drops the same packets"
+        );
     }
 
     #[test]
     fn a_frame_limit_stops_at_a_frame_boundary() {
-        let (seen, stats) = run(&StreamOptions { frames: Some(4), ..Default::default() });
+        let (seen, stats) = run(&StreamOptions {
+            frames: Some(4),
+            ..Default::default()
+        });
         assert_eq!(seen.lidar.len(), 4 * 32);
         assert_eq!(stats.frames.load(Relaxed), 4);
-        let (seen, _) = run(&StreamOptions { frames: Some(100), duration_s: Some(0.25), ..Default::default() });
-        assert_eq!(seen.lidar.len(), 3 * 32, "0.25 s at 10 Hz rounds to 3 frames");
+        let (seen, _) = run(&StreamOptions {
+            frames: Some(100),
+            duration_s: Some(0.25),
+            ..Default::default()
+        });
+        assert_eq!(
+            seen.lidar.len(),
+            3 * 32,
+            "0.25 s at 10 Hz rounds to 3 frames"
+        );
     }
 }

@@ -2,9 +2,10 @@
 //! from config/livehps.example.toml, the daemon as a child process (its log collected), and
 //! the sensor emulator (`livehps emulate`) as the sensor, its exit summary parsed.
 //!
-//! The model: tests need an ONNX file with the deploy interface. The trained one
-//! (models/livehps-edge-f32.onnx) is used when present; otherwise a tiny untrained one is
-//! exported once into target/daemon-test/tiny.onnx with the training code:
+//! The model: tests need an ONNX file with the deploy interface, small enough for a debug
+//! build. First choice: target/inference-ref/model.onnx (tiny, written by the README's test
+//! command); then a tiny one exported once into target/daemon-test/tiny.onnx with the
+//! training code (the venv of LIVEHPS_PYTHON, .venv or .venv-anny); last the shipped model:
 //!   cd training && ../.venv-anny/bin/python -c "import torch; torch.manual_seed(0);
 //!   from livehps_train.model import LiveHPS; from livehps_train.config import preset;
 //!   from livehps_train.export import export_onnx;
@@ -28,22 +29,39 @@ pub fn work_dir() -> PathBuf {
     d
 }
 
-/// The ONNX model for the tests, exported if needed; None (test skips) without torch.
+/// The ONNX model for the tests, exported if needed; None (test skips) without torch, unless
+/// LIVEHPS_REQUIRE_REFERENCE is set (the README's test command sets it): then it is an error.
 pub fn model() -> Option<PathBuf> {
-    let shipped = root().join("models/livehps-edge-f32.onnx");
-    if shipped.is_file() {
-        return Some(shipped);
+    let m = find_model();
+    if m.is_none() && std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
+        panic!(
+            "no ONNX model for the daemon tests (target/inference-ref/model.onnx is made by the test command)"
+        );
+    }
+    m
+}
+
+fn find_model() -> Option<PathBuf> {
+    let reference = root().join("target/inference-ref/model.onnx");
+    if reference.is_file() {
+        return Some(reference);
     }
     let tiny = work_dir().join("tiny.onnx");
     if tiny.is_file() {
         return Some(tiny);
     }
-    let py = [
-        root().join(".venv-anny/bin/python"),
-        PathBuf::from("python3"),
-    ]
-    .into_iter()
-    .find(|p| p.is_file() || p.as_os_str() == "python3")?;
+    let shipped = root().join("models/livehps-edge-f32.onnx");
+    let py = std::env::var_os("LIVEHPS_PYTHON")
+        .map(PathBuf::from)
+        .into_iter()
+        .chain([
+            root().join(".venv/bin/python"),
+            root().join(".venv-anny/bin/python"),
+        ])
+        .find(|p| p.is_file());
+    let Some(py) = py else {
+        return shipped.is_file().then_some(shipped);
+    };
     let script = format!(
         "import torch; torch.manual_seed(0)\nfrom livehps_train.model import LiveHPS\nfrom livehps_train.config import preset\n\
          from livehps_train.export import export_onnx\nexport_onnx(LiveHPS(preset('tiny')).eval(), {:?})\n",
@@ -58,7 +76,7 @@ pub fn model() -> Option<PathBuf> {
     if ok && tiny.is_file() {
         Some(tiny)
     } else {
-        None
+        shipped.is_file().then_some(shipped)
     }
 }
 

@@ -1,17 +1,35 @@
 """Times Ouster's SDK (ouster-sdk from PyPI, its C++ core) on the same captures as
-`cargo bench --bench decode`: pcap -> scans, and pcap -> scans -> XYZ.
+`cargo bench --bench decode`: packets in memory -> ScanBatcher, pcap -> scans, and
+pcap -> scans -> XYZ. Times are CPU time of the process (all its threads), comparable with
+the Rust side's thread CPU time on a shared machine.
 
-Usage: ouster_sdk_rate.py PCAP JSON [--min-seconds S]
-Prints one JSON object: packets, scans, points per pass and the best rates seen.
+Usage: ouster_sdk_rate.py PCAP JSON --packets N [--min-seconds S]
+Prints one JSON object with the best rates seen.
 """
 import argparse
 import json
 import time
+import warnings
 
 from ouster.sdk import core, open_source
+from ouster.sdk import pcap as opcap
 
 
-def one_pass(pcap, meta, xyz):
+def best_time(run, min_seconds):
+    """Runs `run()` until min_seconds of CPU time and at least 3 passes; returns the fastest
+    pass's seconds and the last pass's result."""
+    best, total, passes, result = None, 0.0, 0, None
+    while total < min_seconds or passes < 3:
+        t0 = time.process_time()
+        result = run()
+        dt = time.process_time() - t0
+        total += dt
+        passes += 1
+        best = dt if best is None else min(best, dt)
+    return best, result
+
+
+def scans_and_points(pcap, meta, xyz):
     src = open_source(pcap, meta=[meta])
     lut = core.XYZLut(src.sensor_info[0]) if xyz else None
     scans = points = 0
@@ -27,71 +45,11 @@ def one_pass(pcap, meta, xyz):
     return scans, points
 
 
-def rate(pcap, meta, xyz, min_seconds):
-    best = None
-    total = 0.0
-    passes = 0
-    scans = points = 0
-    while total < min_seconds or passes < 3:
-        # CPU time of the process (all its threads): comparable with the Rust side's thread CPU
-        # time on a shared machine.
-        t0 = time.process_time()
-        scans, points = one_pass(pcap, meta, xyz)
-        dt = time.process_time() - t0
-        total += dt
-        passes += 1
-        best = dt if best is None else min(best, dt)
-    return best, scans, points, passes
-
-
-def batcher_rate(pcap, meta, min_seconds):
-    """Packets held in memory -> ScanBatcher, the SDK's own decode path without pcap reading."""
-    import warnings
-
-    from ouster.sdk import pcap as opcap
-
-    warnings.simplefilter("ignore")
-    info = core.SensorInfo(open(meta).read())
-    packets = [p for _, p in opcap.PcapPacketSource(pcap, sensor_info=[info])]
-    best = None
-    total = 0.0
-    passes = 0
-    while total < min_seconds or passes < 3:
-        batcher = core.ScanBatcher(info)
-        scan = core.LidarScan(info)
-        t0 = time.process_time()
-        for p in packets:
-            batcher(p, scan)
-        dt = time.process_time() - t0
-        total += dt
-        passes += 1
-        best = dt if best is None else min(best, dt)
-    return len(packets) / best
-
-
-def batcher_rate(pcap, meta, min_seconds):
-    """Packets held in memory -> ScanBatcher, the SDK's own decode path without pcap reading."""
-    import warnings
-
-    from ouster.sdk import pcap as opcap
-
-    warnings.simplefilter("ignore")
-    info = core.SensorInfo(open(meta).read())
-    packets = [p for _, p in opcap.PcapPacketSource(pcap, sensor_info=[info])]
-    best = None
-    total = 0.0
-    passes = 0
-    while total < min_seconds or passes < 3:
-        batcher = core.ScanBatcher(info)
-        scan = core.LidarScan(info)
-        t0 = time.process_time()
-        for p in packets:
-            batcher(p, scan)
-        dt = time.process_time() - t0
-        total += dt
-        passes += 1
-        best = dt if best is None else min(best, dt)
-    return len(packets) / best
+def batch(info, packets):
+    batcher = core.ScanBatcher(info)
+    scan = core.LidarScan(info)
+    for p in packets:
+        batcher(p, scan)
 
 
 def main():
@@ -101,19 +59,18 @@ def main():
     ap.add_argument("--packets", type=int, required=True, help="lidar packets in the capture")
     ap.add_argument("--min-seconds", type=float, default=1.0)
     a = ap.parse_args()
-    t_scan, scans, _, n1 = rate(a.pcap, a.json, False, a.min_seconds)
-    t_xyz, _, points, n2 = rate(a.pcap, a.json, True, a.min_seconds)
-    decode = batcher_rate(a.pcap, a.json, a.min_seconds)
-    decode = batcher_rate(a.pcap, a.json, a.min_seconds)
+    warnings.simplefilter("ignore")
+    info = core.SensorInfo(open(a.json).read())
+    packets = [p for _, p in opcap.PcapPacketSource(a.pcap, sensor_info=[info])]
+    t_dec, _ = best_time(lambda: batch(info, packets), a.min_seconds)
+    t_scan, (scans, _) = best_time(lambda: scans_and_points(a.pcap, a.json, False), a.min_seconds)
+    t_xyz, (_, points) = best_time(lambda: scans_and_points(a.pcap, a.json, True), a.min_seconds)
     print(json.dumps({
         "scans": scans,
-        "decode_packets_per_s": decode,
-        "decode_packets_per_s": decode,
+        "decode_packets_per_s": len(packets) / t_dec,
         "packets_per_s": a.packets / t_scan,
         "scans_per_s": scans / t_scan,
         "points_per_s_with_xyz": points / t_xyz,
-        "seconds_per_pass": t_scan,
-        "passes": n1 + n2,
     }))
 
 

@@ -1,8 +1,8 @@
 //! `livehps decode CAPTURE [--meta JSON]... [--json] [--xyz-out FILE.npy]`
 
 use super::CliError;
+use crate::capture::DatagramSource;
 use crate::capture::pcap::PcapReader;
-use crate::capture::{DatagramSource, Next};
 use crate::npy;
 use crate::ouster::decoder::DecodeOptions;
 use crate::ouster::lut::XyzLut;
@@ -162,14 +162,7 @@ pub fn run(args: DecodeArgs) -> Result<(), CliError> {
             io_error.get_or_insert(e);
         }
     };
-    loop {
-        match reader.next()? {
-            Next::Datagram(d) => sensors.push(&d, &mut on_event),
-            Next::Idle => continue,
-            Next::End => break,
-        }
-    }
-    sensors.flush(&mut on_event);
+    sensors.run_to_end(&mut reader, &mut on_event)?;
     drop(on_event);
     if let Some(e) = io_error {
         return Err(CliError(format!("writing output: {e}")));

@@ -7,7 +7,6 @@
 use super::CliError;
 use super::decode::load_metas;
 use crate::capture::pcap::PcapReader;
-use crate::capture::{DatagramSource, Next};
 use crate::ouster::decoder::DecodeOptions;
 use crate::ouster::sensors::{SensorEvent, SensorSet};
 use crate::perception::{Perception, PerceptionConfig, TrackState};
@@ -135,14 +134,7 @@ pub fn run(args: SegmentArgs) -> Result<(), CliError> {
             io_error.get_or_insert(e);
         }
     };
-    loop {
-        match reader.next()? {
-            Next::Datagram(d) => sensors.push(&d, &mut on_event),
-            Next::Idle => continue,
-            Next::End => break,
-        }
-    }
-    sensors.flush(&mut on_event);
+    sensors.run_to_end(&mut reader, &mut on_event)?;
     drop(on_event);
     if let Some(e) = io_error {
         return Err(CliError(format!("writing output: {e}")));

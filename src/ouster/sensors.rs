@@ -85,6 +85,24 @@ impl SensorSet {
         };
     }
 
+    /// Reads a finite source (a capture) to its end, then releases the scans in progress.
+    /// Idle polls (live sources) are skipped, so use this for files.
+    pub fn run_to_end<S: crate::capture::DatagramSource>(
+        &mut self,
+        source: &mut S,
+        mut on_event: impl FnMut(usize, SensorEvent<'_>),
+    ) -> Result<(), crate::capture::CaptureError> {
+        loop {
+            match source.next()? {
+                crate::capture::Next::Datagram(d) => self.push(&d, &mut on_event),
+                crate::capture::Next::Idle => continue,
+                crate::capture::Next::End => break,
+            }
+        }
+        self.flush(on_event);
+        Ok(())
+    }
+
     /// Releases every sensor's scan in progress.
     pub fn flush(&mut self, mut on_event: impl FnMut(usize, SensorEvent<'_>)) {
         for (i, dec) in self.decoders.iter_mut().enumerate() {

@@ -4,9 +4,9 @@
 //! packets (emitted by the same `Repr`s the decoder parses) and written as real pcap files
 //! with IPv4 fragmentation.
 
+use livehps::capture::DatagramSource;
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::pcap_write::{PcapWriter, WriterOptions};
-use livehps::capture::{DatagramSource, Next};
 use livehps::ouster::decoder::{DecodeOptions, DecodeStats};
 use livehps::ouster::emit::PacketEmitter;
 use livehps::ouster::metadata::{SensorInfo, synthetic_sensor};
@@ -91,22 +91,12 @@ fn decode(bytes: &[u8], infos: Vec<SensorInfo>) -> Decoded {
     let mut set = SensorSet::new(infos, DecodeOptions::default()).unwrap();
     let mut reader = PcapReader::from_reader("test.pcap", Cursor::new(bytes.to_vec())).unwrap();
     let mut scans = vec![Vec::new(); n];
-    loop {
-        match reader.next().unwrap() {
-            Next::Datagram(d) => set.push(&d, |i, ev| {
-                if let SensorEvent::Scan(s) = ev {
-                    scans[i].push((s.frame_id, s.complete, s.valid_columns, s.range.clone()));
-                }
-            }),
-            Next::Idle => {}
-            Next::End => break,
-        }
-    }
-    set.flush(|i, ev| {
+    set.run_to_end(&mut reader, |i, ev| {
         if let SensorEvent::Scan(s) = ev {
             scans[i].push((s.frame_id, s.complete, s.valid_columns, s.range.clone()));
         }
-    });
+    })
+    .unwrap();
     Decoded {
         stats: (0..n).map(|i| set.stats(i)).collect(),
         scans,

@@ -7,7 +7,6 @@
 //! LIVEHPS_REQUIRE_REFERENCE=1 (the test command does) to fail rather than skip when missing.
 
 use livehps::capture::pcap::PcapReader;
-use livehps::capture::{DatagramSource, Next};
 use livehps::npy::NpyArray;
 use livehps::ouster::decoder::DecodeOptions;
 use livehps::ouster::lut::XyzLut;
@@ -49,21 +48,11 @@ fn decode(pcap: &Path, meta: &Path) -> (SensorInfo, Vec<LidarScan>, Vec<ImuRepr>
     let mut reader = PcapReader::open(pcap).unwrap_or_else(|e| panic!("{e}"));
     let mut scans = Vec::new();
     let mut imu = Vec::new();
-    loop {
-        match reader.next().unwrap_or_else(|e| panic!("{e}")) {
-            Next::Datagram(d) => set.push(&d, |_, ev| match ev {
-                SensorEvent::Scan(s) => scans.push(s.clone()),
-                SensorEvent::Imu(s) => imu.push(*s),
-            }),
-            Next::Idle => {}
-            Next::End => break,
-        }
-    }
-    set.flush(|_, ev| {
-        if let SensorEvent::Scan(s) = ev {
-            scans.push(s.clone())
-        }
-    });
+    set.run_to_end(&mut reader, |_, ev| match ev {
+        SensorEvent::Scan(s) => scans.push(s.clone()),
+        SensorEvent::Imu(s) => imu.push(*s),
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
     (info, scans, imu, set)
 }
 

@@ -84,7 +84,7 @@ fn pipeline_allocations_are_zero_or_constant() {
     };
     let mut p = Pipeline::new(&info, &cfg).unwrap();
     // The background needs the first seconds; run the capture once to learn it and warm up.
-    let mut pass = |p: &mut Pipeline| -> Vec<(u32, u64)> {
+    let pass = |p: &mut Pipeline| -> Vec<(u32, u64)> {
         scans
             .iter()
             .map(|s| {

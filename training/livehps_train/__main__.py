@@ -20,6 +20,10 @@ def main(argv=None) -> int:
     t.add_argument("--epochs", type=int, default=30)
     t.add_argument("--steps", type=int, default=0, help="exact optimizer steps (overrides --epochs)")
     t.add_argument("--vad-epochs", type=int, default=3)
+    t.add_argument("--encoder-steps", type=int, default=0,
+                   help="stage 0: per-frame PointNet pre-training steps (pretrain.py; 0: the paper's recipe)")
+    t.add_argument("--encoder-batch", type=int, default=64, help="frames per stage-0 step")
+    t.add_argument("--encoder-lr", type=float, default=2e-3)
     t.add_argument("--epoch-steps", type=int, default=0, help="steps per epoch (0: one pass over the data)")
     t.add_argument("--batch", type=int, default=8)
     t.add_argument("--lr", type=float, default=1e-3)
@@ -86,7 +90,8 @@ def main(argv=None) -> int:
 
             tc = TrainConfig(data=a.data, out=a.out, preset=a.preset, variant=a.variant, epochs=a.epochs, steps=a.steps,
                              vad_epochs=a.vad_epochs, epoch_steps=a.epoch_steps, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
-                             max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T, device=a.device)
+                             max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T, device=a.device,
+                             encoder_steps=a.encoder_steps, encoder_batch=a.encoder_batch, encoder_lr=a.encoder_lr)
             out = train(tc, resume=a.resume)
             if not a.no_eval:
                 res = evaluate_run(load_model(out), load_body(), a.data, limit=a.eval_limit or None)

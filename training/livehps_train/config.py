@@ -33,6 +33,9 @@ class ModelConfig:
     trans_dim: int = 128  # skeleton-aware translation solver (cross-attention width)
     trans_heads: int = 4
     dropout: float = 0.0
+    # LayerNorm inside the tracker's PointNet and joint decoder (layers.MLP): not in the
+    # released code (its PointNet has none), on in `edge`, where the CPU budget needs it.
+    point_norm: bool = False
     arch: str = "livehps"  # or "lip": the LIP LiDAR-branch baseline (baselines.py)
     # Ablations of the paper's table (the model is otherwise identical):
     use_cpo: bool = True  # False: "w/o CPO", the tracker joints go straight to the solver
@@ -65,6 +68,7 @@ PRESETS: dict[str, ModelConfig] = {
         ff_mult=2,
         trans_dim=32,
         trans_heads=2,
+        point_norm=True,
     ),
     "tiny": ModelConfig(
         T=8,
@@ -80,6 +84,7 @@ PRESETS: dict[str, ModelConfig] = {
         spatial_heads=2,
         trans_dim=16,
         trans_heads=2,
+        point_norm=True,
     ),
 }
 

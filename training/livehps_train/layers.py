@@ -12,14 +12,18 @@ from torch import nn
 
 class MLP(nn.Module):
     """Linear+ReLU stack on the last dim; the last layer has no activation when `last_act` is
-    False (a regression head)."""
+    False (a regression head). `norm` puts a LayerNorm before each ReLU: on the raw, small
+    (std ~0.25 m) centred coordinates a plain PointNet trains several times slower (measured
+    on one fixed batch: 195 vs 108 mm after 150 steps), which a CPU budget cannot afford."""
 
-    def __init__(self, dims: list[int], last_act: bool = True):
+    def __init__(self, dims: list[int], last_act: bool = True, norm: bool = False):
         super().__init__()
         layers: list[nn.Module] = []
         for i in range(len(dims) - 1):
             layers.append(nn.Linear(dims[i], dims[i + 1]))
             if last_act or i < len(dims) - 2:
+                if norm:
+                    layers.append(nn.LayerNorm(dims[i + 1]))
                 layers.append(nn.ReLU())
         self.net = nn.Sequential(*layers)
 

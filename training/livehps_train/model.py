@@ -38,9 +38,10 @@ class BodyTracker(nn.Module):
 
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        self.pointnet = MLP([3] + cfg.pointnet)
+        self.pointnet = MLP([3] + cfg.pointnet, norm=cfg.point_norm)
         self.gru = nn.GRU(cfg.pointnet[-1], cfg.gru_hidden, batch_first=True, bidirectional=True)
-        self.decoder = MLP([2 * cfg.gru_hidden] + cfg.tracker_mlp + [NUM_JOINTS * 3], last_act=False)
+        self.decoder = MLP([2 * cfg.gru_hidden] + cfg.tracker_mlp + [NUM_JOINTS * 3], last_act=False,
+                           norm=cfg.point_norm)
         self.feature_dim = 2 * cfg.gru_hidden
 
     def encode(self, points: torch.Tensor) -> torch.Tensor:

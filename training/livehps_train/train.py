@@ -22,6 +22,7 @@ from .data import load_split, read_manifest
 from .evaluate import full_metrics
 from .losses import LossWeights, livehps_loss
 from .model import BodyTracker, count_parameters
+from .pretrain import FrameJointHead, frame_joint_loss
 from .smpl import SubsetBody, load_body, template_fps
 from .vad import freeze, vertex_features, vertex_tracker_loss
 
@@ -35,6 +36,11 @@ class TrainConfig:
     epochs: int = 30
     steps: int = 0  # >0: train exactly this many optimizer steps (overrides epochs)
     vad_epochs: int = 3
+    # Stage 0 (pretrain.py): per-frame PointNet pre-training, steps of `encoder_batch` frames
+    # each from a different random window; 0 = the paper's recipe.
+    encoder_steps: int = 0
+    encoder_batch: int = 64
+    encoder_lr: float = 2e-3
     # >0: an "epoch" is this many steps of seeded random windows (with replacement) instead of
     # one pass: on a big dataset it bounds the work lost to a kill (checkpoint per epoch).
     epoch_steps: int = 0
@@ -122,8 +128,15 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=total_steps,
                                                 pct_start=0.05, anneal_strategy="cos")
     vopt = torch.optim.AdamW(vtrack.parameters(), lr=tc.lr, weight_decay=tc.weight_decay) if vtrack else None
+    # Stage 0's temporary head, optimiser (encoder + head) and schedule.
+    ehead = FrameJointHead(cfg.pointnet[-1], cfg.tracker_mlp, cfg.point_norm).to(dev)
+    eparams = list(model.tracker.pointnet.parameters()) + list(ehead.parameters())
+    eopt = torch.optim.AdamW(eparams, lr=tc.encoder_lr, weight_decay=tc.weight_decay)
+    esched = torch.optim.lr_scheduler.OneCycleLR(eopt, max_lr=tc.encoder_lr, total_steps=max(1, tc.encoder_steps),
+                                                 pct_start=0.05, anneal_strategy="cos")
+    frames_w = Windows(train_w.d, 1) if tc.encoder_steps else None
     rng = np.random.default_rng(tc.seed)
-    epoch, vepoch, step, best = 0, 0, 0, float("inf")
+    epoch, vepoch, step, best, estep = 0, 0, 0, float("inf"), 0
     if state is not None:
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])
@@ -134,14 +147,22 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
         epoch, vepoch, step, best = state["epoch"], state["vepoch"], state["step"], state["best"]
-        log(f"resumed at vertex epoch {vepoch}, epoch {epoch}, step {step}")
+        estep = state.get("estep", 0)
+        if state.get("ehead") is not None:
+            ehead.load_state_dict(state["ehead"])
+            eopt.load_state_dict(state["eopt"])
+            esched.load_state_dict(state["esched"])
+        log(f"resumed at encoder step {estep}, vertex epoch {vepoch}, epoch {epoch}, step {step}")
 
     def checkpoint():
         _save(ckpt_path, {
             "model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
             "vtrack": vtrack.state_dict() if vtrack else None, "vopt": vopt.state_dict() if vopt else None,
             "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "epoch": epoch,
-            "vepoch": vepoch, "step": step, "best": best, "config": cfg.to_dict(),
+            "vepoch": vepoch, "step": step, "best": best, "config": cfg.to_dict(), "estep": estep,
+            "ehead": ehead.state_dict() if tc.encoder_steps else None,
+            "eopt": eopt.state_dict() if tc.encoder_steps else None,
+            "esched": esched.state_dict() if tc.encoder_steps else None,
         })
 
     start = time.time()
@@ -153,6 +174,27 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
         b = augment_heading(augment_mirror(b, body, rng), body, rng) if tc.augment else b
         b = canonicalize(b, body)
         return {k: v.to(dev) for k, v in b.items()}
+
+    # Stage 0: per-frame PointNet pre-training (pretrain.py), checkpointed every 500 steps.
+    while frames_w is not None and estep < tc.encoder_steps and not out_of_time():
+        model.train()
+        te, losses = time.time(), []
+        for _ in range(min(500, tc.encoder_steps - estep)):
+            loss = frame_joint_loss(model.tracker, ehead, prep(frames_w.random_batch(rng, tc.encoder_batch)))
+            eopt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(eparams, 10.0)
+            eopt.step()
+            esched.step()
+            estep += 1
+            losses.append(loss.item())
+            if out_of_time():
+                break
+        rec = {"stage": "encoder", "step": estep, "loss": float(np.mean(losses)),
+               "mpjpe_mm": 1000.0 * float(np.sqrt(np.mean(losses) / 24.0)), "seconds": time.time() - te}
+        _log(out, rec)
+        log(json.dumps(rec))
+        checkpoint()
 
     # Stage 1: the vertex tracker.
     while vtrack is not None and vepoch < tc.vad_epochs and not out_of_time():

@@ -13,6 +13,7 @@ from livehps_train.data import load_split
 from livehps_train.fixtures import ensure_fixture
 from livehps_train.losses import LossWeights, livehps_loss
 from livehps_train.model import BodyTracker
+from livehps_train.pretrain import FrameJointHead, frame_joint_loss
 from livehps_train.smpl import SubsetBody, load_body, template_fps
 from livehps_train.train import TrainConfig, train
 from livehps_train.vad import vertex_features
@@ -47,24 +48,43 @@ def test_tiny_preset_loss_falls(fixture_dir, arch):
     assert losses[-1] < 0.5 * losses[0], losses
 
 
-def _tc(fixture_dir, out, epoch_steps=0):
+def test_frame_pretraining_learns_joints(fixture_dir):
+    """Stage 0 (pretrain.py): the per-frame loss falls on a fixed batch of frames."""
+    torch.manual_seed(0)
+    cfg = preset("tiny")
+    tracker = BodyTracker(cfg)
+    head = FrameJointHead(cfg.pointnet[-1], cfg.tracker_mlp, cfg.point_norm)
+    b = Windows(load_split(fixture_dir, "train"), 1).random_batch(np.random.default_rng(0), 16)
+    opt = torch.optim.Adam(list(tracker.pointnet.parameters()) + list(head.parameters()), lr=3e-3)
+    losses = []
+    for _ in range(40):
+        loss = frame_joint_loss(tracker, head, b)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def _tc(fixture_dir, out, epoch_steps=0, encoder_steps=0):
     return TrainConfig(data=str(fixture_dir), out=str(out), preset="tiny", epochs=2, vad_epochs=1,
                        batch=4, threads=1, val_windows=4, loss_vertices=200, epoch_steps=epoch_steps,
-                       steps=4 if epoch_steps else 0)
+                       steps=4 if epoch_steps else 0, encoder_steps=encoder_steps, encoder_batch=8)
 
 
-@pytest.mark.parametrize("epoch_steps", [0, 2])
-def test_resume_continues_the_same_run(fixture_dir, tmp_path, epoch_steps):
-    a = train(_tc(fixture_dir, tmp_path / "a", epoch_steps), log=lambda *_: None)
+@pytest.mark.parametrize("epoch_steps,encoder_steps", [(0, 0), (2, 0), (2, 6)])
+def test_resume_continues_the_same_run(fixture_dir, tmp_path, epoch_steps, encoder_steps):
+    a = train(_tc(fixture_dir, tmp_path / "a", epoch_steps, encoder_steps), log=lambda *_: None)
     b = tmp_path / "b"
-    train(_tc(fixture_dir, b, epoch_steps), log=lambda *_: None, stop_after=1)
+    train(_tc(fixture_dir, b, epoch_steps, encoder_steps), log=lambda *_: None, stop_after=1)
     assert torch.load(b / "checkpoint.pt", weights_only=False)["epoch"] == 1
-    train(_tc(fixture_dir, b, epoch_steps), resume=True, log=lambda *_: None)
+    train(_tc(fixture_dir, b, epoch_steps, encoder_steps), resume=True, log=lambda *_: None)
     wa = torch.load(a / "model.pt", weights_only=False)["model"]
     wb = torch.load(b / "model.pt", weights_only=False)["model"]
     for k in wa:
         torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=0, msg=k)
     lines = [json.loads(l) for l in (b / "metrics.jsonl").read_text().splitlines()]
-    assert [(r["stage"], r["epoch"]) for r in lines] == [("vertex", 1), ("main", 1), ("main", 2)]
+    assert [(r["stage"], r.get("epoch", r.get("step"))) for r in lines] == (
+        [("encoder", encoder_steps)] if encoder_steps else []) + [("vertex", 1), ("main", 1), ("main", 2)]
     cfg = json.loads((b / "config.json").read_text())
     assert cfg["model"]["T"] == 8 and cfg["loss"]["l8"] == 1e3

@@ -18,45 +18,6 @@ use daemon_support::*;
 use livehps::ouster::metadata::SensorInfo;
 use std::time::{Duration, Instant};
 
-fn base_edits(
-    lp: u16,
-    ip: u16,
-    model: &std::path::Path,
-    name: &str,
-) -> Vec<(&'static str, String)> {
-    let q = |s: &str| format!("{s:?}");
-    vec![
-        ("input.bind", q("127.0.0.1")),
-        ("input.lidar_port", lp.to_string()),
-        ("input.imu_port", ip.to_string()),
-        ("pipeline.model", q(model.to_str().unwrap())),
-        (
-            "pipeline.body_model",
-            q(root().join("models/body/open-body.npz").to_str().unwrap()),
-        ),
-        ("ipc.sensor_name", q(name)),
-        ("health.log_interval_s", "1.0".into()),
-        ("pipeline.perception.bg_learn_scans", "5".into()),
-    ]
-}
-
-/// Waits until the daemon's counter line shows `key` >= `min`; returns the value.
-fn wait_counter(d: &Proc, key: &str, min: u64, timeout: Duration) -> u64 {
-    let t0 = Instant::now();
-    loop {
-        let v = d.counters("published=").get(key).copied().unwrap_or(0);
-        if v >= min {
-            return v;
-        }
-        assert!(
-            t0.elapsed() < timeout,
-            "{key} stayed below {min}:\n{}",
-            d.lines().join("\n")
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
-}
-
 #[test]
 fn sensor_restart_with_a_new_init_id_is_followed() {
     let Some(model) = model() else {
@@ -298,4 +259,122 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
         warm.len()
     );
     assert!(hi - lo <= 2048, "VmRSS grew from {lo} to {hi} KiB");
+}
+
+/// The latest stats sample on `livehps/<name>/stats` that satisfies `ok`, within `timeout`.
+fn stats_until(
+    sub: &livehps::ipc::HumanSubscriber,
+    timeout: Duration,
+    ok: impl Fn(&livehps::ipc::Stats) -> bool,
+) -> livehps::ipc::Stats {
+    let t0 = Instant::now();
+    let mut last = None;
+    while t0.elapsed() < timeout {
+        sub.wait(Duration::from_millis(100), |_| {}, |s| last = Some(*s))
+            .expect("subscriber");
+        if let Some(s) = last.filter(|s| ok(s)) {
+            return s;
+        }
+    }
+    panic!("no matching stats sample within {timeout:?}; last: {last:?}");
+}
+
+#[test]
+fn sensor_mode_change_mid_stream_is_followed() {
+    let Some(model) = model() else {
+        eprintln!(
+            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
+        );
+        return;
+    };
+    // The same scene with the sensor at 512x10 and at 1024x10: the same profile and beam
+    // count, so the packets have the same size, and the same init_id in both (the hard case:
+    // only the columns give the change away, nothing the decoder rejects).
+    let (pcap_512, meta_512) = capture();
+    let (pcap_1024, meta_1024) = capture_in_mode("1024x10");
+    let (lp, ip) = free_port_pair();
+    let name = unique_name("mode");
+    let args = ["--loop", "--init-id", "333"];
+    let mut emu = Emulator::start(&pcap_512, &meta_512, lp, ip, Some("127.0.0.1:0"), &args);
+    let http = emu
+        .http
+        .clone()
+        .expect("the emulator printed its HTTP address");
+    let mut edits = base_edits(lp, ip, &model, &name);
+    edits.push(("sensor.host", format!("{http:?}")));
+    edits.push(("sensor.metadata", "\"http\"".into()));
+    let cfg = config_from_example(&work_dir().join(&name), "livehps.toml", &edits);
+    let mut d = Proc::daemon(&cfg);
+    d.wait_for("first scan processed", 1, Duration::from_secs(180));
+    let sub = livehps::ipc::HumanSubscriber::new(&name).expect("subscribe");
+    let s = stats_until(&sub, Duration::from_secs(10), |s| s.frames_published > 0);
+    assert_eq!(
+        (s.columns_per_frame, s.pixels_per_column, s.frames_per_s),
+        (512, 32, 10)
+    );
+
+    // Each change: the sensor is reconfigured (the emulator comes back on the same HTTP
+    // address in the other mode); the daemon must re-read the metadata, rebuild for the new
+    // geometry and publish again, and the stats say so.
+    for (k, (pcap, meta, from, to)) in [
+        (&pcap_1024, &meta_1024, "512x10", "1024x10"),
+        (&pcap_512, &meta_512, "1024x10", "512x10"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let n = k as u64 + 1;
+        let before = emu.stop();
+        assert!(before["send_errors"] == 0, "{before:?}");
+        emu = Emulator::start(pcap, meta, lp, ip, Some(&http), &args);
+        let t0 = Instant::now();
+        d.wait_for("sensor changed mode: ", n as usize, Duration::from_secs(30));
+        let line = d
+            .lines()
+            .into_iter()
+            .filter(|l| l.contains("sensor changed mode: "))
+            .nth(k)
+            .unwrap_or_default();
+        let (old, new) = line.split_once(" -> ").unwrap_or_default();
+        assert!(
+            old.contains(&format!(" {from} ")) && new.contains(&format!(" {to} ")),
+            "{line}"
+        );
+        let width: u32 = to.split('x').next().and_then(|w| w.parse().ok()).unwrap();
+        let at_change = wait_counter(&d, "mode_changes", n, Duration::from_secs(60));
+        assert_eq!(at_change, n, "one mode change counted per change");
+        let resumed = d.counters("published=")["published"];
+        wait_counter(&d, "published", resumed + 10, Duration::from_secs(60));
+        eprintln!(
+            "{from} -> {to}: noticed and rebuilt, publishing again {:.1} s after the emulator restarted",
+            t0.elapsed().as_secs_f64()
+        );
+        let s = stats_until(&sub, Duration::from_secs(10), |s| {
+            s.mode_changes == n && s.columns_per_frame == width
+        });
+        assert_eq!(s.init_id, 333, "{s:?}");
+        assert!(s.resyncs >= n && s.metadata_reloads >= n, "{s:?}");
+        assert!(matches!(d.child.try_wait(), Ok(None)), "the daemon exited");
+    }
+    // What the 512-wide decoder saw of the 1024-wide sensor: packets of frames already
+    // complete (late) or columns past its width, all counted, none fatal.
+    let c = d.counters("published=");
+    assert!(c["late"] + c["bad_column_ids"] > 0, "{c:?}");
+    // `livehps status` shows the mode and the events.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .args(["status", "--sensor", &name])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}");
+    assert!(
+        text.contains("mode         512x10 (32 beams), init_id 333"),
+        "{text}"
+    );
+    assert!(text.contains("mode_changes 2"), "{text}");
+    drop(sub);
+    emu.stop();
+    d.signal(libc::SIGTERM);
+    let (st, _) = d.wait_exit(Duration::from_secs(5));
+    assert!(st.is_some_and(|s| s.success()), "{}", d.lines().join("\n"));
 }

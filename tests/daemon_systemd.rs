@@ -1,5 +1,10 @@
 //! systemd/livehps.service passes `systemd-analyze verify` (skipped where systemd-analyze is
-//! not installed) and keeps the properties the daemon relies on.
+//! not installed) and keeps the properties the daemon relies on; the daemon speaks systemd's
+//! notify protocol (READY only after the first processed scan, WATCHDOG from the pipeline
+//! thread, also while the sensor is silent, STOPPING on SIGTERM), tested without systemd on
+//! a datagram socket of our own, and rides out a silent sensor.
+
+mod daemon_support;
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -86,4 +91,214 @@ fn unit_passes_systemd_analyze_verify() {
         "systemd-analyze verify complained:\n{}",
         ours.join("\n")
     );
+}
+
+/// What the daemon sent to NOTIFY_SOCKET, each datagram with when it came.
+#[cfg(all(feature = "ipc", feature = "inference"))]
+struct NotifyLog {
+    got: std::sync::Arc<std::sync::Mutex<Vec<(std::time::Instant, String)>>>,
+    path: PathBuf,
+}
+
+#[cfg(all(feature = "ipc", feature = "inference"))]
+impl NotifyLog {
+    /// Binds a Unix datagram socket at `path`, as systemd's notify socket, and collects.
+    fn bind(path: PathBuf) -> NotifyLog {
+        let _ = std::fs::remove_file(&path);
+        let sock = std::os::unix::net::UnixDatagram::bind(&path).expect("bind the notify socket");
+        sock.set_read_timeout(Some(std::time::Duration::from_millis(200)))
+            .unwrap();
+        let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let g = got.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            // Ends with the test process; a read timeout only loops.
+            loop {
+                if let Ok(n) = sock.recv(&mut buf) {
+                    let text = String::from_utf8_lossy(&buf[..n]).to_string();
+                    g.lock().unwrap().push((std::time::Instant::now(), text));
+                }
+            }
+        });
+        NotifyLog { got, path }
+    }
+
+    fn all(&self) -> Vec<(std::time::Instant, String)> {
+        self.got.lock().unwrap().clone()
+    }
+
+    /// Datagrams with this line (e.g. "READY=1").
+    fn count(&self, line: &str) -> usize {
+        self.all()
+            .iter()
+            .filter(|(_, m)| m.lines().any(|l| l == line))
+            .count()
+    }
+
+    fn wait(&self, line: &str, n: usize, timeout: std::time::Duration) {
+        let t0 = std::time::Instant::now();
+        while self.count(line) < n {
+            assert!(
+                t0.elapsed() < timeout,
+                "no {line} (x{n}) on the notify socket within {timeout:?}: {:?}",
+                self.all()
+            );
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+}
+
+#[cfg(all(feature = "ipc", feature = "inference"))]
+fn post_config(http: &str, body: &str) {
+    livehps::ouster::http::request(
+        "POST",
+        http,
+        "/api/v1/sensor/config",
+        Some(body.as_bytes()),
+        std::time::Duration::from_secs(2),
+    )
+    .unwrap_or_else(|e| panic!("POST {body} to the emulator: {e}"));
+}
+
+#[test]
+#[cfg(all(feature = "ipc", feature = "inference"))]
+fn notify_ready_after_first_scan_watchdog_through_silence_and_stopping() {
+    use daemon_support::emu::Emulator;
+    use daemon_support::proc::Proc;
+    use daemon_support::*;
+    use std::time::Duration;
+    let Some(model) = model() else {
+        eprintln!(
+            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
+        );
+        return;
+    };
+    let (pcap, meta) = capture();
+    let (lp, ip) = free_port_pair();
+    let name = unique_name("notify");
+    let dir = work_dir().join(&name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let notify = NotifyLog::bind(dir.join("notify.sock"));
+    let q = |s: &str| format!("{s:?}");
+    let mut edits = base_edits(lp, ip, &model, &name);
+    // Metadata from a file: the pipeline is built before the sensor sends anything.
+    edits.push(("sensor.metadata", q("file")));
+    edits.push(("sensor.metadata_file", q(meta.to_str().unwrap())));
+    let cfg = config_from_example(&dir, "livehps.toml", &edits);
+    // As systemd sets them for Type=notify with WatchdogSec=1: ping every 0.5 s.
+    let sock = notify.path.to_str().unwrap().to_string();
+    let mut d = Proc::daemon_env(
+        &cfg,
+        &[("NOTIFY_SOCKET", &sock), ("WATCHDOG_USEC", "1000000")],
+    );
+
+    // Up, pipeline built, no sensor yet: the watchdog is fed, but the daemon is not ready.
+    d.wait_for("pipeline ready for", 1, Duration::from_secs(180));
+    let w0 = notify.count("WATCHDOG=1");
+    notify.wait("WATCHDOG=1", w0 + 3, Duration::from_secs(5));
+    assert_eq!(
+        notify.count("READY=1"),
+        0,
+        "READY before any scan: {:?}",
+        notify.all()
+    );
+
+    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
+    let http = emu
+        .http
+        .clone()
+        .expect("the emulator printed its HTTP address");
+    notify.wait("READY=1", 1, Duration::from_secs(60));
+    // The daemon logs the first scan before it notifies; our log reader may lag a little.
+    d.wait_for("first scan processed", 1, Duration::from_secs(2));
+    let ready = notify
+        .all()
+        .into_iter()
+        .find(|(_, m)| m.lines().any(|l| l == "READY=1"))
+        .unwrap();
+    assert!(
+        ready.1.contains("STATUS=publishing frames of 32x512"),
+        "{:?}",
+        ready.1
+    );
+    wait_counter(&d, "published", 5, Duration::from_secs(30));
+
+    // The sensor goes silent (STANDBY): logged after input.silence_timeout_s (2 s), counted,
+    // the daemon stays up and keeps feeding the watchdog.
+    // (It said so once already, while it waited for the emulator to start.)
+    let (silences0, logged0, again0) = (
+        d.counters("published=")["silences"],
+        d.count("no data from the sensor for 2.0 s"),
+        d.count("sensor data again"),
+    );
+    let status0 = notify.count("STATUS=sensor silent");
+    post_config(&http, r#"{"operating_mode": "STANDBY"}"#);
+    let silent_at = std::time::Instant::now();
+    d.wait_for(
+        "no data from the sensor for 2.0 s",
+        logged0 + 1,
+        Duration::from_secs(10),
+    );
+    let noticed = silent_at.elapsed();
+    assert!(
+        noticed >= Duration::from_millis(1900),
+        "silence noticed after {noticed:?}"
+    );
+    let w1 = notify.count("WATCHDOG=1");
+    notify.wait("WATCHDOG=1", w1 + 3, Duration::from_secs(5));
+    assert_eq!(
+        notify.count("STATUS=sensor silent"),
+        status0 + 1,
+        "{:?}",
+        notify.all()
+    );
+    wait_counter(&d, "silences", silences0 + 1, Duration::from_secs(5));
+    let published_silent = d.counters("published=")["published"];
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(matches!(d.child.try_wait(), Ok(None)), "the daemon exited");
+
+    // Packets again: the same stream resumes, no resync, publishing goes on.
+    post_config(&http, r#"{"operating_mode": "NORMAL"}"#);
+    d.wait_for("sensor data again", again0 + 1, Duration::from_secs(10));
+    wait_counter(
+        &d,
+        "published",
+        published_silent + 10,
+        Duration::from_secs(30),
+    );
+    let c = d.counters("published=");
+    assert_eq!(
+        (c["silences"], c["resyncs"], c["mode_changes"]),
+        (silences0 + 1, 0, 0),
+        "{c:?}"
+    );
+    // `livehps status` reports the silence too.
+    let o = Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .args(["status", "--json", "--sensor", &name])
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stdout)));
+    assert_eq!(v["events"]["silences"], silences0 + 1, "{v}");
+    assert_eq!(v["mode"]["columns_per_frame"], 512, "{v}");
+    assert_eq!(notify.count("READY=1"), 1, "one READY: {:?}", notify.all());
+
+    // SIGTERM: STOPPING=1, then exit 0.
+    let before = notify.all().len();
+    d.signal(libc::SIGTERM);
+    let (st, _) = d.wait_exit(Duration::from_secs(5));
+    assert!(st.is_some_and(|s| s.success()), "{}", d.lines().join("\n"));
+    std::thread::sleep(Duration::from_millis(100));
+    let after = notify.all();
+    assert!(
+        after[before..]
+            .iter()
+            .any(|(_, m)| m.lines().any(|l| l == "STOPPING=1")),
+        "no STOPPING=1 after SIGTERM: {:?}",
+        &after[before..]
+    );
+    let watchdogs = notify.count("WATCHDOG=1");
+    eprintln!("notify: {} datagrams, {watchdogs} WATCHDOG=1", after.len());
+    emu.stop();
+    let _ = std::fs::remove_dir_all(&dir);
 }

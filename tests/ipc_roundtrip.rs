@@ -86,4 +86,17 @@ fn layout_is_stable_and_described() {
         std::mem::size_of::<HumanFrame>(),
         40 + 32 * std::mem::size_of::<Person>()
     );
+    // Stats: version 2 appended its counters after version 1's fields, which kept their
+    // offsets (8 header bytes, 18 u64 counters, two [f32; 6]); then 13 u64 and 4 u32.
+    let st = &l["Stats"]["offsets"];
+    assert_eq!(l["layout_version"], 2);
+    assert_eq!(st["latency_p99_us"], 8 + 18 * 8 + 24);
+    assert_eq!(st["datagrams"], 8 + 18 * 8 + 48);
+    assert_eq!(st["init_id"], 8 + 18 * 8 + 48 + 13 * 8 + 12);
+    assert_eq!(l["Stats"]["size"], 8 + 18 * 8 + 48 + 13 * 8 + 16);
+    assert_eq!(
+        st.as_object().map(|o| o.len()),
+        Some(39),
+        "every Stats field is described"
+    );
 }

@@ -16,7 +16,7 @@ import json
 import sys
 import time
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 MAX_PERSONS = 32
 NUM_JOINTS = 24
 NUM_BETAS = 10
@@ -90,6 +90,24 @@ class Stats(ctypes.Structure):
         ("people", ctypes.c_uint64),
         ("latency_p50_us", ctypes.c_float * 6),
         ("latency_p99_us", ctypes.c_float * 6),
+        # layout version 2
+        ("datagrams", ctypes.c_uint64),
+        ("dropped_oversize", ctypes.c_uint64),
+        ("dropped_resync", ctypes.c_uint64),
+        ("bad_measurement_ids", ctypes.c_uint64),
+        ("duplicate_columns", ctypes.c_uint64),
+        ("socket_errors", ctypes.c_uint64),
+        ("resyncs", ctypes.c_uint64),
+        ("mode_changes", ctypes.c_uint64),
+        ("metadata_reloads", ctypes.c_uint64),
+        ("metadata_failures", ctypes.c_uint64),
+        ("silences", ctypes.c_uint64),
+        ("publish_failures", ctypes.c_uint64),
+        ("pipeline_errors", ctypes.c_uint64),
+        ("columns_per_frame", ctypes.c_uint32),
+        ("pixels_per_column", ctypes.c_uint32),
+        ("frames_per_s", ctypes.c_uint32),
+        ("init_id", ctypes.c_uint32),
     ]
 
     @staticmethod

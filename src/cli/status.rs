@@ -33,12 +33,23 @@ fn json(s: &Stats) -> serde_json::Value {
         "sensor_id": s.sensor_id, "uptime_s": s.uptime_ns as f64 / 1e9,
         "lidar_packets": s.lidar_packets, "imu_packets": s.imu_packets,
         "scans_complete": s.scans_complete, "scans_partial": s.scans_partial,
-        "people": s.people, "frames_published": s.frames_published,
+        "people": s.people, "frames_published": s.frames_published, "datagrams": s.datagrams,
+        "mode": {
+            "columns_per_frame": s.columns_per_frame, "pixels_per_column": s.pixels_per_column,
+            "frames_per_s": s.frames_per_s, "init_id": s.init_id,
+        },
         "dropped": {
             "queue_overflow": s.queue_overflows, "kernel": s.kernel_drops, "foreign": s.dropped_foreign,
             "wrong_size": s.dropped_wrong_size, "bad_crc": s.dropped_bad_crc, "unknown_type": s.dropped_unknown_type,
             "serial": s.dropped_serial, "init_id": s.dropped_init_id, "late": s.dropped_late,
+            "oversize": s.dropped_oversize, "resync": s.dropped_resync,
         },
+        "columns": {"bad_measurement_id": s.bad_measurement_ids, "duplicate": s.duplicate_columns},
+        "events": {
+            "resyncs": s.resyncs, "mode_changes": s.mode_changes, "metadata_reloads": s.metadata_reloads,
+            "metadata_failures": s.metadata_failures, "silences": s.silences,
+        },
+        "errors": {"socket": s.socket_errors, "publish": s.publish_failures, "pipeline": s.pipeline_errors},
         "latency": lat,
     })
 }
@@ -72,9 +83,17 @@ pub fn run(args: StatusArgs) -> Result<(), CliError> {
         s.sensor_id,
         s.uptime_ns as f64 / 1e9
     );
+    if s.columns_per_frame > 0 {
+        println!(
+            "mode         {}x{} ({} beams), init_id {}",
+            s.columns_per_frame, s.frames_per_s, s.pixels_per_column, s.init_id
+        );
+    } else {
+        println!("mode         (no sensor metadata yet)");
+    }
     println!(
-        "packets      lidar {}  imu {}",
-        s.lidar_packets, s.imu_packets
+        "packets      datagrams {}  lidar {}  imu {}",
+        s.datagrams, s.lidar_packets, s.imu_packets
     );
     println!(
         "scans        complete {}  partial {}",
@@ -85,16 +104,30 @@ pub fn run(args: StatusArgs) -> Result<(), CliError> {
         s.people, s.frames_published
     );
     println!(
-        "dropped      queue {}  kernel {}  foreign {}  wrong_size {}  bad_crc {}  unknown_type {}  serial {}  init_id {}  late {}",
+        "dropped      queue {}  kernel {}  foreign {}  oversize {}  resync {}  wrong_size {}  bad_crc {}  unknown_type {}  serial {}  init_id {}  late {}",
         s.queue_overflows,
         s.kernel_drops,
         s.dropped_foreign,
+        s.dropped_oversize,
+        s.dropped_resync,
         s.dropped_wrong_size,
         s.dropped_bad_crc,
         s.dropped_unknown_type,
         s.dropped_serial,
         s.dropped_init_id,
         s.dropped_late
+    );
+    println!(
+        "columns      bad_measurement_id {}  duplicate {}",
+        s.bad_measurement_ids, s.duplicate_columns
+    );
+    println!(
+        "events       resyncs {}  mode_changes {}  metadata_reloads {}  metadata_failures {}  silences {}",
+        s.resyncs, s.mode_changes, s.metadata_reloads, s.metadata_failures, s.silences
+    );
+    println!(
+        "errors       socket {}  publish {}  pipeline {}",
+        s.socket_errors, s.publish_failures, s.pipeline_errors
     );
     println!("{:<10} {:>9} {:>9}", "stage", "p50 ms", "p99 ms");
     for (i, n) in STAGES.iter().enumerate() {

@@ -5,6 +5,7 @@
 use super::source::ReaderCounters;
 use crate::ipc::{LAYOUT_VERSION, Stats};
 use crate::ouster::decoder::DecodeStats;
+use crate::ouster::metadata::SensorInfo;
 use crate::pipeline::StageLatency;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -23,6 +24,11 @@ pub struct DaemonCounters {
     pub resyncs: u64,
     /// Times the sensor went silent.
     pub silences: u64,
+    /// Resyncs to metadata of another geometry or profile.
+    pub mode_changes: u64,
+    /// Successful metadata reads after the first, and failed reads.
+    pub metadata_reloads: u64,
+    pub metadata_failures: u64,
     /// People in the latest scan.
     pub people: u64,
 }
@@ -79,18 +85,19 @@ impl Snapshot {
         }
     }
 
-    /// The shared-memory form. `dropped_late` carries the assembler's late packets; drops
-    /// with no field of their own there (oversize, resync) are in the log line.
+    /// The shared-memory form: every counter of the log line, and the sensor's current mode
+    /// (`info`, None before the first metadata).
     pub fn to_stats(
         &self,
-        sensor_id: u64,
+        info: Option<&SensorInfo>,
         started: Instant,
         latency: Option<&StageLatency>,
     ) -> Stats {
+        let dm = &self.daemon;
         let d = &self.decode;
         let mut s = Stats {
             layout_version: LAYOUT_VERSION,
-            sensor_id,
+            sensor_id: info.map_or(0, |i| i.prod_sn),
             time_ns: SystemTime::now()
                 .duration_since(UNIX_EPOCH)
                 .map_or(0, |t| t.as_nanos() as u64),
@@ -109,7 +116,24 @@ impl Snapshot {
             scans_partial: d.assembly.scans_partial,
             queue_overflows: self.queue_overflows,
             frames_published: self.daemon.frames_published,
-            people: self.daemon.people,
+            people: dm.people,
+            datagrams: self.datagrams,
+            dropped_oversize: self.oversize,
+            dropped_resync: dm.dropped_resync,
+            bad_measurement_ids: d.assembly.bad_measurement_ids,
+            duplicate_columns: d.assembly.duplicate_columns,
+            socket_errors: self.socket_errors,
+            resyncs: dm.resyncs,
+            mode_changes: dm.mode_changes,
+            metadata_reloads: dm.metadata_reloads,
+            metadata_failures: dm.metadata_failures,
+            silences: dm.silences,
+            publish_failures: dm.publish_failures,
+            pipeline_errors: dm.pipeline_errors,
+            columns_per_frame: info.map_or(0, |i| i.columns_per_frame as u32),
+            pixels_per_column: info.map_or(0, |i| i.pixels_per_column as u32),
+            frames_per_s: info.map_or(0, |i| i.fps),
+            init_id: info.map_or(0, |i| i.init_id),
             ..Stats::default()
         };
         if let Some(l) = latency {
@@ -141,7 +165,8 @@ impl Snapshot {
         format!(
             "datagrams={} packets lidar={} imu={} | scans complete={} partial={} | people={} published={} | \
              drops: queue={} kernel={} foreign={} wrong_size={} bad_crc={} unknown_type={} serial={} \
-             init_id={} late={} oversize={} resync={} | resyncs={} silences={} publish_failures={} pipeline_errors={}",
+             init_id={} late={} oversize={} resync={} bad_column_ids={} duplicate_columns={} socket_errors={} | \
+             resyncs={} mode_changes={} metadata_reloads={} metadata_failures={} silences={} publish_failures={} pipeline_errors={}",
             self.datagrams,
             d.lidar_packets,
             d.imu_packets,
@@ -160,7 +185,13 @@ impl Snapshot {
             a.late_packets,
             self.oversize,
             self.daemon.dropped_resync,
+            a.bad_measurement_ids,
+            a.duplicate_columns,
+            self.socket_errors,
             self.daemon.resyncs,
+            self.daemon.mode_changes,
+            self.daemon.metadata_reloads,
+            self.daemon.metadata_failures,
             self.daemon.silences,
             self.daemon.publish_failures,
             self.daemon.pipeline_errors,

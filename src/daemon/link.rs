@@ -1,12 +1,16 @@
 //! The daemon's hold on one sensor: its metadata, the decoder built from it, the pipeline, and
 //! the decision of when to re-read the metadata.
 //!
-//! A sensor that restarts comes back with a new init_id; one that changes mode sends packets
-//! of another size. Either way the decoder rejects everything it gets. When rejected packets
-//! keep arriving and none has been accepted for `input.resync_after_s` (or right away after
-//! a silence), the metadata is read again (file or HTTP) and the decoder rebuilt; the
-//! pipeline too if the geometry changed. Nothing here ever ends the daemon: while no usable
-//! metadata can be had, it retries every `input.metadata_retry_s` and counts what it drops.
+//! A sensor that restarts comes back with a new init_id; one that changes profile or beam
+//! count sends packets of another size. Either way the decoder rejects everything it gets.
+//! A mode change that keeps the packet layout (512x10 -> 1024x10 on the same profile, and a
+//! firmware that keeps its init_id) is accepted packet by packet but does not fit the
+//! geometry: columns past the frame width, packets of a frame already complete, or scans
+//! with a fraction of their columns ([`Fit`]). When rejected or misfitting packets keep
+//! arriving and no good scan has come for `input.resync_after_s` (or right away after a
+//! silence), the metadata is read again (file or HTTP) and the decoder rebuilt; the pipeline
+//! too if the geometry changed. Nothing here ever ends the daemon: while no usable metadata
+//! can be had, it retries every `input.metadata_retry_s` and counts what it drops.
 
 use super::config::{Config, MetadataSource};
 use super::health::add;
@@ -42,6 +46,78 @@ impl MetaSource {
     }
 }
 
+/// Whether the accepted packets fit the decoder's geometry. A scan is good when it has at
+/// least 3/4 of its window's columns (10% loss leaves ~90%; a 1024-wide decoder fed a
+/// 512-wide sensor gets 1/2) and no packet between it and the previous scan was a misfit.
+pub struct Fit {
+    /// Misfit packets and thin scans since the last good scan.
+    pub suspect: u64,
+    /// A misfit since the previous scan was released.
+    since_scan: bool,
+    pub last_good: Instant,
+    /// Assembler anomalies (bad measurement ids + late packets) seen so far.
+    anomalies: u64,
+}
+
+impl Fit {
+    pub fn new(now: Instant) -> Fit {
+        Fit {
+            suspect: 0,
+            since_scan: false,
+            last_good: now,
+            anomalies: 0,
+        }
+    }
+
+    /// Decodes one lidar datagram with `dec`, watching the fit; `on_scan` gets each scan.
+    pub fn decode(
+        &mut self,
+        dec: &mut SensorDecoder,
+        bytes: &[u8],
+        now: Instant,
+        mut on_scan: impl FnMut(&LidarScan),
+    ) -> Result<(), PacketError> {
+        dec.lidar(bytes, |s| {
+            self.scan(s.valid_columns, s.window_columns, now);
+            on_scan(s)
+        })?;
+        let a = dec.stats().assembly;
+        self.packet(a.bad_measurement_ids + a.late_packets);
+        Ok(())
+    }
+
+    /// After each accepted packet: the assembler's running count of columns past the frame
+    /// width and packets of frames already released.
+    fn packet(&mut self, anomalies: u64) {
+        if anomalies > self.anomalies {
+            self.suspect += 1;
+            self.since_scan = true;
+        }
+        self.anomalies = anomalies;
+    }
+
+    /// For each scan released: its valid columns out of the window's.
+    fn scan(&mut self, valid: usize, window: usize, now: Instant) {
+        if valid * 4 < window * 3 {
+            self.suspect += 1;
+        } else if !self.since_scan {
+            self.suspect = 0;
+            self.last_good = now;
+        }
+        self.since_scan = false;
+    }
+}
+
+/// Events of the link, for the health counters.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct LinkCounters {
+    /// Installs whose metadata had another geometry or profile than the running one.
+    pub mode_changes: u64,
+    /// Successful metadata reads after the first.
+    pub metadata_reloads: u64,
+    pub metadata_failures: u64,
+}
+
 /// A failure that must end the daemon: the first pipeline could not be built (bad model or
 /// body model file), which no retry will fix.
 #[derive(Debug, thiserror::Error)]
@@ -74,6 +150,8 @@ pub struct Link {
     building: Option<Build>,
     /// Decoders installed: the first, then one per resync.
     pub installs: u64,
+    fit: Fit,
+    pub counters: LinkCounters,
 }
 
 struct Build {
@@ -135,6 +213,8 @@ impl Link {
             quiet: false,
             building: None,
             installs: 0,
+            fit: Fit::new(now),
+            counters: LinkCounters::default(),
         }
     }
 
@@ -206,6 +286,10 @@ impl Link {
             Ok(p) => {
                 self.pipeline = Some(p);
                 if b.new_sensor {
+                    tracing::info!(
+                        "pipeline ready for {}; decoding its packets",
+                        describe(&b.info)
+                    );
                     self.use_decoder(b.info);
                 } else {
                     tracing::info!("new pipeline tunables in effect");
@@ -235,7 +319,7 @@ impl Link {
             return false;
         };
         let mut on_scan = on_scan;
-        match dec.lidar(bytes, |s| on_scan(pipe, s)) {
+        match self.fit.decode(dec, bytes, now, |s| on_scan(pipe, s)) {
             Ok(()) => {
                 self.last_accepted = now;
                 self.rejected = 0;
@@ -290,8 +374,10 @@ impl Link {
         let due = match &self.decoder {
             None => true,
             Some(_) => {
-                self.rejected > 0
-                    && (self.after_silence || now - self.last_accepted >= self.resync_after)
+                let overdue =
+                    |since: Instant| self.after_silence || now - since >= self.resync_after;
+                (self.rejected > 0 && overdue(self.last_accepted))
+                    || (self.fit.suspect > 0 && overdue(self.fit.last_good))
             }
         };
         if !due {
@@ -299,9 +385,30 @@ impl Link {
         }
         self.next_attempt = now + self.retry;
         let name = self.source.name();
+        if self.decoder.is_some() {
+            let why = if self.rejected > 0 {
+                format!("{} lidar packets rejected", self.rejected)
+            } else {
+                format!(
+                    "{} packets or scans that do not fit the running mode",
+                    self.fit.suspect
+                )
+            };
+            if self.quiet {
+                tracing::debug!("{why}: re-reading {name}");
+            } else {
+                tracing::info!("{why}: re-reading {name}");
+            }
+        }
         let mut info = match self.source.read() {
-            Ok(i) => i,
+            Ok(i) => {
+                if self.info.is_some() {
+                    self.counters.metadata_reloads += 1;
+                }
+                i
+            }
             Err(e) => {
+                self.counters.metadata_failures += 1;
                 self.log(format!(
                     "sensor metadata unavailable ({e}); retrying every {:.1} s",
                     self.retry.as_secs_f64()
@@ -315,14 +422,25 @@ impl Link {
                     && self.last_error == Some(PacketError::InitIdMismatch)
                     && self.observed_init_id.is_some_and(|id| id != info.init_id);
                 if !adopt {
+                    let what = if self.rejected > 0 {
+                        format!(
+                            "{} packets rejected ({}, {} bytes)",
+                            self.rejected,
+                            self.last_error.map_or("-".to_string(), |e| e.to_string()),
+                            self.observed_size
+                        )
+                    } else {
+                        format!(
+                            "{} packets past the {}x{} frame or scans with under 3/4 of their columns (another mode, or heavy loss)",
+                            self.fit.suspect, old.pixels_per_column, old.columns_per_frame
+                        )
+                    };
                     self.log(format!(
-                        "{} packets rejected ({}, {} bytes) but {name} is unchanged; retrying every {:.1} s",
-                        self.rejected,
-                        self.last_error.map_or("-".to_string(), |e| e.to_string()),
-                        self.observed_size,
+                        "{what} but {name} is unchanged; retrying every {:.1} s",
                         self.retry.as_secs_f64()
                     ));
                     self.rejected = 0;
+                    self.fit.suspect = 0;
                     return Ok(false);
                 }
                 // A metadata file does not follow a sensor's reboot; its calibration still
@@ -373,11 +491,14 @@ impl Link {
                     info.init_id
                 )
             }
-            Some(old) => tracing::warn!(
-                "sensor changed: {} -> {}; rebuilding decoder and pipeline",
-                describe(old),
-                describe(&info)
-            ),
+            Some(old) => {
+                self.counters.mode_changes += 1;
+                tracing::warn!(
+                    "sensor changed mode: {} -> {}; rebuilding decoder, lookup table and pipeline",
+                    describe(old),
+                    describe(&info)
+                )
+            }
         }
         if same_geometry && self.pipeline.is_some() {
             self.use_decoder(info);
@@ -413,6 +534,7 @@ impl Link {
         self.last_error = None;
         self.quiet = false;
         self.last_accepted = Instant::now();
+        self.fit = Fit::new(self.last_accepted);
     }
 
     fn retire_decoder(&mut self) {

@@ -34,6 +34,11 @@ impl Output {
         }
     }
 
+    /// Whether READY went to systemd (after the first processed scan).
+    pub fn ready_sent(&self) -> bool {
+        self.ready_sent
+    }
+
     /// Runs one scan through the pipeline and publishes the result. `dequeued` is when the
     /// packet that completed the scan left the queue; `received_ns` when the kernel got it
     /// (CLOCK_REALTIME), so the published latency includes the time spent queued.
@@ -98,7 +103,12 @@ impl Output {
             self.ready_sent = true;
             tracing::info!("first scan processed (frame {}): ready", scan.frame_id);
             // Not under systemd (no NOTIFY_SOCKET), this does nothing.
-            if let Err(e) = sd_notify::notify(&[sd_notify::NotifyState::Ready]) {
+            let status = format!("publishing frames of {}x{}", scan.h, scan.w);
+            let states = [
+                sd_notify::NotifyState::Ready,
+                sd_notify::NotifyState::Status(&status),
+            ];
+            if let Err(e) = sd_notify::notify(&states) {
                 tracing::warn!("sd_notify READY: {e}");
             }
         }

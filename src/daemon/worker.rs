@@ -94,6 +94,9 @@ impl Worker {
                     if self.silent {
                         self.silent = false;
                         tracing::info!("sensor data again");
+                        let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(
+                            "sensor data again",
+                        )]);
                     }
                     self.packet(&p.buf, p.stream, now, p.timestamp_ns);
                     self.reader.recycle(p.buf);
@@ -137,6 +140,7 @@ impl Worker {
                 "no data from the sensor for {:.1} s; releasing the scan in progress",
                 silence.as_secs_f64()
             );
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Status("sensor silent")]);
             let out = &mut self.out;
             let t = crate::daemon::output::realtime_ns();
             self.link.silence(|pipe, scan| out.scan(pipe, scan, now, t));
@@ -146,7 +150,7 @@ impl Worker {
             self.next_stats = now + Duration::from_secs_f64(self.cfg.health.stats_interval_s);
             let snap = self.snapshot();
             let stats = snap.to_stats(
-                self.link.sensor_id(),
+                self.link.info.as_ref(),
                 self.started,
                 self.link.pipeline.as_ref().map(|p| &p.latency),
             );
@@ -173,6 +177,10 @@ impl Worker {
     pub fn snapshot(&self) -> Snapshot {
         let mut c = self.out.counters;
         c.resyncs = self.link.installs.saturating_sub(1);
+        let l = self.link.counters;
+        c.mode_changes = l.mode_changes;
+        c.metadata_reloads = l.metadata_reloads;
+        c.metadata_failures = l.metadata_failures;
         Snapshot::take(&self.reader.counters, self.link.stats(), c)
     }
 
@@ -235,7 +243,11 @@ impl Worker {
                 }
             }
         }
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+        // READY only ever follows the first processed scan: a reload before it must not
+        // declare the daemon up.
+        if self.out.ready_sent() {
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+        }
     }
 
     /// Stop reading, finish the scan in flight (what is queued, then the partial scan),
@@ -259,7 +271,7 @@ impl Worker {
             .flush(|pipe, scan| out.scan(pipe, scan, Instant::now(), t));
         let snap = self.snapshot();
         let stats = snap.to_stats(
-            self.link.sensor_id(),
+            self.link.info.as_ref(),
             self.started,
             self.link.pipeline.as_ref().map(|p| &p.latency),
         );

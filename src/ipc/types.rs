@@ -5,7 +5,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bumped whenever a field is added, removed, resized or moved.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 /// Persons per frame: more people than this in one scan are dropped (lowest confidence first).
 pub const MAX_PERSONS: usize = 32;
 pub const NUM_JOINTS: usize = 24;
@@ -126,6 +126,38 @@ pub struct Stats {
     /// Per stage (order of [`STAGES`]): p50 and p99 latency in microseconds since start.
     pub latency_p50_us: [f32; 6],
     pub latency_p99_us: [f32; 6],
+    // Version 2: every other drop reason and event the daemon counts, and the sensor's mode.
+    /// Datagrams the reader took off the socket (every one is counted once below or above:
+    /// foreign, queue overflow, decoded lidar/IMU, or dropped while resyncing).
+    pub datagrams: u64,
+    /// Datagrams longer than the receive buffer (truncated by the kernel, dropped).
+    pub dropped_oversize: u64,
+    /// Sensor datagrams dropped while no metadata matched them (start-up, restart, mode change).
+    pub dropped_resync: u64,
+    /// Columns with a measurement id past the frame width (a sensor in another mode).
+    pub bad_measurement_ids: u64,
+    /// Columns received twice within one frame.
+    pub duplicate_columns: u64,
+    /// recvmsg/poll failures (the reader carries on).
+    pub socket_errors: u64,
+    /// Decoders replaced after the first: sensor restarts (new init_id) and mode changes.
+    pub resyncs: u64,
+    /// Resyncs whose metadata had another geometry or profile (new decoder, table and pipeline).
+    pub mode_changes: u64,
+    /// Metadata reads after the first that succeeded (whether or not anything had changed).
+    pub metadata_reloads: u64,
+    /// Metadata reads that failed (sensor unreachable, bad JSON); retried.
+    pub metadata_failures: u64,
+    /// Times the sensor went silent for `input.silence_timeout_s`.
+    pub silences: u64,
+    pub publish_failures: u64,
+    /// Scans the pipeline failed on (skipped).
+    pub pipeline_errors: u64,
+    /// The mode the decoder runs now (0 before the first metadata).
+    pub columns_per_frame: u32,
+    pub pixels_per_column: u32,
+    pub frames_per_s: u32,
+    pub init_id: u32,
 }
 
 /// Sizes and field offsets of every message type, as JSON, for foreign-language clients.
@@ -168,17 +200,7 @@ pub fn layout_json() -> serde_json::Value {
         },
         "Stats": {
             "size": size_of::<Stats>(),
-            "offsets": {
-                "layout_version": offset_of!(Stats, layout_version),
-                "sensor_id": offset_of!(Stats, sensor_id),
-                "time_ns": offset_of!(Stats, time_ns),
-                "uptime_ns": offset_of!(Stats, uptime_ns),
-                "lidar_packets": offset_of!(Stats, lidar_packets),
-                "frames_published": offset_of!(Stats, frames_published),
-                "people": offset_of!(Stats, people),
-                "latency_p50_us": offset_of!(Stats, latency_p50_us),
-                "latency_p99_us": offset_of!(Stats, latency_p99_us),
-            }
+            "offsets": stats_offsets(),
         },
         "type_names": {
             "Person": "livehps::Person",
@@ -187,4 +209,62 @@ pub fn layout_json() -> serde_json::Value {
             "Stats": "livehps::Stats",
         }
     })
+}
+
+/// Offsets of every [`Stats`] field (one object: json! would recurse too deep for them).
+fn stats_offsets() -> serde_json::Value {
+    use core::mem::offset_of;
+    let fields = [
+        ("layout_version", offset_of!(Stats, layout_version)),
+        ("_reserved", offset_of!(Stats, _reserved)),
+        ("sensor_id", offset_of!(Stats, sensor_id)),
+        ("time_ns", offset_of!(Stats, time_ns)),
+        ("uptime_ns", offset_of!(Stats, uptime_ns)),
+        ("lidar_packets", offset_of!(Stats, lidar_packets)),
+        ("imu_packets", offset_of!(Stats, imu_packets)),
+        ("dropped_wrong_size", offset_of!(Stats, dropped_wrong_size)),
+        ("dropped_bad_crc", offset_of!(Stats, dropped_bad_crc)),
+        (
+            "dropped_unknown_type",
+            offset_of!(Stats, dropped_unknown_type),
+        ),
+        ("dropped_serial", offset_of!(Stats, dropped_serial)),
+        ("dropped_init_id", offset_of!(Stats, dropped_init_id)),
+        ("dropped_foreign", offset_of!(Stats, dropped_foreign)),
+        ("dropped_late", offset_of!(Stats, dropped_late)),
+        ("kernel_drops", offset_of!(Stats, kernel_drops)),
+        ("scans_complete", offset_of!(Stats, scans_complete)),
+        ("scans_partial", offset_of!(Stats, scans_partial)),
+        ("queue_overflows", offset_of!(Stats, queue_overflows)),
+        ("frames_published", offset_of!(Stats, frames_published)),
+        ("people", offset_of!(Stats, people)),
+        ("latency_p50_us", offset_of!(Stats, latency_p50_us)),
+        ("latency_p99_us", offset_of!(Stats, latency_p99_us)),
+        ("datagrams", offset_of!(Stats, datagrams)),
+        ("dropped_oversize", offset_of!(Stats, dropped_oversize)),
+        ("dropped_resync", offset_of!(Stats, dropped_resync)),
+        (
+            "bad_measurement_ids",
+            offset_of!(Stats, bad_measurement_ids),
+        ),
+        ("duplicate_columns", offset_of!(Stats, duplicate_columns)),
+        ("socket_errors", offset_of!(Stats, socket_errors)),
+        ("resyncs", offset_of!(Stats, resyncs)),
+        ("mode_changes", offset_of!(Stats, mode_changes)),
+        ("metadata_reloads", offset_of!(Stats, metadata_reloads)),
+        ("metadata_failures", offset_of!(Stats, metadata_failures)),
+        ("silences", offset_of!(Stats, silences)),
+        ("publish_failures", offset_of!(Stats, publish_failures)),
+        ("pipeline_errors", offset_of!(Stats, pipeline_errors)),
+        ("columns_per_frame", offset_of!(Stats, columns_per_frame)),
+        ("pixels_per_column", offset_of!(Stats, pixels_per_column)),
+        ("frames_per_s", offset_of!(Stats, frames_per_s)),
+        ("init_id", offset_of!(Stats, init_id)),
+    ];
+    serde_json::Value::Object(
+        fields
+            .iter()
+            .map(|(k, v)| (k.to_string(), serde_json::Value::from(*v)))
+            .collect(),
+    )
 }

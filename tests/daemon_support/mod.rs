@@ -98,6 +98,90 @@ pub fn capture() -> (PathBuf, PathBuf) {
     (pcap, meta)
 }
 
+/// The same scene (scenes/test-small.toml) simulated with the sensor in another lidar mode
+/// (e.g. "1024x10"): (capture.pcap, metadata.json), made once.
+pub fn capture_in_mode(mode: &str) -> (PathBuf, PathBuf) {
+    let dir = work_dir().join(format!("sim-{mode}"));
+    let (pcap, meta) = (dir.join("capture.pcap"), dir.join("metadata.json"));
+    if !(pcap.is_file() && meta.is_file()) {
+        let text = std::fs::read_to_string(root().join("scenes/test-small.toml"))
+            .expect("scenes/test-small.toml");
+        // Line edits (the TOML writer here has no arrays of tables): the mode, and the body
+        // model's path made absolute for the scene's new directory.
+        let body = root().join("models/body/open-body.npz");
+        let mut out = String::new();
+        let mut edited = 0;
+        for line in text.lines() {
+            let line = if line.starts_with("mode = ") {
+                edited += 1;
+                format!("mode = {mode:?}")
+            } else if line.starts_with("body_model = ") {
+                edited += 1;
+                format!("body_model = {:?}", body.to_str().expect("utf-8 path"))
+            } else {
+                line.to_string()
+            };
+            out.push_str(&line);
+            out.push('\n');
+        }
+        assert_eq!(
+            edited, 2,
+            "scenes/test-small.toml: mode and body_model lines"
+        );
+        std::fs::create_dir_all(&dir).expect("dir");
+        let scene = dir.join("scene.toml");
+        std::fs::write(&scene, out).expect("write scene");
+        let st = Command::new(env!("CARGO_BIN_EXE_livehps"))
+            .args(["simulate", "--scene"])
+            .arg(&scene)
+            .arg("--out")
+            .arg(&dir)
+            .status()
+            .expect("run livehps simulate");
+        assert!(st.success(), "livehps simulate {mode} failed");
+    }
+    (pcap, meta)
+}
+
+/// Config edits shared by the loopback tests: loopback ports, the test model, a unique
+/// sensor name, a counter line every second, a short background warm-up.
+pub fn base_edits(lp: u16, ip: u16, model: &Path, name: &str) -> Vec<(&'static str, String)> {
+    let q = |s: &str| format!("{s:?}");
+    vec![
+        ("input.bind", q("127.0.0.1")),
+        ("input.lidar_port", lp.to_string()),
+        ("input.imu_port", ip.to_string()),
+        ("pipeline.model", q(model.to_str().expect("utf-8 path"))),
+        (
+            "pipeline.body_model",
+            q(root()
+                .join("models/body/open-body.npz")
+                .to_str()
+                .expect("utf-8 path")),
+        ),
+        ("ipc.sensor_name", q(name)),
+        ("health.log_interval_s", "1.0".into()),
+        ("pipeline.perception.bg_learn_scans", "5".into()),
+    ]
+}
+
+/// Waits until the daemon's counter line shows `key` >= `min`; returns the value.
+pub fn wait_counter(d: &proc::Proc, key: &str, min: u64, timeout: std::time::Duration) -> u64 {
+    let t0 = std::time::Instant::now();
+    loop {
+        let v = d.counters("published=").get(key).copied().unwrap_or(0);
+        if v >= min {
+            return v;
+        }
+        assert!(
+            t0.elapsed() < timeout,
+            "{key} stayed below {min}:\n{}",
+            d.lines().join("\n")
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+}
+
 /// A UDP port free right now on 127.0.0.1 (and the next one, for the IMU).
 pub fn free_port_pair() -> (u16, u16) {
     for _ in 0..50 {

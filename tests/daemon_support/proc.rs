@@ -15,8 +15,14 @@ pub struct Proc {
 
 impl Proc {
     pub fn spawn(name: &'static str, args: &[&str]) -> Proc {
+        Proc::spawn_env(name, args, &[])
+    }
+
+    /// [`Proc::spawn`] with extra environment variables (NOTIFY_SOCKET, as systemd sets).
+    pub fn spawn_env(name: &'static str, args: &[&str], env: &[(&str, &str)]) -> Proc {
         let mut child = Command::new(env!("CARGO_BIN_EXE_livehps"))
             .args(args)
+            .envs(env.iter().copied())
             .current_dir(super::root())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -50,9 +56,14 @@ impl Proc {
     }
 
     pub fn daemon(config: &Path) -> Proc {
-        Proc::spawn(
+        Proc::daemon_env(config, &[])
+    }
+
+    pub fn daemon_env(config: &Path, env: &[(&str, &str)]) -> Proc {
+        Proc::spawn_env(
             "daemon",
             &["run", "--config", config.to_str().expect("utf-8 path")],
+            env,
         )
     }
 

@@ -289,9 +289,11 @@ fn sensor_mode_change_mid_stream_is_followed() {
     };
     // The same scene with the sensor at 512x10 and at 1024x10: the same profile and beam
     // count, so the packets have the same size, and the same init_id in both (the hard case:
-    // only the columns give the change away, nothing the decoder rejects).
+    // only the columns give the change away, nothing the decoder rejects). Then a profile
+    // change, whose packets are of another size (all rejected until the resync).
     let (pcap_512, meta_512) = capture();
     let (pcap_1024, meta_1024) = capture_in_mode("1024x10");
+    let (pcap_low, meta_low) = capture_variant("512x10", "RNG15_RFL8_NIR8");
     let (lp, ip) = free_port_pair();
     let name = unique_name("mode");
     let args = ["--loop", "--init-id", "333"];
@@ -316,9 +318,21 @@ fn sensor_mode_change_mid_stream_is_followed() {
     // Each change: the sensor is reconfigured (the emulator comes back on the same HTTP
     // address in the other mode); the daemon must re-read the metadata, rebuild for the new
     // geometry and publish again, and the stats say so.
+    let (single, low) = ("RNG19_RFL8_SIG16_NIR16", "RNG15_RFL8_NIR8");
     for (k, (pcap, meta, from, to)) in [
-        (&pcap_1024, &meta_1024, "512x10", "1024x10"),
-        (&pcap_512, &meta_512, "1024x10", "512x10"),
+        (
+            &pcap_1024,
+            &meta_1024,
+            ("512x10", single),
+            ("1024x10", single),
+        ),
+        (
+            &pcap_512,
+            &meta_512,
+            ("1024x10", single),
+            ("512x10", single),
+        ),
+        (&pcap_low, &meta_low, ("512x10", single), ("512x10", low)),
     ]
     .into_iter()
     .enumerate()
@@ -336,17 +350,18 @@ fn sensor_mode_change_mid_stream_is_followed() {
             .nth(k)
             .unwrap_or_default();
         let (old, new) = line.split_once(" -> ").unwrap_or_default();
+        let label = |(mode, profile): (&str, &str)| format!(" {mode} {profile} ");
         assert!(
-            old.contains(&format!(" {from} ")) && new.contains(&format!(" {to} ")),
+            old.contains(&label(from)) && new.contains(&label(to)),
             "{line}"
         );
-        let width: u32 = to.split('x').next().and_then(|w| w.parse().ok()).unwrap();
+        let width: u32 = to.0.split('x').next().and_then(|w| w.parse().ok()).unwrap();
         let at_change = wait_counter(&d, "mode_changes", n, Duration::from_secs(60));
         assert_eq!(at_change, n, "one mode change counted per change");
         let resumed = d.counters("published=")["published"];
         wait_counter(&d, "published", resumed + 10, Duration::from_secs(60));
         eprintln!(
-            "{from} -> {to}: noticed and rebuilt, publishing again {:.1} s after the emulator restarted",
+            "{from:?} -> {to:?}: noticed and rebuilt, publishing again {:.1} s after the emulator restarted",
             t0.elapsed().as_secs_f64()
         );
         let s = stats_until(&sub, Duration::from_secs(10), |s| {
@@ -357,9 +372,11 @@ fn sensor_mode_change_mid_stream_is_followed() {
         assert!(matches!(d.child.try_wait(), Ok(None)), "the daemon exited");
     }
     // What the 512-wide decoder saw of the 1024-wide sensor: packets of frames already
-    // complete (late) or columns past its width, all counted, none fatal.
+    // complete (late) or columns past its width; then packets of the new profile's size.
+    // All counted, none fatal.
     let c = d.counters("published=");
     assert!(c["late"] + c["bad_column_ids"] > 0, "{c:?}");
+    assert!(c["wrong_size"] > 0, "{c:?}");
     // `livehps status` shows the mode and the events.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_livehps"))
         .args(["status", "--sensor", &name])
@@ -371,7 +388,7 @@ fn sensor_mode_change_mid_stream_is_followed() {
         text.contains("mode         512x10 (32 beams), init_id 333"),
         "{text}"
     );
-    assert!(text.contains("mode_changes 2"), "{text}");
+    assert!(text.contains("mode_changes 3"), "{text}");
     drop(sub);
     emu.stop();
     d.signal(libc::SIGTERM);

@@ -101,13 +101,18 @@ pub fn capture() -> (PathBuf, PathBuf) {
 /// The same scene (scenes/test-small.toml) simulated with the sensor in another lidar mode
 /// (e.g. "1024x10"): (capture.pcap, metadata.json), made once.
 pub fn capture_in_mode(mode: &str) -> (PathBuf, PathBuf) {
-    let dir = work_dir().join(format!("sim-{mode}"));
+    capture_variant(mode, "RNG19_RFL8_SIG16_NIR16")
+}
+
+/// [`capture_in_mode`] with another lidar profile too.
+pub fn capture_variant(mode: &str, profile: &str) -> (PathBuf, PathBuf) {
+    let dir = work_dir().join(format!("sim-{mode}-{profile}"));
     let (pcap, meta) = (dir.join("capture.pcap"), dir.join("metadata.json"));
     if !(pcap.is_file() && meta.is_file()) {
         let text = std::fs::read_to_string(root().join("scenes/test-small.toml"))
             .expect("scenes/test-small.toml");
-        // Line edits (the TOML writer here has no arrays of tables): the mode, and the body
-        // model's path made absolute for the scene's new directory.
+        // Line edits (the TOML writer here has no arrays of tables): mode and profile, and the
+        // body model's path made absolute for the scene's new directory.
         let body = root().join("models/body/open-body.npz");
         let mut out = String::new();
         let mut edited = 0;
@@ -115,6 +120,9 @@ pub fn capture_in_mode(mode: &str) -> (PathBuf, PathBuf) {
             let line = if line.starts_with("mode = ") {
                 edited += 1;
                 format!("mode = {mode:?}")
+            } else if line.starts_with("profile = ") {
+                edited += 1;
+                format!("profile = {profile:?}")
             } else if line.starts_with("body_model = ") {
                 edited += 1;
                 format!("body_model = {:?}", body.to_str().expect("utf-8 path"))
@@ -125,8 +133,8 @@ pub fn capture_in_mode(mode: &str) -> (PathBuf, PathBuf) {
             out.push('\n');
         }
         assert_eq!(
-            edited, 2,
-            "scenes/test-small.toml: mode and body_model lines"
+            edited, 3,
+            "scenes/test-small.toml: mode, profile and body_model lines"
         );
         std::fs::create_dir_all(&dir).expect("dir");
         let scene = dir.join("scene.toml");

@@ -302,3 +302,83 @@ fn notify_ready_after_first_scan_watchdog_through_silence_and_stopping() {
     emu.stop();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+#[cfg(all(feature = "ipc", feature = "inference"))]
+fn watchdog_is_fed_while_the_sensor_http_api_hangs() {
+    use daemon_support::proc::Proc;
+    use daemon_support::*;
+    use std::time::{Duration, Instant};
+    let Some(model) = model() else {
+        eprintln!(
+            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
+        );
+        return;
+    };
+    // A "sensor" whose HTTP API accepts connections and never answers: each metadata read
+    // takes the full sensor.http_timeout_s (5 s), longer than the watchdog period (2 s).
+    let api = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let host = api.local_addr().unwrap().to_string();
+    std::thread::spawn(move || {
+        let mut held = Vec::new();
+        for c in api.incoming().flatten() {
+            held.push(c);
+        }
+    });
+    let (lp, ip) = free_port_pair();
+    let name = unique_name("hang");
+    let dir = work_dir().join(&name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let notify = NotifyLog::bind(dir.join("notify.sock"));
+    let q = |s: &str| format!("{s:?}");
+    let mut edits = base_edits(lp, ip, &model, &name);
+    edits.push(("sensor.host", q(&host)));
+    edits.push(("sensor.metadata", q("http")));
+    edits.push(("sensor.http_timeout_s", "5.0".into()));
+    let cfg = config_from_example(&dir, "livehps.toml", &edits);
+    let sock = notify.path.to_str().unwrap().to_string();
+    let t0 = Instant::now();
+    let mut d = Proc::daemon_env(
+        &cfg,
+        &[("NOTIFY_SOCKET", &sock), ("WATCHDOG_USEC", "2000000")],
+    );
+    d.wait_for("sensor metadata unavailable", 1, Duration::from_secs(30));
+    assert!(
+        t0.elapsed() >= Duration::from_secs(5),
+        "the read did not wait for its timeout"
+    );
+    // The next read is under way (retries every 2 s): let it hang a while too.
+    std::thread::sleep(Duration::from_secs(3));
+    let pings: Vec<Instant> = notify
+        .all()
+        .into_iter()
+        .filter(|(_, m)| m.lines().any(|l| l == "WATCHDOG=1"))
+        .map(|(t, _)| t)
+        .collect();
+    let gaps: Vec<f64> = pings
+        .windows(2)
+        .map(|w| (w[1] - w[0]).as_secs_f64())
+        .collect();
+    eprintln!("watchdog pings: {}, gaps (s): {gaps:.2?}", pings.len());
+    assert!(
+        pings.len() >= 5,
+        "{} pings in {:?}",
+        pings.len(),
+        t0.elapsed()
+    );
+    // systemd would kill the daemon after 2 s without one.
+    let worst = gaps.iter().cloned().fold(0.0, f64::max);
+    assert!(worst < 2.0, "a {worst:.2} s gap between watchdog pings");
+    assert_eq!(
+        notify.count("READY=1"),
+        0,
+        "READY without a sensor: {:?}",
+        notify.all()
+    );
+    // SIGTERM with a read in flight: still exit 0 within 2 s.
+    d.signal(libc::SIGTERM);
+    let (st, took) = d.wait_exit(Duration::from_secs(10));
+    assert!(st.is_some_and(|s| s.success()), "{}", d.lines().join("\n"));
+    assert!(took < Duration::from_secs(2), "exit took {took:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

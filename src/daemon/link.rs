@@ -23,6 +23,7 @@ use crate::pipeline::{Pipeline, PipelineConfig};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+#[derive(Clone)]
 struct MetaSource {
     kind: MetadataSource,
     host: String,
@@ -150,6 +151,9 @@ pub struct Link {
     building: Option<Build>,
     /// Decoders installed: the first, then one per resync.
     pub installs: u64,
+    /// A metadata read in flight, off the pipeline thread: an HTTP read may take twice
+    /// `sensor.http_timeout_s` (connect, then response), which must not starve the watchdog.
+    fetching: Option<std::thread::JoinHandle<Result<SensorInfo, String>>>,
     fit: Fit,
     pub counters: LinkCounters,
 }
@@ -213,6 +217,7 @@ impl Link {
             quiet: false,
             building: None,
             installs: 0,
+            fetching: None,
             fit: Fit::new(now),
             counters: LinkCounters::default(),
         }
@@ -368,39 +373,24 @@ impl Link {
         if self.finish_build()? {
             return Ok(true);
         }
-        if self.building.is_some() || now < self.next_attempt {
+        if self.building.is_some() {
             return Ok(false);
         }
-        let due = match &self.decoder {
-            None => true,
-            Some(_) => {
-                let overdue =
-                    |since: Instant| self.after_silence || now - since >= self.resync_after;
-                (self.rejected > 0 && overdue(self.last_accepted))
-                    || (self.fit.suspect > 0 && overdue(self.fit.last_good))
+        let read = match self.fetching.take() {
+            Some(h) if !h.is_finished() => {
+                self.fetching = Some(h);
+                return Ok(false);
+            }
+            Some(h) => h
+                .join()
+                .unwrap_or_else(|_| Err("the metadata read panicked".into())),
+            None => {
+                self.start_read(now);
+                return Ok(false);
             }
         };
-        if !due {
-            return Ok(false);
-        }
-        self.next_attempt = now + self.retry;
         let name = self.source.name();
-        if self.decoder.is_some() {
-            let why = if self.rejected > 0 {
-                format!("{} lidar packets rejected", self.rejected)
-            } else {
-                format!(
-                    "{} packets or scans that do not fit the running mode",
-                    self.fit.suspect
-                )
-            };
-            if self.quiet {
-                tracing::debug!("{why}: re-reading {name}");
-            } else {
-                tracing::info!("{why}: re-reading {name}");
-            }
-        }
-        let mut info = match self.source.read() {
+        let mut info = match read {
             Ok(i) => {
                 if self.info.is_some() {
                     self.counters.metadata_reloads += 1;
@@ -421,6 +411,10 @@ impl Link {
                 let adopt = self.source.kind == MetadataSource::File
                     && self.last_error == Some(PacketError::InitIdMismatch)
                     && self.observed_init_id.is_some_and(|id| id != info.init_id);
+                if !adopt && self.rejected == 0 && self.fit.suspect == 0 {
+                    // The packets fit again while the read was in flight.
+                    return Ok(false);
+                }
                 if !adopt {
                     let what = if self.rejected > 0 {
                         format!(
@@ -454,6 +448,50 @@ impl Link {
             }
         }
         self.install(info, &name).map(|()| true)
+    }
+
+    /// Starts a metadata read when one is due (start, or packets that stopped fitting).
+    fn start_read(&mut self, now: Instant) {
+        if now < self.next_attempt {
+            return;
+        }
+        let due = match &self.decoder {
+            None => true,
+            Some(_) => {
+                let overdue =
+                    |since: Instant| self.after_silence || now - since >= self.resync_after;
+                (self.rejected > 0 && overdue(self.last_accepted))
+                    || (self.fit.suspect > 0 && overdue(self.fit.last_good))
+            }
+        };
+        if !due {
+            return;
+        }
+        self.next_attempt = now + self.retry;
+        let name = self.source.name();
+        if self.decoder.is_some() {
+            let why = if self.rejected > 0 {
+                format!("{} lidar packets rejected", self.rejected)
+            } else {
+                format!(
+                    "{} packets or scans that do not fit the running mode",
+                    self.fit.suspect
+                )
+            };
+            if self.quiet {
+                tracing::debug!("{why}: re-reading {name}");
+            } else {
+                tracing::info!("{why}: re-reading {name}");
+            }
+        }
+        let src = self.source.clone();
+        match std::thread::Builder::new()
+            .name("livehps-metadata".into())
+            .spawn(move || src.read())
+        {
+            Ok(h) => self.fetching = Some(h),
+            Err(e) => self.log(format!("cannot start the metadata read: {e}; retrying")),
+        }
     }
 
     fn log(&mut self, msg: String) {

@@ -39,6 +39,8 @@ pub struct Worker {
     started: Instant,
     last_packet: Instant,
     silent: bool,
+    /// Any datagram from the sensor since start.
+    heard: bool,
     next_stats: Instant,
     next_log: Instant,
     watchdog: Option<(Duration, Instant)>,
@@ -73,6 +75,7 @@ impl Worker {
             started: now,
             last_packet: now,
             silent: false,
+            heard: false,
             watchdog,
         }
     }
@@ -91,6 +94,7 @@ impl Worker {
             match got {
                 Ok(p) => {
                     self.last_packet = now;
+                    self.heard = true;
                     if self.silent {
                         self.silent = false;
                         tracing::info!("sensor data again");
@@ -136,10 +140,17 @@ impl Worker {
         if !self.silent && now - self.last_packet >= silence {
             self.silent = true;
             self.out.counters.silences += 1;
-            tracing::warn!(
-                "no data from the sensor for {:.1} s; releasing the scan in progress",
-                silence.as_secs_f64()
-            );
+            if self.heard {
+                tracing::warn!(
+                    "no data from the sensor for {:.1} s; releasing the scan in progress",
+                    silence.as_secs_f64()
+                );
+            } else {
+                tracing::warn!(
+                    "no data from the sensor for {:.1} s (nothing received yet)",
+                    silence.as_secs_f64()
+                );
+            }
             let _ = sd_notify::notify(&[sd_notify::NotifyState::Status("sensor silent")]);
             let out = &mut self.out;
             let t = crate::daemon::output::realtime_ns();

@@ -22,10 +22,13 @@ struct Outcome {
     good: u64,
     suspect: u64,
     accepted: u64,
+    /// What the daemon asks before re-reading the metadata (with no time limit here).
+    misfits: bool,
 }
 
-/// Decodes every lidar packet of `pcap` (but every `drop_every`-th) with `meta`'s decoder.
-fn feed(pcap: &Path, meta: &Path, drop_every: Option<u64>) -> Outcome {
+/// Decodes the lidar packets of `pcap` (but those `lose` picks by their 1-based index) with
+/// `meta`'s decoder.
+fn feed(pcap: &Path, meta: &Path, lose: impl Fn(u64) -> bool) -> Outcome {
     let info = SensorInfo::from_file(meta).expect("metadata");
     let port = info.udp_port_lidar;
     let opts = DecodeOptions {
@@ -50,7 +53,7 @@ fn feed(pcap: &Path, meta: &Path, drop_every: Option<u64>) -> Outcome {
             continue;
         }
         n += 1;
-        if drop_every.is_some_and(|k| n % k == 0) {
+        if lose(n) {
             continue;
         }
         now += Duration::from_millis(1);
@@ -66,6 +69,7 @@ fn feed(pcap: &Path, meta: &Path, drop_every: Option<u64>) -> Outcome {
         good,
         suspect: fit.suspect,
         accepted: dec.stats().accepted_lidar,
+        misfits: fit.misfits(now, Duration::ZERO),
     }
 }
 
@@ -74,16 +78,17 @@ fn fit_tells_a_mode_change_from_packet_loss() {
     let (pcap_512, meta_512) = daemon_support::capture();
     let (pcap_1024, meta_1024) = daemon_support::capture_in_mode("1024x10");
 
-    let same = feed(&pcap_512, &meta_512, None);
+    let same = feed(&pcap_512, &meta_512, |_| false);
     assert!(same.scans >= 4, "{} scans", same.scans);
     assert_eq!(
         (same.suspect, same.good),
         (0, same.scans),
         "matching metadata"
     );
+    assert!(!same.misfits);
 
     // 10% loss: scans are partial but good; nothing suspect at the end.
-    let lossy = feed(&pcap_512, &meta_512, Some(10));
+    let lossy = feed(&pcap_512, &meta_512, |n| n % 10 == 0);
     assert!(
         lossy.good + 1 >= lossy.scans,
         "{} good of {}",
@@ -91,13 +96,31 @@ fn fit_tells_a_mode_change_from_packet_loss() {
         lossy.scans
     );
     assert_eq!(lossy.suspect, 0, "10% loss is no mode change");
+    assert!(!lossy.misfits);
+
+    // Bursts that take the second half of every other frame (32 packets a frame): those
+    // scans look narrow, but good ones come between, so it is no mode change either.
+    let bursts = feed(&pcap_512, &meta_512, |n| {
+        (17..=32).contains(&((n - 1) % 64 + 1))
+    });
+    eprintln!(
+        "bursts: {} scans, {} good, suspect {}",
+        bursts.scans, bursts.good, bursts.suspect
+    );
+    assert!(
+        bursts.good >= 2 && bursts.good < bursts.scans,
+        "{} good of {}",
+        bursts.good,
+        bursts.scans
+    );
+    assert!(!bursts.misfits, "bursty loss taken for a mode change");
 
     eprintln!(
         "same mode: {} scans, {} good; 10% loss: {} scans, {} good",
         same.scans, same.good, lossy.scans, lossy.good
     );
-    let wide = feed(&pcap_1024, &meta_512, None);
-    let narrow = feed(&pcap_512, &meta_1024, None);
+    let wide = feed(&pcap_1024, &meta_512, |_| false);
+    let narrow = feed(&pcap_512, &meta_1024, |_| false);
     for (what, o) in [
         ("1024x10 stream, 512x10 decoder", &wide),
         ("512x10 stream, 1024x10 decoder", &narrow),
@@ -116,5 +139,6 @@ fn fit_tells_a_mode_change_from_packet_loss() {
             o.suspect,
             o.scans
         );
+        assert!(o.misfits, "{what}: the daemon would re-read the metadata");
     }
 }

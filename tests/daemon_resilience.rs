@@ -234,8 +234,10 @@ fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
         0,
         "{c:?}"
     );
-    // Frame ids and timestamps went on across the capture's loops: one stream, no resync.
+    // Frame ids and timestamps went on across the capture's loops: one stream, no resync;
+    // and neither loss nor queue shedding looked like a mode change (no metadata re-read).
     assert_eq!(c["resyncs"], 0, "{c:?}");
+    assert_eq!((c["metadata_reloads"], c["mode_changes"]), (0, 0), "{c:?}");
     assert_eq!(c["late"], 0, "{c:?}");
 
     // Publishing went on through the whole run: every sample after the first shows progress.

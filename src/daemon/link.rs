@@ -6,7 +6,7 @@
 //! A mode change that keeps the packet layout (512x10 -> 1024x10 on the same profile, and a
 //! firmware that keeps its init_id) is accepted packet by packet but does not fit the
 //! geometry: columns past the frame width, packets of a frame already complete, or scans
-//! with a fraction of their columns ([`Fit`]). When rejected or misfitting packets keep
+//! with nothing in the second half of the frame ([`Fit`]). When rejected or misfitting packets keep
 //! arriving and no good scan has come for `input.resync_after_s` (or right away after a
 //! silence), the metadata is read again (file or HTTP) and the decoder rebuilt; the pipeline
 //! too if the geometry changed. Nothing here ever ends the daemon: while no usable metadata
@@ -47,12 +47,18 @@ impl MetaSource {
     }
 }
 
-/// Whether the accepted packets fit the decoder's geometry. A scan is good when it has at
-/// least 3/4 of its window's columns (10% loss leaves ~90%; a 1024-wide decoder fed a
-/// 512-wide sensor gets 1/2) and no packet between it and the previous scan was a misfit.
+/// Whether the accepted packets fit the decoder's geometry. Ouster's modes are 512, 1024 and
+/// 2048 columns: a narrower sensor than the decoder never sends a column of the frame's
+/// second half; a wider one sends columns past the width, or more packets per frame than a
+/// scan takes (the rest arrive after it was released: late). A scan is good when it has a
+/// column in the second half (where the column window reaches there) and no packet since
+/// the previous scan misfit. Loss does not look like this: 10% loss, or the queue shedding
+/// whole runs of packets, still leaves columns in both halves of most scans.
 pub struct Fit {
-    /// Misfit packets and thin scans since the last good scan.
+    /// Misfit packets and narrow scans since the last good scan.
     pub suspect: u64,
+    /// Scans released since the last good one.
+    pub scans_since_good: u64,
     /// A misfit since the previous scan was released.
     since_scan: bool,
     pub last_good: Instant,
@@ -64,6 +70,7 @@ impl Fit {
     pub fn new(now: Instant) -> Fit {
         Fit {
             suspect: 0,
+            scans_since_good: 0,
             since_scan: false,
             last_good: now,
             anomalies: 0,
@@ -78,8 +85,9 @@ impl Fit {
         now: Instant,
         mut on_scan: impl FnMut(&LidarScan),
     ) -> Result<(), PacketError> {
+        let window = dec.info().column_window;
         dec.lidar(bytes, |s| {
-            self.scan(s.valid_columns, s.window_columns, now);
+            self.scan(narrow(s, window), now);
             on_scan(s)
         })?;
         let a = dec.stats().assembly;
@@ -97,16 +105,51 @@ impl Fit {
         self.anomalies = anomalies;
     }
 
-    /// For each scan released: its valid columns out of the window's.
-    fn scan(&mut self, valid: usize, window: usize, now: Instant) {
-        if valid * 4 < window * 3 {
-            self.suspect += 1;
-        } else if !self.since_scan {
+    /// For each scan released: whether it was narrow.
+    fn scan(&mut self, narrow: bool, now: Instant) {
+        if narrow || self.since_scan {
+            self.suspect += u64::from(narrow);
+            self.scans_since_good += 1;
+        } else {
             self.suspect = 0;
+            self.scans_since_good = 0;
             self.last_good = now;
         }
         self.since_scan = false;
     }
+
+    /// Whether the stream has stopped fitting: misfits, and no good scan among the last
+    /// [`MISFIT_SCANS`] nor for `after`. Counting scans as well as time keeps a scan that
+    /// was slow to process (the network's first run) from passing for a gap in the data.
+    pub fn misfits(&self, now: Instant, after: Duration) -> bool {
+        self.suspect > 0 && self.scans_since_good >= MISFIT_SCANS && now - self.last_good >= after
+    }
+}
+
+/// Scans in a row that must misfit before the metadata is re-read (a mode change misfits
+/// every scan; loss now and then one).
+pub const MISFIT_SCANS: u64 = 3;
+
+/// A scan with columns, none of them in the second half of the frame, where the column
+/// window (first, last measurement id; it may wrap) expects some.
+fn narrow(s: &LidarScan, (a, b): (usize, usize)) -> bool {
+    let in_window = |m: usize| {
+        if a <= b {
+            (a..=b).contains(&m)
+        } else {
+            m >= a || m <= b
+        }
+    };
+    let mut expected = false;
+    for m in s.w / 2..s.w.min(s.received.len()) {
+        if in_window(m) {
+            if s.received[m] {
+                return false;
+            }
+            expected = true;
+        }
+    }
+    expected && s.valid_columns > 0
 }
 
 /// Events of the link, for the health counters.
@@ -425,7 +468,7 @@ impl Link {
                         )
                     } else {
                         format!(
-                            "{} packets past the {}x{} frame or scans with under 3/4 of their columns (another mode, or heavy loss)",
+                            "{} packets past the {}x{} frame or scans with nothing in its second half (another mode, or unlucky loss)",
                             self.fit.suspect, old.pixels_per_column, old.columns_per_frame
                         )
                     };
@@ -461,7 +504,8 @@ impl Link {
                 let overdue =
                     |since: Instant| self.after_silence || now - since >= self.resync_after;
                 (self.rejected > 0 && overdue(self.last_accepted))
-                    || (self.fit.suspect > 0 && overdue(self.fit.last_good))
+                    || (self.fit.suspect > 0
+                        && (self.after_silence || self.fit.misfits(now, self.resync_after)))
             }
         };
         if !due {

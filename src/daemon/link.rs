@@ -274,10 +274,6 @@ impl Link {
         }
     }
 
-    pub fn sensor_id(&self) -> u64 {
-        self.info.as_ref().map_or(0, |i| i.prod_sn)
-    }
-
     pub fn has_decoder(&self) -> bool {
         self.decoder.is_some()
     }
@@ -334,10 +330,10 @@ impl Link {
             Ok(p) => {
                 self.pipeline = Some(p);
                 if b.new_sensor {
-                    tracing::info!(
-                        "pipeline ready for {}; decoding its packets",
-                        describe(&b.info)
-                    );
+                    let what = describe(&b.info);
+                    tracing::info!("pipeline ready for {what}; decoding its packets");
+                    let status = format!("decoding {what}");
+                    let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(&status)]);
                     self.use_decoder(b.info);
                 } else {
                     tracing::info!("new pipeline tunables in effect");
@@ -575,6 +571,9 @@ impl Link {
             }
             Some(old) => {
                 self.counters.mode_changes += 1;
+                let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(
+                    "sensor changed mode: rebuilding the pipeline",
+                )]);
                 tracing::warn!(
                     "sensor changed mode: {} -> {}; rebuilding decoder, lookup table and pipeline",
                     describe(old),

@@ -197,7 +197,11 @@ impl Worker {
 
     /// SIGHUP: re-read the config; apply what can change live, keep everything if it is bad.
     fn reload(&mut self) {
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Reloading]);
+        // RELOADING/READY bracket a reload once the daemon is up; before its first scan it is
+        // still starting, and READY must wait for that scan.
+        if self.out.ready_sent() {
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Reloading]);
+        }
         let path = self.config_path.display().to_string();
         match super::config::Config::load(&self.config_path) {
             Err(e) => tracing::error!("SIGHUP: config rejected, keeping the running one: {e}"),
@@ -254,8 +258,6 @@ impl Worker {
                 }
             }
         }
-        // READY only ever follows the first processed scan: a reload before it must not
-        // declare the daemon up.
         if self.out.ready_sent() {
             let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
         }

@@ -1,12 +1,16 @@
 //! The daemon's hold on one sensor: its metadata, the decoder built from it, the pipeline, and
 //! the decision of when to re-read the metadata.
 //!
-//! A sensor that restarts comes back with a new init_id; one that changes mode sends packets
-//! of another size. Either way the decoder rejects everything it gets. When rejected packets
-//! keep arriving and none has been accepted for `input.resync_after_s` (or right away after
-//! a silence), the metadata is read again (file or HTTP) and the decoder rebuilt; the
-//! pipeline too if the geometry changed. Nothing here ever ends the daemon: while no usable
-//! metadata can be had, it retries every `input.metadata_retry_s` and counts what it drops.
+//! A sensor that restarts comes back with a new init_id; one that changes profile or beam
+//! count sends packets of another size. Either way the decoder rejects everything it gets.
+//! A mode change that keeps the packet layout (512x10 -> 1024x10 on the same profile, and a
+//! firmware that keeps its init_id) is accepted packet by packet but does not fit the
+//! geometry: columns past the frame width, packets of a frame already complete, or scans
+//! with nothing in the second half of the frame ([`Fit`]). When rejected or misfitting packets keep
+//! arriving and no good scan has come for `input.resync_after_s` (or right away after a
+//! silence), the metadata is read again (file or HTTP) and the decoder rebuilt; the pipeline
+//! too if the geometry changed. Nothing here ever ends the daemon: while no usable metadata
+//! can be had, it retries every `input.metadata_retry_s` and counts what it drops.
 
 use super::config::{Config, MetadataSource};
 use super::health::add;
@@ -19,6 +23,7 @@ use crate::pipeline::{Pipeline, PipelineConfig};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+#[derive(Clone)]
 struct MetaSource {
     kind: MetadataSource,
     host: String,
@@ -40,6 +45,121 @@ impl MetaSource {
             _ => SensorInfo::fetch(&self.host, self.timeout).map_err(|e| e.to_string()),
         }
     }
+}
+
+/// Whether the accepted packets fit the decoder's geometry. Ouster's modes are 512, 1024 and
+/// 2048 columns: a narrower sensor than the decoder never sends a column of the frame's
+/// second half; a wider one sends columns past the width, or more packets per frame than a
+/// scan takes (the rest arrive after it was released: late). A scan is good when it has a
+/// column in the second half (where the column window reaches there) and no packet since
+/// the previous scan misfit. Loss does not look like this: 10% loss, or the queue shedding
+/// whole runs of packets, still leaves columns in both halves of most scans.
+pub struct Fit {
+    /// Misfit packets and narrow scans since the last good scan.
+    pub suspect: u64,
+    /// Scans released since the last good one.
+    pub scans_since_good: u64,
+    /// A misfit since the previous scan was released.
+    since_scan: bool,
+    pub last_good: Instant,
+    /// Assembler anomalies (bad measurement ids + late packets) seen so far.
+    anomalies: u64,
+}
+
+impl Fit {
+    pub fn new(now: Instant) -> Fit {
+        Fit {
+            suspect: 0,
+            scans_since_good: 0,
+            since_scan: false,
+            last_good: now,
+            anomalies: 0,
+        }
+    }
+
+    /// Decodes one lidar datagram with `dec`, watching the fit; `on_scan` gets each scan.
+    pub fn decode(
+        &mut self,
+        dec: &mut SensorDecoder,
+        bytes: &[u8],
+        now: Instant,
+        mut on_scan: impl FnMut(&LidarScan),
+    ) -> Result<(), PacketError> {
+        let window = dec.info().column_window;
+        dec.lidar(bytes, |s| {
+            self.scan(narrow(s, window), now);
+            on_scan(s)
+        })?;
+        let a = dec.stats().assembly;
+        self.packet(a.bad_measurement_ids + a.late_packets);
+        Ok(())
+    }
+
+    /// After each accepted packet: the assembler's running count of columns past the frame
+    /// width and packets of frames already released.
+    fn packet(&mut self, anomalies: u64) {
+        if anomalies > self.anomalies {
+            self.suspect += 1;
+            self.since_scan = true;
+        }
+        self.anomalies = anomalies;
+    }
+
+    /// For each scan released: whether it was narrow.
+    fn scan(&mut self, narrow: bool, now: Instant) {
+        if narrow || self.since_scan {
+            self.suspect += u64::from(narrow);
+            self.scans_since_good += 1;
+        } else {
+            self.suspect = 0;
+            self.scans_since_good = 0;
+            self.last_good = now;
+        }
+        self.since_scan = false;
+    }
+
+    /// Whether the stream has stopped fitting: misfits, and no good scan among the last
+    /// [`MISFIT_SCANS`] nor for `after`. Counting scans as well as time keeps a scan that
+    /// was slow to process (the network's first run) from passing for a gap in the data.
+    pub fn misfits(&self, now: Instant, after: Duration) -> bool {
+        self.suspect > 0 && self.scans_since_good >= MISFIT_SCANS && now - self.last_good >= after
+    }
+}
+
+/// Scans in a row that must misfit before the metadata is re-read (a mode change misfits
+/// every scan; loss now and then one).
+pub const MISFIT_SCANS: u64 = 3;
+
+/// A scan with columns, none of them in the second half of the frame, where the column
+/// window (first, last measurement id; it may wrap) expects some.
+fn narrow(s: &LidarScan, (a, b): (usize, usize)) -> bool {
+    let in_window = |m: usize| {
+        if a <= b {
+            (a..=b).contains(&m)
+        } else {
+            m >= a || m <= b
+        }
+    };
+    let mut expected = false;
+    for m in s.w / 2..s.w.min(s.received.len()) {
+        if in_window(m) {
+            if s.received[m] {
+                return false;
+            }
+            expected = true;
+        }
+    }
+    expected && s.valid_columns > 0
+}
+
+/// Events of the link, for the health counters.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct LinkCounters {
+    /// Installs whose metadata had another geometry or profile than the running one.
+    pub mode_changes: u64,
+    /// Successful metadata reads after the first.
+    pub metadata_reloads: u64,
+    pub metadata_failures: u64,
 }
 
 /// A failure that must end the daemon: the first pipeline could not be built (bad model or
@@ -74,6 +194,11 @@ pub struct Link {
     building: Option<Build>,
     /// Decoders installed: the first, then one per resync.
     pub installs: u64,
+    /// A metadata read in flight, off the pipeline thread: an HTTP read may take twice
+    /// `sensor.http_timeout_s` (connect, then response), which must not starve the watchdog.
+    fetching: Option<std::thread::JoinHandle<Result<SensorInfo, String>>>,
+    fit: Fit,
+    pub counters: LinkCounters,
 }
 
 struct Build {
@@ -135,6 +260,9 @@ impl Link {
             quiet: false,
             building: None,
             installs: 0,
+            fetching: None,
+            fit: Fit::new(now),
+            counters: LinkCounters::default(),
         }
     }
 
@@ -144,10 +272,6 @@ impl Link {
             Some(d) => add(&self.retired, &d.stats()),
             None => self.retired,
         }
-    }
-
-    pub fn sensor_id(&self) -> u64 {
-        self.info.as_ref().map_or(0, |i| i.prod_sn)
     }
 
     pub fn has_decoder(&self) -> bool {
@@ -206,6 +330,10 @@ impl Link {
             Ok(p) => {
                 self.pipeline = Some(p);
                 if b.new_sensor {
+                    let what = describe(&b.info);
+                    tracing::info!("pipeline ready for {what}; decoding its packets");
+                    let status = format!("decoding {what}");
+                    let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(&status)]);
                     self.use_decoder(b.info);
                 } else {
                     tracing::info!("new pipeline tunables in effect");
@@ -235,7 +363,7 @@ impl Link {
             return false;
         };
         let mut on_scan = on_scan;
-        match dec.lidar(bytes, |s| on_scan(pipe, s)) {
+        match self.fit.decode(dec, bytes, now, |s| on_scan(pipe, s)) {
             Ok(()) => {
                 self.last_accepted = now;
                 self.rejected = 0;
@@ -284,24 +412,32 @@ impl Link {
         if self.finish_build()? {
             return Ok(true);
         }
-        if self.building.is_some() || now < self.next_attempt {
+        if self.building.is_some() {
             return Ok(false);
         }
-        let due = match &self.decoder {
-            None => true,
-            Some(_) => {
-                self.rejected > 0
-                    && (self.after_silence || now - self.last_accepted >= self.resync_after)
+        let read = match self.fetching.take() {
+            Some(h) if !h.is_finished() => {
+                self.fetching = Some(h);
+                return Ok(false);
+            }
+            Some(h) => h
+                .join()
+                .unwrap_or_else(|_| Err("the metadata read panicked".into())),
+            None => {
+                self.start_read(now);
+                return Ok(false);
             }
         };
-        if !due {
-            return Ok(false);
-        }
-        self.next_attempt = now + self.retry;
         let name = self.source.name();
-        let mut info = match self.source.read() {
-            Ok(i) => i,
+        let mut info = match read {
+            Ok(i) => {
+                if self.info.is_some() {
+                    self.counters.metadata_reloads += 1;
+                }
+                i
+            }
             Err(e) => {
+                self.counters.metadata_failures += 1;
                 self.log(format!(
                     "sensor metadata unavailable ({e}); retrying every {:.1} s",
                     self.retry.as_secs_f64()
@@ -314,15 +450,30 @@ impl Link {
                 let adopt = self.source.kind == MetadataSource::File
                     && self.last_error == Some(PacketError::InitIdMismatch)
                     && self.observed_init_id.is_some_and(|id| id != info.init_id);
+                if !adopt && self.rejected == 0 && self.fit.suspect == 0 {
+                    // The packets fit again while the read was in flight.
+                    return Ok(false);
+                }
                 if !adopt {
+                    let what = if self.rejected > 0 {
+                        format!(
+                            "{} packets rejected ({}, {} bytes)",
+                            self.rejected,
+                            self.last_error.map_or("-".to_string(), |e| e.to_string()),
+                            self.observed_size
+                        )
+                    } else {
+                        format!(
+                            "{} packets past the {}x{} frame or scans with nothing in its second half (another mode, or unlucky loss)",
+                            self.fit.suspect, old.pixels_per_column, old.columns_per_frame
+                        )
+                    };
                     self.log(format!(
-                        "{} packets rejected ({}, {} bytes) but {name} is unchanged; retrying every {:.1} s",
-                        self.rejected,
-                        self.last_error.map_or("-".to_string(), |e| e.to_string()),
-                        self.observed_size,
+                        "{what} but {name} is unchanged; retrying every {:.1} s",
                         self.retry.as_secs_f64()
                     ));
                     self.rejected = 0;
+                    self.fit.suspect = 0;
                     return Ok(false);
                 }
                 // A metadata file does not follow a sensor's reboot; its calibration still
@@ -336,6 +487,51 @@ impl Link {
             }
         }
         self.install(info, &name).map(|()| true)
+    }
+
+    /// Starts a metadata read when one is due (start, or packets that stopped fitting).
+    fn start_read(&mut self, now: Instant) {
+        if now < self.next_attempt {
+            return;
+        }
+        let due = match &self.decoder {
+            None => true,
+            Some(_) => {
+                let overdue =
+                    |since: Instant| self.after_silence || now - since >= self.resync_after;
+                (self.rejected > 0 && overdue(self.last_accepted))
+                    || (self.fit.suspect > 0
+                        && (self.after_silence || self.fit.misfits(now, self.resync_after)))
+            }
+        };
+        if !due {
+            return;
+        }
+        self.next_attempt = now + self.retry;
+        let name = self.source.name();
+        if self.decoder.is_some() {
+            let why = if self.rejected > 0 {
+                format!("{} lidar packets rejected", self.rejected)
+            } else {
+                format!(
+                    "{} packets or scans that do not fit the running mode",
+                    self.fit.suspect
+                )
+            };
+            if self.quiet {
+                tracing::debug!("{why}: re-reading {name}");
+            } else {
+                tracing::info!("{why}: re-reading {name}");
+            }
+        }
+        let src = self.source.clone();
+        match std::thread::Builder::new()
+            .name("livehps-metadata".into())
+            .spawn(move || src.read())
+        {
+            Ok(h) => self.fetching = Some(h),
+            Err(e) => self.log(format!("cannot start the metadata read: {e}; retrying")),
+        }
     }
 
     fn log(&mut self, msg: String) {
@@ -373,11 +569,17 @@ impl Link {
                     info.init_id
                 )
             }
-            Some(old) => tracing::warn!(
-                "sensor changed: {} -> {}; rebuilding decoder and pipeline",
-                describe(old),
-                describe(&info)
-            ),
+            Some(old) => {
+                self.counters.mode_changes += 1;
+                let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(
+                    "sensor changed mode: rebuilding the pipeline",
+                )]);
+                tracing::warn!(
+                    "sensor changed mode: {} -> {}; rebuilding decoder, lookup table and pipeline",
+                    describe(old),
+                    describe(&info)
+                )
+            }
         }
         if same_geometry && self.pipeline.is_some() {
             self.use_decoder(info);
@@ -413,6 +615,7 @@ impl Link {
         self.last_error = None;
         self.quiet = false;
         self.last_accepted = Instant::now();
+        self.fit = Fit::new(self.last_accepted);
     }
 
     fn retire_decoder(&mut self) {

@@ -39,6 +39,8 @@ pub struct Worker {
     started: Instant,
     last_packet: Instant,
     silent: bool,
+    /// Any datagram from the sensor since start.
+    heard: bool,
     next_stats: Instant,
     next_log: Instant,
     watchdog: Option<(Duration, Instant)>,
@@ -73,6 +75,7 @@ impl Worker {
             started: now,
             last_packet: now,
             silent: false,
+            heard: false,
             watchdog,
         }
     }
@@ -91,9 +94,13 @@ impl Worker {
             match got {
                 Ok(p) => {
                     self.last_packet = now;
+                    self.heard = true;
                     if self.silent {
                         self.silent = false;
                         tracing::info!("sensor data again");
+                        let _ = sd_notify::notify(&[sd_notify::NotifyState::Status(
+                            "sensor data again",
+                        )]);
                     }
                     self.packet(&p.buf, p.stream, now, p.timestamp_ns);
                     self.reader.recycle(p.buf);
@@ -133,10 +140,18 @@ impl Worker {
         if !self.silent && now - self.last_packet >= silence {
             self.silent = true;
             self.out.counters.silences += 1;
-            tracing::warn!(
-                "no data from the sensor for {:.1} s; releasing the scan in progress",
-                silence.as_secs_f64()
-            );
+            if self.heard {
+                tracing::warn!(
+                    "no data from the sensor for {:.1} s; releasing the scan in progress",
+                    silence.as_secs_f64()
+                );
+            } else {
+                tracing::warn!(
+                    "no data from the sensor for {:.1} s (nothing received yet)",
+                    silence.as_secs_f64()
+                );
+            }
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Status("sensor silent")]);
             let out = &mut self.out;
             let t = crate::daemon::output::realtime_ns();
             self.link.silence(|pipe, scan| out.scan(pipe, scan, now, t));
@@ -146,7 +161,7 @@ impl Worker {
             self.next_stats = now + Duration::from_secs_f64(self.cfg.health.stats_interval_s);
             let snap = self.snapshot();
             let stats = snap.to_stats(
-                self.link.sensor_id(),
+                self.link.info.as_ref(),
                 self.started,
                 self.link.pipeline.as_ref().map(|p| &p.latency),
             );
@@ -173,12 +188,20 @@ impl Worker {
     pub fn snapshot(&self) -> Snapshot {
         let mut c = self.out.counters;
         c.resyncs = self.link.installs.saturating_sub(1);
+        let l = self.link.counters;
+        c.mode_changes = l.mode_changes;
+        c.metadata_reloads = l.metadata_reloads;
+        c.metadata_failures = l.metadata_failures;
         Snapshot::take(&self.reader.counters, self.link.stats(), c)
     }
 
     /// SIGHUP: re-read the config; apply what can change live, keep everything if it is bad.
     fn reload(&mut self) {
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Reloading]);
+        // RELOADING/READY bracket a reload once the daemon is up; before its first scan it is
+        // still starting, and READY must wait for that scan.
+        if self.out.ready_sent() {
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Reloading]);
+        }
         let path = self.config_path.display().to_string();
         match super::config::Config::load(&self.config_path) {
             Err(e) => tracing::error!("SIGHUP: config rejected, keeping the running one: {e}"),
@@ -235,7 +258,9 @@ impl Worker {
                 }
             }
         }
-        let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+        if self.out.ready_sent() {
+            let _ = sd_notify::notify(&[sd_notify::NotifyState::Ready]);
+        }
     }
 
     /// Stop reading, finish the scan in flight (what is queued, then the partial scan),
@@ -259,7 +284,7 @@ impl Worker {
             .flush(|pipe, scan| out.scan(pipe, scan, Instant::now(), t));
         let snap = self.snapshot();
         let stats = snap.to_stats(
-            self.link.sensor_id(),
+            self.link.info.as_ref(),
             self.started,
             self.link.pipeline.as_ref().map(|p| &p.latency),
         );

@@ -16,7 +16,7 @@ pub struct DecodeArgs {
     /// A pcap or pcapng capture.
     pub capture: PathBuf,
     /// Sensor metadata JSON (repeat for several sensors sharing the capture). Default: the
-    /// capture's path with a .json extension.
+    /// capture's path with a .json extension, or metadata.json beside it.
     #[arg(long = "meta")]
     pub meta: Vec<PathBuf>,
     /// One JSON object per scan and a final totals object, instead of a table.
@@ -31,9 +31,28 @@ pub struct DecodeArgs {
     pub no_crc_check: bool,
 }
 
-/// The metadata next to a capture: `x.pcap` -> `x.json`.
+/// The metadata of a capture when no `--meta` is given: `x.pcap` -> `x.json`, or else the
+/// simulator's layout, `metadata.json` beside the capture. Every command that reads a capture
+/// takes its default from here, so they agree.
 pub fn default_meta_path(capture: &Path) -> PathBuf {
-    capture.with_extension("json")
+    let same = capture.with_extension("json");
+    let beside = capture.with_file_name("metadata.json");
+    if !same.exists() && beside.exists() {
+        beside
+    } else {
+        same
+    }
+}
+
+/// Checks that a metadata file exists and reads it; the error names the file and the flag.
+pub fn load_meta(p: &Path) -> Result<SensorInfo, CliError> {
+    if !p.exists() {
+        return Err(CliError(format!(
+            "{}: metadata file not found (pass --meta FILE.json)",
+            p.display()
+        )));
+    }
+    Ok(SensorInfo::from_file(p)?)
 }
 
 pub fn load_metas(capture: &Path, metas: &[PathBuf]) -> Result<Vec<SensorInfo>, CliError> {
@@ -42,17 +61,7 @@ pub fn load_metas(capture: &Path, metas: &[PathBuf]) -> Result<Vec<SensorInfo>, 
     } else {
         metas.to_vec()
     };
-    let mut infos = Vec::new();
-    for p in &paths {
-        if !p.exists() {
-            return Err(CliError(format!(
-                "{}: metadata file not found (pass --meta FILE.json)",
-                p.display()
-            )));
-        }
-        infos.push(SensorInfo::from_file(p)?);
-    }
-    Ok(infos)
+    paths.iter().map(|p| load_meta(p)).collect()
 }
 
 struct XyzWriter {

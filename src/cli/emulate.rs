@@ -110,21 +110,11 @@ pub fn run(args: EmulateArgs) -> Result<(), CliError> {
         (None, Some(p)) => {
             let meta = match &args.meta {
                 Some(m) => m.clone(),
-                None => {
-                    let beside = p.with_file_name("metadata.json");
-                    let same = p.with_extension("json");
-                    if same.exists() { same } else { beside }
-                }
+                None => super::decode::default_meta_path(p),
             };
-            if !meta.exists() {
-                return Err(CliError(format!(
-                    "{}: metadata file not found (pass --meta FILE.json)",
-                    meta.display()
-                )));
-            }
             EmuSource::Pcap {
                 path: p.clone(),
-                info: SensorInfo::from_file(&meta)?,
+                info: super::decode::load_meta(&meta)?,
             }
         }
         _ => {

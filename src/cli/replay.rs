@@ -45,17 +45,6 @@ pub struct ReplayArgs {
     pub no_publish: bool,
 }
 
-fn metadata_for(capture: &std::path::Path, meta: &Option<PathBuf>) -> PathBuf {
-    if let Some(m) = meta {
-        return m.clone();
-    }
-    let beside = capture.with_extension("json");
-    if beside.exists() {
-        return beside;
-    }
-    capture.with_file_name("metadata.json")
-}
-
 pub fn run(args: ReplayArgs) -> Result<(), CliError> {
     let capture = args
         .capture
@@ -72,8 +61,7 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
             }
         },
     };
-    let meta = metadata_for(&capture, &args.meta);
-    let infos = super::decode::load_metas(&capture, std::slice::from_ref(&meta))?;
+    let infos = super::decode::load_metas(&capture, args.meta.as_slice())?;
     let info = infos[0].clone();
     let cfg = PipelineConfig {
         model: args.model.clone(),

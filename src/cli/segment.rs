@@ -37,18 +37,6 @@ pub struct SegmentArgs {
     pub no_pixels: bool,
 }
 
-fn meta_for(capture: &Path, meta: &Option<PathBuf>) -> Vec<PathBuf> {
-    if let Some(m) = meta {
-        return vec![m.clone()];
-    }
-    let beside = capture.with_file_name("metadata.json");
-    if !capture.with_extension("json").exists() && beside.exists() {
-        vec![beside]
-    } else {
-        Vec::new()
-    }
-}
-
 fn load_config(path: &Option<PathBuf>) -> Result<PerceptionConfig, CliError> {
     let Some(p) = path else {
         return Ok(PerceptionConfig::default());
@@ -73,7 +61,7 @@ fn parse_config(text: &str) -> Result<PerceptionConfig, String> {
 }
 
 pub fn run(args: SegmentArgs) -> Result<(), CliError> {
-    let infos = load_metas(&args.capture, &meta_for(&args.capture, &args.meta))?;
+    let infos = load_metas(&args.capture, args.meta.as_slice())?;
     let cfg = load_config(&args.config)?;
     let info = infos[0].clone();
     let mut perception = Perception::new(&info, cfg).map_err(|e| CliError(e.to_string()))?;

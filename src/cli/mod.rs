@@ -84,8 +84,15 @@ pub fn main() -> ExitCode {
     #[cfg(not(all(feature = "ipc", feature = "inference")))]
     let own_logger = false;
     if !own_logger {
-        let filter = tracing_subscriber::EnvFilter::try_new(&cli.log)
-            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+        // A filter that does not parse is the user's typo: say so rather than log at another
+        // level than asked.
+        let Ok(filter) = tracing_subscriber::EnvFilter::try_new(&cli.log) else {
+            eprintln!(
+                "livehps: --log {:?}: expected error, warn, info, debug, trace or a tracing filter directive",
+                cli.log
+            );
+            return ExitCode::FAILURE;
+        };
         tracing_subscriber::fmt()
             .with_env_filter(filter)
             .with_writer(std::io::stderr)

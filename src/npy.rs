@@ -182,38 +182,80 @@ pub enum NpyError {
     Type { got: Dtype, want: &'static str },
 }
 
+/// The preamble's length and, from it, the header's length and where the header starts.
+fn header_len(pre: &[u8; 12]) -> Result<(usize, usize), NpyError> {
+    if &pre[..6] != b"\x93NUMPY" {
+        return Err(NpyError::Magic);
+    }
+    match pre[6] {
+        1 => Ok((u16::from_le_bytes([pre[8], pre[9]]) as usize, 10)),
+        2 | 3 => Ok((
+            u32::from_le_bytes([pre[8], pre[9], pre[10], pre[11]]) as usize,
+            12,
+        )),
+        v => Err(NpyError::Header(format!("unknown version {v}"))),
+    }
+}
+
+/// The dtype, shape and data size in bytes that a header's dict declares (size overflow is
+/// an error: the header comes from a file).
+fn parse_dict(header: &[u8]) -> Result<(Dtype, Vec<usize>, usize), NpyError> {
+    let header = std::str::from_utf8(header).map_err(|_| NpyError::Header("not text".into()))?;
+    let descr = dict_value(header, "descr").ok_or_else(|| NpyError::Header("no descr".into()))?;
+    let descr = descr.trim_matches(|c| c == '\'' || c == '"');
+    let dtype = Dtype::from_descr(descr).ok_or_else(|| NpyError::Dtype(descr.to_string()))?;
+    let fortran = dict_value(header, "fortran_order").unwrap_or("False");
+    if fortran.starts_with("True") {
+        return Err(NpyError::FortranOrder);
+    }
+    let shape_txt =
+        dict_value(header, "shape").ok_or_else(|| NpyError::Header("no shape".into()))?;
+    let shape = parse_shape(shape_txt)?;
+    let size = shape
+        .iter()
+        .try_fold(dtype.size(), |acc, &d| acc.checked_mul(d))
+        .ok_or_else(|| NpyError::Header(format!("shape {shape:?} is too large")))?;
+    Ok((dtype, shape, size))
+}
+
+/// Reads the header of an `.npy` stream, leaving `r` at the first data byte: the dtype, the
+/// shape and the data size in bytes. For files too large to hold in memory (label dumps).
+pub fn read_header<R: io::Read>(r: &mut R) -> Result<(Dtype, Vec<usize>, usize), NpyError> {
+    let short = |_| NpyError::Magic;
+    let mut pre = [0u8; 12];
+    r.read_exact(&mut pre[..10]).map_err(short)?;
+    if pre[6] >= 2 {
+        r.read_exact(&mut pre[10..]).map_err(short)?;
+    }
+    let (hlen, _) = header_len(&pre)?;
+    let mut header = Vec::new();
+    r.take(hlen as u64)
+        .read_to_end(&mut header)
+        .map_err(|e| NpyError::Header(e.to_string()))?;
+    if header.len() != hlen {
+        return Err(NpyError::Header("header longer than file".into()));
+    }
+    parse_dict(&header)
+}
+
 impl NpyArray {
     /// Parses a complete `.npy` file held in memory.
     pub fn parse(bytes: &[u8]) -> Result<NpyArray, NpyError> {
-        if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        let mut pre = [0u8; 12];
+        let n = bytes.len().min(12);
+        pre[..n].copy_from_slice(&bytes[..n]);
+        if bytes.len() < 10 {
             return Err(NpyError::Magic);
         }
-        let (hlen, start) = match bytes[6] {
-            1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-            2 | 3 => {
-                let b = bytes.get(8..12).ok_or(NpyError::Magic)?;
-                (u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize, 12)
-            }
-            v => return Err(NpyError::Header(format!("unknown version {v}"))),
-        };
-        let header = bytes
-            .get(start..start + hlen)
-            .ok_or_else(|| NpyError::Header("header longer than file".into()))?;
-        let header =
-            std::str::from_utf8(header).map_err(|_| NpyError::Header("not text".into()))?;
-        let descr =
-            dict_value(header, "descr").ok_or_else(|| NpyError::Header("no descr".into()))?;
-        let descr = descr.trim_matches(|c| c == '\'' || c == '"');
-        let dtype = Dtype::from_descr(descr).ok_or_else(|| NpyError::Dtype(descr.to_string()))?;
-        let fortran = dict_value(header, "fortran_order").unwrap_or("False");
-        if fortran.starts_with("True") {
-            return Err(NpyError::FortranOrder);
+        let (hlen, start) = header_len(&pre)?;
+        if start > bytes.len() {
+            return Err(NpyError::Magic);
         }
-        let shape_txt =
-            dict_value(header, "shape").ok_or_else(|| NpyError::Header("no shape".into()))?;
-        let shape = parse_shape(shape_txt)?;
+        let header = bytes
+            .get(start..start.saturating_add(hlen))
+            .ok_or_else(|| NpyError::Header("header longer than file".into()))?;
+        let (dtype, shape, want) = parse_dict(header)?;
         let data = &bytes[start + hlen..];
-        let want = shape.iter().product::<usize>() * dtype.size();
         if data.len() != want {
             return Err(NpyError::Size {
                 got: data.len(),
@@ -365,5 +407,29 @@ mod tests {
             Err(NpyError::Magic)
         ));
         assert!(write_array(&mut Vec::new(), &[5], &[1u8, 2]).is_err());
+    }
+
+    #[test]
+    fn a_shape_whose_size_overflows_is_an_error_not_a_panic() {
+        let mut buf = Vec::new();
+        let huge = usize::MAX / 2;
+        write_header(&mut buf, Dtype::I32, &[huge, 3]).unwrap();
+        let e = NpyArray::parse(&buf).unwrap_err().to_string();
+        assert!(e.contains("too large"), "{e}");
+        let e = read_header(&mut &buf[..]).unwrap_err().to_string();
+        assert!(e.contains("too large"), "{e}");
+    }
+
+    #[test]
+    fn read_header_stops_at_the_data() {
+        let mut buf = Vec::new();
+        write_array(&mut buf, &[2, 3], &[1i32, 2, 3, 4, 5, 6]).unwrap();
+        let mut r = &buf[..];
+        let (dtype, shape, size) = read_header(&mut r).unwrap();
+        assert_eq!((dtype, shape, size), (Dtype::I32, vec![2, 3], 24));
+        assert_eq!(r.len(), 24, "the reader is left at the first data byte");
+        assert_eq!(&r[..4], &1i32.to_le_bytes());
+        assert!(matches!(read_header(&mut &buf[..7]), Err(NpyError::Magic)));
+        assert!(matches!(read_header(&mut &buf[..20]), Err(NpyError::Header(_))));
     }
 }

@@ -159,48 +159,29 @@ impl Labels {
     fn open(path: &Path) -> Result<Labels, CliError> {
         let err = |m: String| CliError(format!("{}: {m}", path.display()));
         let f = std::fs::File::open(path).map_err(|e| err(e.to_string()))?;
+        let file_len = f.metadata().map_err(|e| err(e.to_string()))?.len();
         let mut reader = BufReader::new(f);
-        let mut pre = [0u8; 10];
-        reader
-            .read_exact(&mut pre)
-            .map_err(|e| err(e.to_string()))?;
-        if &pre[..6] != b"\x93NUMPY" {
-            return Err(err("not an npy file".into()));
+        let (dtype, shape, size) =
+            crate::npy::read_header(&mut reader).map_err(|e| err(e.to_string()))?;
+        if dtype != crate::npy::Dtype::I32 {
+            return Err(err(format!("expected int32 labels, got {dtype:?}")));
         }
-        let hlen = match pre[6] {
-            1 => u16::from_le_bytes([pre[8], pre[9]]) as usize,
-            2 | 3 => {
-                let mut more = [0u8; 2];
-                reader
-                    .read_exact(&mut more)
-                    .map_err(|e| err(e.to_string()))?;
-                u32::from_le_bytes([pre[8], pre[9], more[0], more[1]]) as usize
-            }
-            v => return Err(err(format!("unknown npy version {v}"))),
-        };
-        let mut header = vec![0u8; hlen];
-        reader
-            .read_exact(&mut header)
-            .map_err(|e| err(e.to_string()))?;
-        let header = String::from_utf8_lossy(&header);
-        if !header.contains("'<i4'") {
-            return Err(err(format!("expected int32 labels, header {header}")));
-        }
-        let shape: Vec<usize> = header
-            .split("'shape':")
-            .nth(1)
-            .and_then(|s| s.split(['(', ')']).nth(1))
-            .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
-            .unwrap_or_default();
-        if shape.len() != 3 {
+        let &[frames, h, w] = shape.as_slice() else {
             return Err(err(format!("expected frames x H x W, shape {shape:?}")));
+        };
+        // The header is checked against the file before a frame buffer is sized from it.
+        if size as u64 > file_len {
+            return Err(err(format!(
+                "shape {shape:?} needs {size} bytes of labels, the file has {file_len} in all"
+            )));
         }
+        let pixels = if frames == 0 { 0 } else { h * w };
         Ok(Labels {
             reader,
             path: path.to_path_buf(),
-            pixels: shape[1] * shape[2],
-            frames: shape[0],
-            buf: vec![0; shape[1] * shape[2] * 4],
+            pixels,
+            frames,
+            buf: vec![0; pixels * 4],
         })
     }
 
@@ -471,5 +452,53 @@ mod tests {
         assert!(written(full).is_ok());
         // Other write errors still fail the command.
         assert!(written(Err(std::io::Error::other("disk full"))).is_err());
+    }
+
+    #[test]
+    fn labels_give_each_frames_person_pixels_and_bad_files_are_named() {
+        let dir = std::env::temp_dir().join(format!("livehps-eval-labels-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // Two frames of 2 x 3: person 1 (label 1000) and person 3 (1002); a carried object
+        // (2000) and the background (0, 7) are nobody.
+        let data: [i32; 12] = [0, 1000, 1000, 2000, 7, 1002, 1002, 0, 0, 0, 0, 1000];
+        let good = dir.join("labels.npy");
+        let mut f = std::fs::File::create(&good).unwrap();
+        crate::npy::write_array(&mut f, &[2, 2, 3], &data).unwrap();
+        drop(f);
+        let mut l = Labels::open(&good).unwrap();
+        assert_eq!((l.frames, l.pixels), (2, 6));
+        let f0 = l.next().unwrap();
+        assert_eq!(f0.len(), 2, "{f0:?}");
+        assert_eq!(f0[&1], vec![1, 2]);
+        assert_eq!(f0[&3], vec![5]);
+        assert_eq!(l.next().unwrap()[&1], vec![5]);
+        assert!(l.next().is_err(), "no third frame");
+
+        // A header that claims more frames than the file holds, the wrong dtype, the wrong
+        // rank: each an error naming the file, none a panic or a huge allocation.
+        let cases: [(&str, Vec<u8>, &str); 3] = [
+            ("big.npy", {
+                let mut b = Vec::new();
+                crate::npy::write_header(&mut b, crate::npy::Dtype::I32, &[1 << 20, 1 << 20, 1 << 10]).unwrap();
+                b
+            }, "needs"),
+            ("f32.npy", {
+                let mut b = Vec::new();
+                crate::npy::write_array(&mut b, &[1, 1, 1], &[1.0f32]).unwrap();
+                b
+            }, "int32"),
+            ("flat.npy", {
+                let mut b = Vec::new();
+                crate::npy::write_array(&mut b, &[2], &[1i32, 2]).unwrap();
+                b
+            }, "frames x H x W"),
+        ];
+        for (name, bytes, want) in cases {
+            let p = dir.join(name);
+            std::fs::write(&p, bytes).unwrap();
+            let e = Labels::open(&p).err().expect(name).0;
+            assert!(e.contains(name) && e.contains(want), "{e}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

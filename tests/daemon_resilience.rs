@@ -20,12 +20,7 @@ use std::time::{Duration, Instant};
 
 #[test]
 fn sensor_restart_with_a_new_init_id_is_followed() {
-    let Some(model) = model() else {
-        eprintln!(
-            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
-        );
-        return;
-    };
+    let model = model();
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
     let name = unique_name("restart");
@@ -101,12 +96,7 @@ fn sensor_restart_with_a_new_init_id_is_followed() {
 
 #[test]
 fn loss_and_foreign_flood_are_counted_and_memory_stays_flat() {
-    let Some(model) = model() else {
-        eprintln!(
-            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
-        );
-        return;
-    };
+    let model = model();
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
     let name = unique_name("soak");
@@ -283,12 +273,7 @@ fn stats_until(
 
 #[test]
 fn sensor_mode_change_mid_stream_is_followed() {
-    let Some(model) = model() else {
-        eprintln!(
-            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
-        );
-        return;
-    };
+    let model = model();
     // The same scene with the sensor at 512x10 and at 1024x10: the same profile and beam
     // count, so the packets have the same size, and the same init_id in both (the hard case:
     // only the columns give the change away, nothing the decoder rejects). Then a profile

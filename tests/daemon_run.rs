@@ -6,6 +6,7 @@
 
 mod daemon_support;
 
+use daemon_support::emu::Emulator;
 use daemon_support::proc::Proc;
 use daemon_support::*;
 use livehps::ipc::HumanSubscriber;
@@ -28,51 +29,17 @@ fn receive(sub: &HumanSubscriber, timeout: Duration) -> (u64, Option<livehps::ip
 
 #[test]
 fn daemon_starts_publishes_reloads_and_stops_cleanly() {
-    let Some(model) = model() else {
-        eprintln!(
-            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
-        );
-        return;
-    };
+    let model = model();
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
-    let http = free_tcp_port();
     let name = unique_name("run");
     let dir = work_dir().join(&name);
-    let mut emu = Proc::spawn(
-        "emulator",
-        &[
-            "emulate",
-            "--pcap",
-            pcap.to_str().unwrap(),
-            "--meta",
-            meta.to_str().unwrap(),
-            "--loop",
-            "--dest",
-            &format!("127.0.0.1:{lp}"),
-            "--imu-port",
-            &ip.to_string(),
-            "--http",
-            &format!("127.0.0.1:{http}"),
-        ],
-    );
-    emu.wait_for("HTTP API on", 1, Duration::from_secs(30));
+    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
+    let http = emu.http.clone().expect("the emulator printed its HTTP address");
     let q = |s: &str| format!("{s:?}");
-    let mut edits = vec![
-        ("sensor.host", q(&format!("127.0.0.1:{http}"))),
-        ("sensor.metadata", q("http")),
-        ("input.bind", q("127.0.0.1")),
-        ("input.lidar_port", lp.to_string()),
-        ("input.imu_port", ip.to_string()),
-        ("pipeline.model", q(model.to_str().unwrap())),
-        (
-            "pipeline.body_model",
-            q(root().join("models/body/open-body.npz").to_str().unwrap()),
-        ),
-        ("ipc.sensor_name", q(&name)),
-        ("health.log_interval_s", "1.0".into()),
-        ("pipeline.perception.bg_learn_scans", "5".into()),
-    ];
+    let mut edits = base_edits(lp, ip, &model, &name);
+    edits.push(("sensor.host", q(&http)));
+    edits.push(("sensor.metadata", q("http")));
     let cfg = config_from_example(&dir, "livehps.toml", &edits);
     let mut d = Proc::daemon(&cfg);
     // Debug builds load the network in seconds; the first scan comes after that.
@@ -153,6 +120,6 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
         let n = format!("livehps/{name}/{svc}");
         assert!(!service_exists(&n), "{n} still in shared memory after exit");
     }
-    emu.signal(libc::SIGTERM);
-    let _ = emu.wait_exit(Duration::from_secs(5));
+    let sent = emu.stop();
+    assert!(sent["lidar_sent"] > 0 && sent["send_errors"] == 0, "{sent:?}");
 }

@@ -4,10 +4,9 @@
 
 mod daemon_support;
 
-use daemon_support::proc::Proc;
+use daemon_support::emu::Emulator;
 use daemon_support::*;
 use std::process::Command;
-use std::time::Duration;
 
 fn livehps(args: &[&str]) -> (bool, String) {
     let o = Command::new(env!("CARGO_BIN_EXE_livehps"))
@@ -25,25 +24,8 @@ fn livehps(args: &[&str]) -> (bool, String) {
 fn sensor_metadata_and_configure_against_the_emulator() {
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
-    let http = format!("127.0.0.1:{}", free_tcp_port());
-    let mut emu = Proc::spawn(
-        "emulator",
-        &[
-            "emulate",
-            "--pcap",
-            pcap.to_str().unwrap(),
-            "--meta",
-            meta.to_str().unwrap(),
-            "--loop",
-            "--dest",
-            &format!("127.0.0.1:{lp}"),
-            "--imu-port",
-            &ip.to_string(),
-            "--http",
-            &http,
-        ],
-    );
-    emu.wait_for("HTTP API on", 1, Duration::from_secs(30));
+    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
+    let http = emu.http.clone().expect("the emulator printed its HTTP address");
     let dir = work_dir().join(unique_name("sensorcli"));
     std::fs::create_dir_all(&dir).unwrap();
 
@@ -116,8 +98,9 @@ fn sensor_metadata_and_configure_against_the_emulator() {
         !ok && text.contains("lidar_mode") && text.contains("400"),
         "{text}"
     );
-    emu.signal(libc::SIGTERM);
-    let _ = emu.wait_exit(Duration::from_secs(5));
+    // The emulator kept sending through all of it, and stops cleanly.
+    let sent = emu.stop();
+    assert!(sent["lidar_sent"] > 0 && sent["send_errors"] == 0, "{sent:?}");
 }
 
 #[test]

@@ -167,12 +167,7 @@ fn notify_ready_after_first_scan_watchdog_through_silence_and_stopping() {
     use daemon_support::proc::Proc;
     use daemon_support::*;
     use std::time::Duration;
-    let Some(model) = model() else {
-        eprintln!(
-            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
-        );
-        return;
-    };
+    let model = model();
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
     let name = unique_name("notify");
@@ -309,12 +304,7 @@ fn watchdog_is_fed_while_the_sensor_http_api_hangs() {
     use daemon_support::proc::Proc;
     use daemon_support::*;
     use std::time::{Duration, Instant};
-    let Some(model) = model() else {
-        eprintln!(
-            "skipped: no ONNX model and no torch to export one (see tests/daemon_support/mod.rs)"
-        );
-        return;
-    };
+    let model = model();
     // A "sensor" whose HTTP API accepts connections and never answers: each metadata read
     // takes the full sensor.http_timeout_s (5 s), longer than the watchdog period (2 s).
     let api = std::net::TcpListener::bind("127.0.0.1:0").unwrap();

@@ -10,7 +10,7 @@
 //!   from livehps_train.model import LiveHPS; from livehps_train.config import preset;
 //!   from livehps_train.export import export_onnx;
 //!   export_onnx(LiveHPS(preset('tiny')).eval(), '../target/daemon-test/tiny.onnx')"
-//! Without torch the tests say so and skip (it is never committed).
+//! Without torch the shipped model is used; the tiny model is never committed.
 #![allow(dead_code)]
 
 pub mod emu;
@@ -29,16 +29,16 @@ pub fn work_dir() -> PathBuf {
     d
 }
 
-/// The ONNX model for the tests, exported if needed; None (test skips) without torch, unless
-/// LIVEHPS_REQUIRE_REFERENCE is set (the README's test command sets it): then it is an error.
-pub fn model() -> Option<PathBuf> {
-    let m = find_model();
-    if m.is_none() && std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
+/// The ONNX model for the tests: the reference or tiny model if there is one (fast in a debug
+/// build), else the shipped model, which is in the repository. A checkout without any is
+/// broken, and the daemon tests fail rather than pass without having run.
+pub fn model() -> PathBuf {
+    find_model().unwrap_or_else(|| {
         panic!(
-            "no ONNX model for the daemon tests (target/inference-ref/model.onnx is made by the test command)"
-        );
-    }
-    m
+            "no ONNX model for the daemon tests: models/livehps-edge-f32.onnx is missing \
+             (target/inference-ref/model.onnx is made by the test command)"
+        )
+    })
 }
 
 fn find_model() -> Option<PathBuf> {

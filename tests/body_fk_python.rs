@@ -255,30 +255,18 @@ fn rust_matches_torch_live() {
         python.display()
     );
     let mut z = Npz::open(&op).unwrap();
-    let get = |z: &mut Npz, k: &str| z.array(k).unwrap().to_f32();
-    assert!(max_diff("joints", &r.joints, &get(&mut z, "joints")) < TOL);
-    assert!(max_diff("rotations", &r.rotations, &get(&mut z, "rotations")) < TOL);
-    assert!(max_diff("vertices", &r.vertices, &get(&mut z, "vertices")) < TOL);
-    assert!(
-        max_diff(
-            "sixd_to_matrix",
-            &r.sixd_to_matrix,
-            &get(&mut z, "sixd_to_matrix")
-        ) < TOL
-    );
-    assert!(
-        max_diff(
-            "matrix_to_sixd",
-            &r.matrix_to_sixd,
-            &get(&mut z, "matrix_to_sixd")
-        ) < TOL
-    );
-    assert!(
-        max_diff(
-            "axis_angle round trip",
-            &r.axis_angle_to_matrix,
-            &get(&mut z, "axis_angle_to_matrix")
-        ) < 1e-4
-    );
+    let checks: [(&str, &[f32], f32); 6] = [
+        ("joints", &r.joints, TOL),
+        ("rotations", &r.rotations, TOL),
+        ("vertices", &r.vertices, TOL),
+        ("sixd_to_matrix", &r.sixd_to_matrix, TOL),
+        ("matrix_to_sixd", &r.matrix_to_sixd, TOL),
+        ("axis_angle_to_matrix", &r.axis_angle_to_matrix, 1e-4),
+    ];
+    for (key, ours, tol) in checks {
+        let theirs = z.array(key).unwrap().to_f32();
+        let d = max_diff(key, ours, &theirs);
+        assert!(d < tol, "{key}: max difference {d:.2e} to Python, allowed {tol:.0e}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -20,6 +20,14 @@ fn livehps(args: &[&str]) -> (bool, String) {
     )
 }
 
+/// `livehps sensor configure HOST --preset PRESET [extra]`.
+fn configure(http: &str, preset: &std::path::Path, extra: &[&str]) -> (bool, String) {
+    let preset = preset.to_str().expect("utf-8 path");
+    let mut args = vec!["sensor", "configure", http, "--preset", preset];
+    args.extend_from_slice(extra);
+    livehps(&args)
+}
+
 #[test]
 fn sensor_metadata_and_configure_against_the_emulator() {
     let (pcap, meta) = capture();
@@ -48,14 +56,7 @@ fn sensor_metadata_and_configure_against_the_emulator() {
         r#"{"timestamp_mode": "TIME_FROM_PTP_1588", "operating_mode": "NORMAL"}"#,
     )
     .unwrap();
-    let (ok, text) = livehps(&[
-        "sensor",
-        "configure",
-        &http,
-        "--preset",
-        preset.to_str().unwrap(),
-        "--dry-run",
-    ]);
+    let (ok, text) = configure(&http, &preset, &["--dry-run"]);
     assert!(
         ok && text.contains("timestamp_mode: \"TIME_FROM_INTERNAL_OSC\" -> \"TIME_FROM_PTP_1588\"")
             && text.contains("nothing applied"),
@@ -65,35 +66,17 @@ fn sensor_metadata_and_configure_against_the_emulator() {
         !text.contains("operating_mode"),
         "unchanged keys are not listed: {text}"
     );
-    let (ok, text) = livehps(&[
-        "sensor",
-        "configure",
-        &http,
-        "--preset",
-        preset.to_str().unwrap(),
-    ]);
+    let (ok, text) = configure(&http, &preset, &[]);
     assert!(
         ok && text.contains("1 change(s) applied, RUNNING"),
         "{text}"
     );
-    let (ok, text) = livehps(&[
-        "sensor",
-        "configure",
-        &http,
-        "--preset",
-        preset.to_str().unwrap(),
-    ]);
+    let (ok, text) = configure(&http, &preset, &[]);
     assert!(ok && text.contains("already configured"), "{text}");
 
     // A preset the sensor refuses: one line naming the key, non-zero exit.
     std::fs::write(&preset, r#"{"lidar_mode": "9999x1"}"#).unwrap();
-    let (ok, text) = livehps(&[
-        "sensor",
-        "configure",
-        &http,
-        "--preset",
-        preset.to_str().unwrap(),
-    ]);
+    let (ok, text) = configure(&http, &preset, &[]);
     assert!(
         !ok && text.contains("lidar_mode") && text.contains("400"),
         "{text}"

@@ -162,18 +162,23 @@ impl HumanPublisher {
         }
     }
 
+    /// After a send: wakes the subscribers of `event`, or counts the failure.
+    fn sent(&mut self, ok: bool, event: usize) -> bool {
+        if ok {
+            self.wake(event);
+        } else {
+            self.failures += 1;
+        }
+        ok
+    }
+
     /// Publishes one frame (copied once into shared memory) and wakes subscribers.
     pub fn publish_humans(&mut self, frame: &HumanFrame) -> bool {
         let ok = match self.humans.loan_uninit() {
             Ok(s) => s.write_payload(*frame).send().is_ok(),
             Err(_) => false,
         };
-        if ok {
-            self.wake(EVENT_HUMANS);
-        } else {
-            self.failures += 1;
-        }
-        ok
+        self.sent(ok, EVENT_HUMANS)
     }
 
     /// Publishes a scan's foreground points (at most [`MAX_POINTS`]).
@@ -186,12 +191,7 @@ impl HumanPublisher {
             Ok(s) => s.write_from_slice(&points[..n]).send().is_ok(),
             Err(_) => false,
         };
-        if ok {
-            self.wake(EVENT_POINTS);
-        } else {
-            self.failures += 1;
-        }
-        ok
+        self.sent(ok, EVENT_POINTS)
     }
 
     pub fn publish_stats(&mut self, stats: &Stats) -> bool {
@@ -199,12 +199,7 @@ impl HumanPublisher {
             Ok(s) => s.write_payload(*stats).send().is_ok(),
             Err(_) => false,
         };
-        if ok {
-            self.wake(EVENT_STATS);
-        } else {
-            self.failures += 1;
-        }
-        ok
+        self.sent(ok, EVENT_STATS)
     }
 }
 

@@ -246,11 +246,6 @@ impl Worker {
                     self.cfg.health = new.health.clone();
                     applied.push("health".into());
                 }
-                if new.input.silence_timeout_s != self.cfg.input.silence_timeout_s
-                    && fixed.is_empty()
-                {
-                    self.cfg.input.silence_timeout_s = new.input.silence_timeout_s;
-                }
                 if applied.is_empty() {
                     tracing::info!("SIGHUP: {path} reloaded; nothing live changed");
                 } else {

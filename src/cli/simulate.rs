@@ -198,6 +198,27 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
             .map_err(|e| CliError(format!("{}: {e}", scene.display())))
     };
     let (src, dst) = (ip(&spec.sensor.ip)?, ip(&spec.sensor.dest_ip)?);
+    // The picture's options are checked before the capture is written, not after.
+    let e = &args.png_extent;
+    let &[x0, x1, y0, y1] = e.as_slice() else {
+        return Err(CliError(
+            "--png-extent: give four numbers xmin,xmax,ymin,ymax".into(),
+        ));
+    };
+    let extent = [x0, x1, y0, y1];
+    if !(x1 > x0 && y1 > y0) {
+        return Err(CliError(
+            "--png-extent: need xmin < xmax and ymin < ymax".into(),
+        ));
+    }
+    if args.png.is_some() && args.png_frame >= sim.frames {
+        return Err(CliError(format!(
+            "--png-frame {}: the scene has {} frames (0..={})",
+            args.png_frame,
+            sim.frames,
+            sim.frames.saturating_sub(1)
+        )));
+    }
     let started = std::time::Instant::now();
     let summary = record(
         &mut sim,
@@ -223,20 +244,8 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         args.out.display()
     );
     if let Some(prefix) = &args.png {
-        sim.step(args.png_frame.min(sim.frames.saturating_sub(1)));
+        sim.step(args.png_frame);
         let name = |suffix: &str| PathBuf::from(format!("{}-{suffix}.png", prefix.display()));
-        let e = &args.png_extent;
-        if e.len() != 4 {
-            return Err(CliError(
-                "--png-extent: give four numbers xmin,xmax,ymin,ymax".into(),
-            ));
-        }
-        let extent = [e[0], e[1], e[2], e[3]];
-        if !(extent[1] > extent[0] && extent[3] > extent[2]) {
-            return Err(CliError(
-                "--png-extent: need xmin < xmax and ymin < ymax".into(),
-            ));
-        }
         crate::sim::render::render_frame(&sim, &name("top"), &name("view"), extent, 30.0, 3)
             .map_err(CliError)?;
     }

@@ -42,41 +42,46 @@ struct Body {
     joints: [[f32; 3]; NUM_JOINTS],
 }
 
-fn floats(v: &Value, n: usize, what: &str, frame: u64) -> Result<Vec<f32>, String> {
+/// The `n` numbers of a flat or once-nested array; anything else (a string, a null, a deeper
+/// array) is an error rather than a value silently left out.
+fn floats(v: &Value, n: usize, what: &str) -> Result<Vec<f32>, String> {
     let a = v
         .as_array()
-        .ok_or_else(|| format!("frame {frame}: {what} is not an array"))?;
-    let flat: Vec<f32> = a
-        .iter()
-        .flat_map(|x| match x {
-            Value::Array(inner) => inner
-                .iter()
-                .filter_map(Value::as_f64)
-                .map(|f| f as f32)
-                .collect::<Vec<_>>(),
-            other => other.as_f64().map(|f| vec![f as f32]).unwrap_or_default(),
-        })
-        .collect();
+        .ok_or_else(|| format!("{what} is not an array"))?;
+    let mut flat = Vec::with_capacity(n);
+    for x in a {
+        let items = match x {
+            Value::Array(inner) => inner.as_slice(),
+            other => std::slice::from_ref(other),
+        };
+        for item in items {
+            let f = item
+                .as_f64()
+                .ok_or_else(|| format!("{what}: {item} is not a number"))?;
+            flat.push(f as f32);
+        }
+    }
     if flat.len() != n {
-        return Err(format!(
-            "frame {frame}: {what} has {} numbers, expected {n}",
-            flat.len()
-        ));
+        return Err(format!("{what} has {} numbers, expected {n}", flat.len()));
     }
     Ok(flat)
 }
 
-fn parse_person(p: &Value, frame: u64) -> Result<Body, String> {
-    let aa = floats(&p["pose_aa"], 72, "pose_aa", frame)?;
-    let betas = floats(&p["betas"], 10, "betas", frame)?;
-    let trans = floats(&p["translation"], 3, "translation", frame)?;
-    let joints = floats(&p["joints"], 72, "joints", frame)?;
+fn parse_person(p: &Value) -> Result<Body, String> {
+    let aa = floats(&p["pose_aa"], 72, "pose_aa")?;
+    let betas = floats(&p["betas"], 10, "betas")?;
+    let trans = floats(&p["translation"], 3, "translation")?;
+    let joints = floats(&p["joints"], 72, "joints")?;
+    // Jitter is per track: a person without one would be merged with others.
+    let track_id = p["track_id"]
+        .as_u64()
+        .ok_or("person without a track_id")?;
     let mut pose = [[[0.0; 3]; 3]; NUM_JOINTS];
     for j in 0..NUM_JOINTS {
         pose[j] = axis_angle_to_matrix([aa[3 * j], aa[3 * j + 1], aa[3 * j + 2]]);
     }
     Ok(Body {
-        track_id: p["track_id"].as_u64().unwrap_or(0),
+        track_id,
         pose,
         betas: std::array::from_fn(|k| betas[k]),
         trans: [trans[0], trans[1], trans[2]],
@@ -84,8 +89,28 @@ fn parse_person(p: &Value, frame: u64) -> Result<Body, String> {
     })
 }
 
+/// The frames of a jsonl file (frame_id -> persons), with the file's name for errors.
+#[derive(Debug, Clone, Default)]
+pub struct Frames {
+    pub name: String,
+    pub frames: BTreeMap<u64, Vec<Value>>,
+}
+
+impl Frames {
+    /// Parses every person of frame `fid` that `keep` selects; an error names the file and
+    /// the frame.
+    fn bodies(&self, fid: u64, keep: impl Fn(&Value) -> bool) -> Result<Vec<Body>, String> {
+        let persons = self.frames.get(&fid).map(Vec::as_slice).unwrap_or(&[]);
+        persons
+            .iter()
+            .filter(|p| keep(p))
+            .map(|p| parse_person(p).map_err(|e| format!("{}: frame {fid}: {e}", self.name)))
+            .collect()
+    }
+}
+
 /// Frames of a jsonl file: frame_id -> persons.
-pub fn read_frames(path: &std::path::Path) -> Result<BTreeMap<u64, Vec<Value>>, String> {
+pub fn read_frames(path: &std::path::Path) -> Result<Frames, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = BTreeMap::new();
     for (i, line) in text.lines().enumerate() {
@@ -100,7 +125,10 @@ pub fn read_frames(path: &std::path::Path) -> Result<BTreeMap<u64, Vec<Value>>, 
         let persons = v["persons"].as_array().cloned().unwrap_or_default();
         out.insert(id, persons);
     }
-    Ok(out)
+    Ok(Frames {
+        name: path.display().to_string(),
+        frames: out,
+    })
 }
 
 fn mean_dist_mm(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
@@ -116,8 +144,8 @@ fn mean_dist_mm(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
 
 /// Computes the report. `min_points`: true people with fewer points are not scored.
 pub fn evaluate(
-    results: &BTreeMap<u64, Vec<Value>>,
-    truth: &BTreeMap<u64, Vec<Value>>,
+    results: &Frames,
+    truth: &Frames,
     body: &BodyModel,
     match_dist: f32,
     min_points: u64,
@@ -127,22 +155,13 @@ pub fn evaluate(
     let mut sums = [0f64; 7];
     let (mut out_a, mut out_b) = (body.new_output(true), body.new_output(true));
     let mut tracks: BTreeMap<u64, Vec<(u64, [[f32; 3]; NUM_JOINTS])>> = BTreeMap::new();
-    for (fid, true_persons) in truth {
+    for &fid in truth.frames.keys() {
         r.frames += 1;
-        let truth_bodies: Vec<Body> = true_persons
-            .iter()
-            .filter(|p| p["num_points"].as_u64().unwrap_or(0) >= min_points)
-            .map(|p| parse_person(p, *fid))
-            .collect::<Result<_, _>>()?;
-        let preds: Vec<Body> = match results.get(fid) {
-            Some(ps) => ps
-                .iter()
-                .map(|p| parse_person(p, *fid))
-                .collect::<Result<_, _>>()?,
-            None => Vec::new(),
-        };
+        let truth_bodies =
+            truth.bodies(fid, |p| p["num_points"].as_u64().unwrap_or(0) >= min_points)?;
+        let preds = results.bodies(fid, |_| true)?;
         for p in &preds {
-            tracks.entry(p.track_id).or_default().push((*fid, p.joints));
+            tracks.entry(p.track_id).or_default().push((fid, p.joints));
         }
         // Greedy matching on the ground plane, nearest pairs first.
         let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
@@ -247,12 +266,12 @@ mod tests {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/body/open-body.npz");
         let body = BodyModel::load(&path).unwrap();
-        let mut truth = BTreeMap::new();
-        let mut res = BTreeMap::new();
+        let mut truth = Frames::default();
+        let mut res = Frames::default();
         for f in 0..5u64 {
-            truth.insert(f, vec![person(1, [0.0, 0.0, 0.0], [1.0, 2.0, 0.0], &body)]);
+            truth.frames.insert(f, vec![person(1, [0.0, 0.0, 0.0], [1.0, 2.0, 0.0], &body)]);
             // Same pose, translated by 3 cm: P and PS are exact, PST is 30 mm everywhere.
-            res.insert(f, vec![person(7, [0.0, 0.0, 0.0], [1.03, 2.0, 0.0], &body)]);
+            res.frames.insert(f, vec![person(7, [0.0, 0.0, 0.0], [1.03, 2.0, 0.0], &body)]);
         }
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert_eq!(r.matched, 5);
@@ -265,7 +284,7 @@ mod tests {
         assert!(r.jitter_m_s3 < 1e-6, "a still body has no jitter");
         // A 90 degree turn of the whole body: every global rotation is 90 degrees off.
         for f in 0..5u64 {
-            res.insert(
+            res.frames.insert(
                 f,
                 vec![person(
                     7,
@@ -278,11 +297,41 @@ mod tests {
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert!((r.ang_err_deg - 90.0).abs() < 0.01, "{r:?}");
         // Too far away to match: counted, not scored.
-        res.insert(0, vec![person(7, [0.0; 3], [5.0, 5.0, 0.0], &body)]);
+        res.frames.insert(0, vec![person(7, [0.0; 3], [5.0, 5.0, 0.0], &body)]);
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert_eq!(
             (r.matched, r.unmatched_predictions, r.missed_people),
             (4, 1, 1)
         );
+    }
+
+    #[test]
+    fn malformed_persons_are_errors_naming_file_frame_and_field() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/body/open-body.npz");
+        let body = BodyModel::load(&path).unwrap();
+        let good = person(1, [0.0; 3], [1.0, 2.0, 0.0], &body);
+        let truth = Frames {
+            name: "truth.jsonl".into(),
+            frames: BTreeMap::from([(4, vec![good.clone()])]),
+        };
+        let mut bad_number = good.clone();
+        bad_number["betas"][3] = Value::String("x".into());
+        let mut short = good.clone();
+        short["translation"] = serde_json::json!([1.0, 2.0]);
+        let mut no_track = good.clone();
+        no_track.as_object_mut().unwrap().remove("track_id");
+        for (p, want) in [
+            (bad_number, "betas: \"x\" is not a number"),
+            (short, "translation has 2 numbers, expected 3"),
+            (no_track, "without a track_id"),
+        ] {
+            let res = Frames {
+                name: "results.jsonl".into(),
+                frames: BTreeMap::from([(4, vec![p])]),
+            };
+            let e = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap_err();
+            assert!(e.starts_with("results.jsonl: frame 4: ") && e.contains(want), "{e}");
+        }
     }
 }

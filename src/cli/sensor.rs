@@ -129,10 +129,11 @@ pub fn run(args: SensorArgs) -> Result<(), CliError> {
             let bytes = std::fs::read(&preset)
                 .map_err(|e| CliError(format!("{}: {e}", preset.display())))?;
             let want = object(&bytes, &preset.display().to_string())?;
-            let current = object(
-                &http::get(&host, "/api/v1/sensor/config", t)?.body,
-                &format!("http://{host}/api/v1/sensor/config"),
-            )?;
+            let config = |t| -> Result<Map<String, Value>, CliError> {
+                let path = "/api/v1/sensor/config";
+                object(&http::get(&host, path, t)?.body, &format!("http://{host}{path}"))
+            };
+            let current = config(t)?;
             let changes = diff(&current, &want);
             if changes.is_empty() {
                 println!("{host}: already configured as {}", preset.display());
@@ -177,10 +178,7 @@ pub fn run(args: SensorArgs) -> Result<(), CliError> {
                 }
                 std::thread::sleep(Duration::from_millis(250));
             }
-            let now = object(
-                &http::get(&host, "/api/v1/sensor/config", t)?.body,
-                "config",
-            )?;
+            let now = config(t)?;
             let left = diff(&now, &want);
             if !left.is_empty() {
                 let keys: Vec<_> = left.iter().map(|(k, ..)| k.as_str()).collect();

@@ -205,10 +205,7 @@ fn all_clips_table() {
             "{}",
             livehps::cli::mocap::report_row(name, &motion, &c, fixed)
         );
-        if c.bone_err_mean_deg > 5.0
-            || (motion.feet_support && c.feet_lowest_m.abs() > 0.03)
-            || c.flips > 0
-        {
+        if livehps::cli::mocap::clip_fails(&motion, &c) {
             bad.push(name.to_string());
         }
     }

@@ -14,6 +14,14 @@ use std::path::{Path, PathBuf};
 pub const MAX_BONE_ERR_DEG: f32 = 5.0;
 pub const MAX_FEET_LOWEST_M: f32 = 0.03;
 
+/// Whether a clip fails `--report`'s checks: bone error over [`MAX_BONE_ERR_DEG`], feet off
+/// the ground by more than [`MAX_FEET_LOWEST_M`] (for clips that stand on their feet), or a
+/// flip. The tests hold the whole clip set to the same rule.
+pub fn clip_fails(m: &Motion, c: &ClipCheck) -> bool {
+    let feet_bad = m.feet_support && c.feet_lowest_m.abs() > MAX_FEET_LOWEST_M;
+    c.bone_err_mean_deg > MAX_BONE_ERR_DEG || feet_bad || c.flips > 0
+}
+
 #[derive(clap::Args, Debug)]
 pub struct MocapArgs {
     /// BVH clips (CMU cgspeed or 3dsMax release, ACCAD), or folders of them.
@@ -167,8 +175,7 @@ pub fn run(args: MocapArgs) -> Result<(), CliError> {
             if args.report {
                 let c = check(&model, &m);
                 println!("{}", report_row(&stem, &m, &c, fixed));
-                let feet_bad = m.feet_support && c.feet_lowest_m.abs() > MAX_FEET_LOWEST_M;
-                if c.bone_err_mean_deg > MAX_BONE_ERR_DEG || feet_bad || c.flips > 0 {
+                if clip_fails(&m, &c) {
                     failed.push(stem.clone());
                 }
             }

@@ -1,7 +1,8 @@
 """Python client for livehps: subscribes to a sensor's humans over iceoryx2 shared memory.
 
 The ctypes structures mirror the Rust types in src/ipc/types.rs (the one source of truth);
-tests/ipc_python_layout.rs checks their sizes and offsets against `livehps echo --layout`.
+tests/e2e_subscribers.rs (python_ctypes_layout_equals_the_rust_layout) checks their sizes and
+offsets against `livehps echo --layout`.
 
     python clients/python/livehps_client.py --sensor default            # text
     python clients/python/livehps_client.py --sensor default --json     # results.jsonl lines

@@ -430,6 +430,9 @@ mod tests {
         assert_eq!(r.len(), 24, "the reader is left at the first data byte");
         assert_eq!(&r[..4], &1i32.to_le_bytes());
         assert!(matches!(read_header(&mut &buf[..7]), Err(NpyError::Magic)));
-        assert!(matches!(read_header(&mut &buf[..20]), Err(NpyError::Header(_))));
+        assert!(matches!(
+            read_header(&mut &buf[..20]),
+            Err(NpyError::Header(_))
+        ));
     }
 }

@@ -266,7 +266,10 @@ fn rust_matches_torch_live() {
     for (key, ours, tol) in checks {
         let theirs = z.array(key).unwrap().to_f32();
         let d = max_diff(key, ours, &theirs);
-        assert!(d < tol, "{key}: max difference {d:.2e} to Python, allowed {tol:.0e}");
+        assert!(
+            d < tol,
+            "{key}: max difference {d:.2e} to Python, allowed {tol:.0e}"
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -35,7 +35,10 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     let name = unique_name("run");
     let dir = work_dir().join(&name);
     let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
-    let http = emu.http.clone().expect("the emulator printed its HTTP address");
+    let http = emu
+        .http
+        .clone()
+        .expect("the emulator printed its HTTP address");
     let q = |s: &str| format!("{s:?}");
     let mut edits = base_edits(lp, ip, &model, &name);
     edits.push(("sensor.host", q(&http)));
@@ -121,5 +124,8 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
         assert!(!service_exists(&n), "{n} still in shared memory after exit");
     }
     let sent = emu.stop();
-    assert!(sent["lidar_sent"] > 0 && sent["send_errors"] == 0, "{sent:?}");
+    assert!(
+        sent["lidar_sent"] > 0 && sent["send_errors"] == 0,
+        "{sent:?}"
+    );
 }

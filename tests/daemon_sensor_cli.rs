@@ -33,7 +33,10 @@ fn sensor_metadata_and_configure_against_the_emulator() {
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
     let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
-    let http = emu.http.clone().expect("the emulator printed its HTTP address");
+    let http = emu
+        .http
+        .clone()
+        .expect("the emulator printed its HTTP address");
     let dir = work_dir().join(unique_name("sensorcli"));
     std::fs::create_dir_all(&dir).unwrap();
 
@@ -83,7 +86,10 @@ fn sensor_metadata_and_configure_against_the_emulator() {
     );
     // The emulator kept sending through all of it, and stops cleanly.
     let sent = emu.stop();
-    assert!(sent["lidar_sent"] > 0 && sent["send_errors"] == 0, "{sent:?}");
+    assert!(
+        sent["lidar_sent"] > 0 && sent["send_errors"] == 0,
+        "{sent:?}"
+    );
 }
 
 #[test]

@@ -476,22 +476,21 @@ mod tests {
 
         // A header that claims more frames than the file holds, the wrong dtype, the wrong
         // rank: each an error naming the file, none a panic or a huge allocation.
-        let cases: [(&str, Vec<u8>, &str); 3] = [
-            ("big.npy", {
-                let mut b = Vec::new();
-                crate::npy::write_header(&mut b, crate::npy::Dtype::I32, &[1 << 20, 1 << 20, 1 << 10]).unwrap();
-                b
-            }, "needs"),
-            ("f32.npy", {
-                let mut b = Vec::new();
-                crate::npy::write_array(&mut b, &[1, 1, 1], &[1.0f32]).unwrap();
-                b
-            }, "int32"),
-            ("flat.npy", {
-                let mut b = Vec::new();
-                crate::npy::write_array(&mut b, &[2], &[1i32, 2]).unwrap();
-                b
-            }, "frames x H x W"),
+        let mut big = Vec::new();
+        crate::npy::write_header(
+            &mut big,
+            crate::npy::Dtype::I32,
+            &[1 << 20, 1 << 20, 1 << 10],
+        )
+        .unwrap();
+        let mut f32s = Vec::new();
+        crate::npy::write_array(&mut f32s, &[1, 1, 1], &[1.0f32]).unwrap();
+        let mut flat = Vec::new();
+        crate::npy::write_array(&mut flat, &[2], &[1i32, 2]).unwrap();
+        let cases = [
+            ("big.npy", big, "needs"),
+            ("f32.npy", f32s, "int32"),
+            ("flat.npy", flat, "frames x H x W"),
         ];
         for (name, bytes, want) in cases {
             let p = dir.join(name);

@@ -131,7 +131,10 @@ pub fn run(args: SensorArgs) -> Result<(), CliError> {
             let want = object(&bytes, &preset.display().to_string())?;
             let config = |t| -> Result<Map<String, Value>, CliError> {
                 let path = "/api/v1/sensor/config";
-                object(&http::get(&host, path, t)?.body, &format!("http://{host}{path}"))
+                object(
+                    &http::get(&host, path, t)?.body,
+                    &format!("http://{host}{path}"),
+                )
             };
             let current = config(t)?;
             let changes = diff(&current, &want);

@@ -73,9 +73,7 @@ fn parse_person(p: &Value) -> Result<Body, String> {
     let trans = floats(&p["translation"], 3, "translation")?;
     let joints = floats(&p["joints"], 72, "joints")?;
     // Jitter is per track: a person without one would be merged with others.
-    let track_id = p["track_id"]
-        .as_u64()
-        .ok_or("person without a track_id")?;
+    let track_id = p["track_id"].as_u64().ok_or("person without a track_id")?;
     let mut pose = [[[0.0; 3]; 3]; NUM_JOINTS];
     for j in 0..NUM_JOINTS {
         pose[j] = axis_angle_to_matrix([aa[3 * j], aa[3 * j + 1], aa[3 * j + 2]]);
@@ -269,9 +267,12 @@ mod tests {
         let mut truth = Frames::default();
         let mut res = Frames::default();
         for f in 0..5u64 {
-            truth.frames.insert(f, vec![person(1, [0.0, 0.0, 0.0], [1.0, 2.0, 0.0], &body)]);
+            truth
+                .frames
+                .insert(f, vec![person(1, [0.0, 0.0, 0.0], [1.0, 2.0, 0.0], &body)]);
             // Same pose, translated by 3 cm: P and PS are exact, PST is 30 mm everywhere.
-            res.frames.insert(f, vec![person(7, [0.0, 0.0, 0.0], [1.03, 2.0, 0.0], &body)]);
+            res.frames
+                .insert(f, vec![person(7, [0.0, 0.0, 0.0], [1.03, 2.0, 0.0], &body)]);
         }
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert_eq!(r.matched, 5);
@@ -297,7 +298,8 @@ mod tests {
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert!((r.ang_err_deg - 90.0).abs() < 0.01, "{r:?}");
         // Too far away to match: counted, not scored.
-        res.frames.insert(0, vec![person(7, [0.0; 3], [5.0, 5.0, 0.0], &body)]);
+        res.frames
+            .insert(0, vec![person(7, [0.0; 3], [5.0, 5.0, 0.0], &body)]);
         let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
         assert_eq!(
             (r.matched, r.unmatched_predictions, r.missed_people),
@@ -331,7 +333,10 @@ mod tests {
                 frames: BTreeMap::from([(4, vec![p])]),
             };
             let e = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap_err();
-            assert!(e.starts_with("results.jsonl: frame 4: ") && e.contains(want), "{e}");
+            assert!(
+                e.starts_with("results.jsonl: frame 4: ") && e.contains(want),
+                "{e}"
+            );
         }
     }
 }

@@ -1,7 +1,7 @@
 //! NumPy `.npy` files (format 1.0/2.0/3.0): a writer for dumps that numpy reads directly, and a
 //! reader for little-endian, C-order arrays of plain numbers (what `np.save` writes).
 
-use std::io::{self, Write};
+use std::io::{self, Read, Write};
 
 /// Element types we read and write.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -220,7 +220,7 @@ fn parse_dict(header: &[u8]) -> Result<(Dtype, Vec<usize>, usize), NpyError> {
 
 /// Reads the header of an `.npy` stream, leaving `r` at the first data byte: the dtype, the
 /// shape and the data size in bytes. For files too large to hold in memory (label dumps).
-pub fn read_header<R: io::Read>(r: &mut R) -> Result<(Dtype, Vec<usize>, usize), NpyError> {
+pub fn read_header<R: Read>(r: &mut R) -> Result<(Dtype, Vec<usize>, usize), NpyError> {
     let short = |_| NpyError::Magic;
     let mut pre = [0u8; 12];
     r.read_exact(&mut pre[..10]).map_err(short)?;

@@ -5,7 +5,6 @@
 //! of key=value counts on exit (end of the source, or SIGTERM/SIGINT, both exit 0).
 
 use super::CliError;
-use crate::ouster::metadata::SensorInfo;
 use crate::sim::emulate::{EmuOptions, EmuSource, Emulator, StreamOptions};
 use crate::sim::scene::SceneSpec;
 use std::net::{IpAddr, SocketAddr, ToSocketAddrs};

@@ -11,7 +11,7 @@ use crate::ouster::decoder::DecodeOptions;
 use crate::ouster::sensors::{SensorEvent, SensorSet};
 use crate::perception::{Perception, PerceptionConfig, TrackState};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 mod topview;
 

@@ -31,6 +31,11 @@ pub fn run(args: EchoArgs) -> Result<(), CliError> {
         println!("{}", crate::ipc::types::layout_json());
         return Ok(());
     }
+    if let Some(t) = args.idle_timeout.filter(|t| !(*t > 0.0 && t.is_finite())) {
+        return Err(CliError(format!(
+            "--idle-timeout {t}: expected a positive number of seconds"
+        )));
+    }
     let sub = HumanSubscriber::new(&args.sensor)?;
     let mut out = std::io::stdout().lock();
     let mut frames = 0u64;

@@ -4,7 +4,8 @@
 //! emitter the simulator uses) and written as a real, IPv4-fragmented pcap with its metadata.
 //! Measured side by side in one run, pinned to one CPU:
 //! - decode: each packet copied into a receive buffer (as a socket read does), validated and
-//!   assembled into scans: the daemon's path after the socket;
+//!   assembled into scans: the daemon's path after the socket; every channel, and range only
+//!   (what the daemon decodes);
 //! - pcap: file -> datagrams (fragment reassembly) -> scans, the same path ouster-sdk takes;
 //! - xyz: range image -> points through the lookup table;
 //! - ouster-sdk (Python API, C++ core) over the same files, when `.venv` has it.
@@ -19,6 +20,7 @@ use livehps::ouster::emit::PacketEmitter;
 use livehps::ouster::lut::XyzLut;
 use livehps::ouster::metadata::{SensorInfo, synthetic_sensor};
 use livehps::ouster::packet::{LidarProfile, PixelRepr};
+use livehps::ouster::scan::Fields;
 use livehps::ouster::sensors::{SensorEvent, SensorSet};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -138,9 +140,13 @@ fn best_of(runs: usize, mut f: impl FnMut() -> f64) -> f64 {
     best
 }
 
-fn decode_rate(p: &Prepared) -> f64 {
+fn decode_rate(p: &Prepared, fields: Fields) -> f64 {
     best_of(5, || {
-        let mut dec = SensorDecoder::new(p.info.clone(), DecodeOptions::default());
+        let opts = DecodeOptions {
+            fields,
+            ..DecodeOptions::default()
+        };
+        let mut dec = SensorDecoder::new(p.info.clone(), opts);
         let n: usize = p.frames.iter().map(Vec::len).sum();
         // As after a socket read: each packet is copied into one receive buffer, then decoded.
         let mut buf = vec![0u8; p.frames[0][0].len()];
@@ -238,9 +244,11 @@ fn main() {
         "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates per CPU-second, best of 5"
     );
     println!(
-        "{:<28} {:>11} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
+        "{:<28} {:>11} {:>7} {:>10} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
         "profile",
         "decode p/s",
+        "x line",
+        "range p/s",
         "x line",
         "sdk p/s",
         "ratio",
@@ -253,7 +261,8 @@ fn main() {
     );
     for profile in LidarProfile::ALL {
         let p = prepare(profile, &dir);
-        let dec = decode_rate(&p);
+        let dec = decode_rate(&p, Fields::All);
+        let dec_range = decode_rate(&p, Fields::Range);
         let (pcap, scans) = pcap_rate(&p);
         assert_eq!(scans, FRAMES as usize, "{profile:?}: every frame decodes");
         let xyz = xyz_rate(&p);
@@ -283,10 +292,12 @@ fn main() {
         let pkts_per_scan = p.frames[0].len() as f64;
         let ours_pts = 1.0 / (pkts_per_scan / pcap / pts_per_scan + 1.0 / xyz);
         println!(
-            "{:<28} {:>11.0} {:>6.0}x {:>11} {:>6} {:>10.0} {:>10} {:>6} {:>10.3e} {:>10} {:>6}",
+            "{:<28} {:>11.0} {:>6.0}x {:>10.0} {:>6.0}x {:>11} {:>6} {:>10.0} {:>10} {:>6} {:>10.3e} {:>10} {:>6}",
             profile.name(),
             dec,
             dec / LINE_RATE,
+            dec_range,
+            dec_range / LINE_RATE,
             num(sd),
             ratio(dec, sd),
             pcap,
@@ -298,7 +309,10 @@ fn main() {
         );
     }
     println!(
-        "decode: packets in memory -> scans (ours checks CRCs where the profile has one; sdk: ScanBatcher, no CRC)"
+        "decode: packets in memory -> scans, every channel (ours checks CRCs where the profile has one; sdk: ScanBatcher, no CRC)"
+    );
+    println!(
+        "range: the same, range images only (DecodeOptions::fields = Range, what the daemon runs)"
     );
     println!(
         "pcap: file -> scans (ours vs open_source); xyz: file -> scans -> points (vs open_source + XYZLut)"

@@ -8,7 +8,7 @@ use crate::capture::{DatagramSource, Next};
 use crate::ipc::HumanPublisher;
 use crate::ipc::json::frame_json;
 use crate::ouster::decoder::DecodeOptions;
-use crate::ouster::scan::LidarScan;
+use crate::ouster::scan::{Fields, LidarScan};
 use crate::ouster::sensors::{SensorEvent, SensorSet};
 use crate::pipeline::{Pipeline, PipelineConfig};
 use std::io::Write;
@@ -81,7 +81,12 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
         ..PipelineConfig::default()
     };
     let mut pipeline = Pipeline::new(&info, &cfg)?;
-    let mut sensors = SensorSet::new(infos, DecodeOptions::default())?;
+    // The pipeline reads range only; the other channels would double the decode time.
+    let options = DecodeOptions {
+        fields: Fields::Range,
+        ..DecodeOptions::default()
+    };
+    let mut sensors = SensorSet::new(infos, options)?;
     let mut reader = PcapReader::open(&capture)?;
     let mut publisher = if args.no_publish {
         None

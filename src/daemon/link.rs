@@ -14,7 +14,7 @@ use crate::ouster::decoder::{DecodeOptions, DecodeStats, SensorDecoder};
 use crate::ouster::metadata::SensorInfo;
 use crate::ouster::packet::PacketError;
 use crate::ouster::packet::lidar::LidarPacket;
-use crate::ouster::scan::LidarScan;
+use crate::ouster::scan::{Fields, LidarScan};
 use crate::pipeline::{Pipeline, PipelineConfig};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -403,6 +403,8 @@ impl Link {
         self.retire_decoder();
         let opts = DecodeOptions {
             check_init_id: true,
+            // The pipeline reads range only; the other channels would double the decode time.
+            fields: Fields::Range,
             ..DecodeOptions::default()
         };
         self.decoder = Some(SensorDecoder::new(info.clone(), opts));

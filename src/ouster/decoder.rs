@@ -5,7 +5,7 @@ use super::metadata::SensorInfo;
 use super::packet::imu::{ImuPacket, ImuRepr};
 use super::packet::lidar::LidarPacket;
 use super::packet::{PacketError, PacketFormat};
-use super::scan::{AssemblyStats, LidarScan, ScanAssembler};
+use super::scan::{AssemblyStats, Fields, LidarScan, ScanAssembler};
 
 /// Packets by kind and drops by reason.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -54,6 +54,9 @@ pub struct DecodeOptions {
     /// Drop packets whose init_id differs from the metadata's (when both are known). The
     /// daemon turns this into "re-read metadata" instead.
     pub check_init_id: bool,
+    /// Which channels to copy into scans. Range alone (all XYZ and perception need) is
+    /// about twice as fast as every channel of a single-return profile.
+    pub fields: Fields,
 }
 
 impl Default for DecodeOptions {
@@ -62,6 +65,7 @@ impl Default for DecodeOptions {
             check_crc: true,
             check_serial: true,
             check_init_id: true,
+            fields: Fields::All,
         }
     }
 }
@@ -77,7 +81,8 @@ pub struct SensorDecoder {
 impl SensorDecoder {
     pub fn new(info: SensorInfo, options: DecodeOptions) -> SensorDecoder {
         let format = info.packet_format();
-        let assembler = ScanAssembler::new(&info);
+        let mut assembler = ScanAssembler::new(&info);
+        assembler.set_fields(options.fields);
         SensorDecoder {
             info,
             format,

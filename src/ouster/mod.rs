@@ -8,5 +8,6 @@ pub mod http;
 pub mod lut;
 pub mod metadata;
 pub mod packet;
+mod pixels;
 pub mod scan;
 pub mod sensors;

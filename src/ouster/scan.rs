@@ -12,7 +12,9 @@
 
 use super::metadata::SensorInfo;
 use super::packet::lidar::LidarPacket;
-use super::packet::{Channel, ChannelLayout, LidarHeaderRepr, LidarProfile, PacketFormat};
+use super::packet::{Channel, LidarHeaderRepr, LidarProfile, PacketFormat};
+use super::pixels::{BlockGeometry, write_block};
+pub use super::pixels::{Fields, MAX_COLUMNS_PER_PACKET};
 
 /// One scan's images, staggered (columns in measurement order), row-major H x W.
 #[derive(Debug, Clone)]
@@ -80,19 +82,9 @@ impl LidarScan {
         }
     }
 
+    /// Starts a new frame. The images are not cleared: the assembler zeroes the columns a
+    /// frame did not fill when it releases the scan (a complete scan needs none of that).
     fn clear(&mut self, frame_id: u32, window_columns: usize) {
-        for v in [&mut self.range, &mut self.range2] {
-            v.fill(0);
-        }
-        for v in [
-            &mut self.signal,
-            &mut self.signal2,
-            &mut self.reflectivity,
-            &mut self.reflectivity2,
-            &mut self.near_ir,
-        ] {
-            v.fill(0);
-        }
         self.timestamp.fill(0);
         self.measurement_id.fill(0);
         self.status.fill(0);
@@ -160,8 +152,13 @@ pub struct ScanAssembler {
     modulus: u64,
     current: LidarScan,
     done: LidarScan,
+    /// Columns of `current` whose pixels were written this frame.
+    written: Vec<bool>,
+    /// Runs of columns not written (start, length), found at release; capacity for all.
+    unwritten: Vec<(usize, usize)>,
     has_current: bool,
     last_released: Option<u32>,
+    fields: Fields,
     pub stats: AssemblyStats,
 }
 
@@ -175,15 +172,38 @@ impl ScanAssembler {
             window_columns: info.window_columns(),
             current: LidarScan::new(w, h, format.profile),
             done: LidarScan::new(w, h, format.profile),
+            written: vec![false; w],
+            unwritten: Vec::with_capacity(w.div_ceil(2)),
             format,
             has_current: false,
             last_released: None,
+            fields: Fields::All,
             stats: AssemblyStats::default(),
         }
     }
 
     pub fn format(&self) -> &PacketFormat {
         &self.format
+    }
+
+    /// Which channels to decode from now on; channels not decoded stay zero.
+    pub fn set_fields(&mut self, fields: Fields) {
+        self.fields = fields;
+        // Channels decoded before would otherwise keep stale pixels.
+        for s in [&mut self.current, &mut self.done] {
+            for v in [&mut s.range, &mut s.range2] {
+                v.fill(0);
+            }
+            for v in [
+                &mut s.signal,
+                &mut s.signal2,
+                &mut s.reflectivity,
+                &mut s.reflectivity2,
+                &mut s.near_ir,
+            ] {
+                v.fill(0);
+            }
+        }
     }
 
     /// Whether `a` is a slightly older frame id than `b` (modulo the wrap): a late packet.
@@ -227,6 +247,7 @@ impl ScanAssembler {
                 }
             }
             self.current.clear(fid, self.window_columns);
+            self.written.fill(false);
             self.has_current = true;
         }
         self.write_packet(p);
@@ -254,14 +275,55 @@ impl ScanAssembler {
         }
         self.last_released = Some(s.frame_id);
         self.has_current = false;
+        self.zero_unwritten();
         std::mem::swap(&mut self.current, &mut self.done);
+    }
+
+    /// Zeroes the pixels of every column this frame did not write (missing, invalid or
+    /// outside the window), so that they read as "no return". Images are not cleared when a
+    /// frame starts: a complete scan overwrites every pixel, and this is cheaper than a
+    /// memset of the whole scan per frame.
+    fn zero_unwritten(&mut self) {
+        self.unwritten.clear();
+        let mut m = 0;
+        while m < self.written.len() {
+            if self.written[m] {
+                m += 1;
+                continue;
+            }
+            let start = m;
+            while m < self.written.len() && !self.written[m] {
+                m += 1;
+            }
+            // Capacity holds every possible run (they alternate with written ones).
+            if self.unwritten.len() < self.unwritten.capacity() {
+                self.unwritten.push((start, m - start));
+            }
+        }
+        if self.unwritten.is_empty() {
+            return;
+        }
+        let s = &mut self.current;
+        let w = s.w;
+        let zero = |img: &mut [u32]| zero_runs(img, w, &self.unwritten);
+        zero(&mut s.range);
+        zero(&mut s.range2);
+        for v in [
+            &mut s.signal,
+            &mut s.signal2,
+            &mut s.reflectivity,
+            &mut s.reflectivity2,
+            &mut s.near_ir,
+        ] {
+            zero_runs(v, w, &self.unwritten);
+        }
     }
 
     fn write_packet<T: AsRef<[u8]>>(&mut self, p: &LidarPacket<'_, T>) {
         let w = self.current.w;
         self.current.packets += 1;
         self.current.header = LidarHeaderRepr::parse(p);
-        // Bookkeeping per column first; pixels are then copied row by row (below).
+        // Bookkeeping per column first; then the pixels of the valid columns (below).
         let mut valid: heapless::Vec<(usize, usize), MAX_COLUMNS_PER_PACKET> = heapless::Vec::new();
         for (ci, c) in p.columns().enumerate() {
             let m = c.measurement_id() as usize;
@@ -289,6 +351,7 @@ impl ScanAssembler {
             scan.timestamp[m] = c.timestamp();
             scan.measurement_id[m] = m as u16;
             scan.valid_columns += 1;
+            self.written[m] = true;
             // Metadata limits columns_per_packet to MAX_COLUMNS_PER_PACKET, so this fits.
             let _ = valid.push((ci, m));
         }
@@ -299,121 +362,23 @@ impl ScanAssembler {
             col_size: f.col_size,
             w,
         };
-        write_block(f.profile, p.bytes(), &geometry, &valid, &mut self.current);
+        write_block(
+            f.profile,
+            self.fields,
+            p.bytes(),
+            &geometry,
+            &valid,
+            &mut self.current,
+        );
     }
 }
 
-/// Most columns a packet may carry (the metadata validation enforces it).
-pub const MAX_COLUMNS_PER_PACKET: usize = 64;
-
-/// Where a packet's pixels sit: column `ci`'s beam `row` starts at
-/// `first_pixel + ci * col_size + row * pixel_size`.
-struct BlockGeometry {
-    first_pixel: usize,
-    col_size: usize,
-    w: usize,
-}
-
-/// Copies the pixels of a packet's valid columns into the scan's row-major images, row by
-/// row: all of a packet's columns of one row land in one or two cache lines of each image,
-/// where a column-by-column copy would touch a different page for every beam.
-fn write_block(
-    profile: LidarProfile,
-    bytes: &[u8],
-    g: &BlockGeometry,
-    cols: &[(usize, usize)],
-    s: &mut LidarScan,
-) {
-    match profile {
-        LidarProfile::Legacy => rows::<Legacy>(bytes, g, cols, s),
-        LidarProfile::RNG19_RFL8_SIG16_NIR16 => rows::<Single>(bytes, g, cols, s),
-        LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL => rows::<Dual>(bytes, g, cols, s),
-        LidarProfile::RNG15_RFL8_NIR8 => rows::<LowRate>(bytes, g, cols, s),
-        LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL => rows::<FusaDual>(bytes, g, cols, s),
-    }
-}
-
-/// A profile's channel layout as compile-time constants, so that each channel read in the
-/// per-pixel loop is a load at a fixed offset with a fixed mask.
-trait Layout {
-    const P: LidarProfile;
-    const SIZE: usize = Self::P.pixel_size();
-    const RANGE: Option<ChannelLayout> = Self::P.channel(Channel::Range);
-    const RANGE2: Option<ChannelLayout> = Self::P.channel(Channel::Range2);
-    const SIGNAL: Option<ChannelLayout> = Self::P.channel(Channel::Signal);
-    const SIGNAL2: Option<ChannelLayout> = Self::P.channel(Channel::Signal2);
-    const REFL: Option<ChannelLayout> = Self::P.channel(Channel::Reflectivity);
-    const REFL2: Option<ChannelLayout> = Self::P.channel(Channel::Reflectivity2);
-    const NIR: Option<ChannelLayout> = Self::P.channel(Channel::NearIr);
-}
-struct Legacy;
-struct Single;
-struct Dual;
-struct LowRate;
-struct FusaDual;
-impl Layout for Legacy {
-    const P: LidarProfile = LidarProfile::Legacy;
-}
-impl Layout for Single {
-    const P: LidarProfile = LidarProfile::RNG19_RFL8_SIG16_NIR16;
-}
-impl Layout for Dual {
-    const P: LidarProfile = LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL;
-}
-impl Layout for LowRate {
-    const P: LidarProfile = LidarProfile::RNG15_RFL8_NIR8;
-}
-impl Layout for FusaDual {
-    const P: LidarProfile = LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL;
-}
-
-#[inline(always)]
-fn rows<L: Layout>(bytes: &[u8], g: &BlockGeometry, cols: &[(usize, usize)], s: &mut LidarScan) {
-    // One pixel iterator per valid column, advanced together row by row.
-    let mut its: heapless::Vec<(core::slice::ChunksExact<'_, u8>, usize), MAX_COLUMNS_PER_PACKET> =
-        heapless::Vec::new();
-    let h = s.h;
-    for &(ci, m) in cols {
-        let start = g.first_pixel + ci * g.col_size;
-        if let Some(px) = bytes.get(start..start + h * L::SIZE) {
-            let _ = its.push((px.chunks_exact(L::SIZE), m));
-        }
-    }
-    // Images as local slices: their pointers and lengths stay in registers across the loop.
-    let range = &mut s.range[..];
-    let range2 = &mut s.range2[..];
-    let signal = &mut s.signal[..];
-    let signal2 = &mut s.signal2[..];
-    let refl = &mut s.reflectivity[..];
-    let refl2 = &mut s.reflectivity2[..];
-    let nir = &mut s.near_ir[..];
-    for row in 0..h {
-        let base = row * g.w;
-        for (it, m) in its.iter_mut() {
-            let Some(chunk) = it.next() else { continue };
-            let mut p = [0u8; 16];
-            p[..L::SIZE].copy_from_slice(chunk);
-            let i = base + *m;
-            if let Some(l) = L::RANGE {
-                range[i] = l.read_padded(&p);
-            }
-            if let Some(l) = L::RANGE2 {
-                range2[i] = l.read_padded(&p);
-            }
-            if let Some(l) = L::SIGNAL {
-                signal[i] = l.read_padded(&p) as u16;
-            }
-            if let Some(l) = L::SIGNAL2 {
-                signal2[i] = l.read_padded(&p) as u16;
-            }
-            if let Some(l) = L::REFL {
-                refl[i] = l.read_padded(&p) as u16;
-            }
-            if let Some(l) = L::REFL2 {
-                refl2[i] = l.read_padded(&p) as u16;
-            }
-            if let Some(l) = L::NIR {
-                nir[i] = l.read_padded(&p) as u16;
+/// Zeroes columns `start..start + len` of every row of a row-major image `w` wide.
+fn zero_runs<T: Copy + Default>(img: &mut [T], w: usize, runs: &[(usize, usize)]) {
+    for row in img.chunks_exact_mut(w) {
+        for &(start, len) in runs {
+            if let Some(r) = row.get_mut(start..start + len) {
+                r.fill(T::default());
             }
         }
     }

@@ -268,6 +268,28 @@ impl Slot {
     fn mark(&mut self, block: usize) {
         self.have[block / 64] |= 1 << (block % 64);
     }
+
+    /// Bits of blocks `b0..b1` as (word, mask) pairs.
+    fn words(b0: usize, b1: usize) -> impl Iterator<Item = (usize, u64)> {
+        let last = b1.saturating_sub(1) / 64;
+        (b0 / 64..=last).filter(move |_| b0 < b1).map(move |wi| {
+            let lo = if wi == b0 / 64 { b0 % 64 } else { 0 };
+            let hi = if wi == last { (b1 - 1) % 64 + 1 } else { 64 };
+            let mask = if hi - lo == 64 { !0 } else { ((1u64 << (hi - lo)) - 1) << lo };
+            (wi, mask)
+        })
+    }
+
+    /// Whether none of blocks `b0..b1` has been received.
+    fn none_of(&self, b0: usize, b1: usize) -> bool {
+        Self::words(b0, b1).all(|(wi, mask)| self.have[wi] & mask == 0)
+    }
+
+    fn mark_all(&mut self, b0: usize, b1: usize) {
+        for (wi, mask) in Self::words(b0, b1) {
+            self.have[wi] |= mask;
+        }
+    }
 }
 
 /// Reassembles IPv4 fragments in a fixed number of preallocated slots.
@@ -412,6 +434,14 @@ impl Reassembler {
             return true;
         }
         s.max_end = s.max_end.max(end);
+        // The usual case, a fragment over bytes not seen yet: one copy, bits set word-wise.
+        let (b0, b1) = (offset / 8, end.div_ceil(8));
+        if offset.is_multiple_of(8) && s.none_of(b0, b1) {
+            s.data[offset..end].copy_from_slice(data);
+            s.mark_all(b0, b1);
+            s.blocks_have += b1 - b0;
+            return false;
+        }
         let mut at = offset;
         while at < end {
             let block = at / 8;
@@ -567,6 +597,22 @@ mod tests {
         assert_eq!(*out.last().unwrap(), Outcome::Pending);
         r.flush();
         assert_eq!(r.dropped(), 1);
+    }
+
+    #[test]
+    fn block_ranges_set_and_test_the_same_bits_as_single_blocks() {
+        let mut r = Reassembler::new(1, Reassembler::DEFAULT_TIMEOUT_NS);
+        let s = &mut r.slots[0];
+        for (b0, b1) in [(0, 1), (3, 64), (60, 70), (64, 128), (0, 8190), (5, 5), (127, 200)] {
+            s.have.fill(0);
+            s.mark_all(b0, b1);
+            for b in 0..8190 {
+                assert_eq!(s.has(b), (b0..b1).contains(&b), "{b0}..{b1}: block {b}");
+            }
+            assert!(s.none_of(b1, 8190) && (b0 == b1 || !s.none_of(b0, b0 + 1)));
+            assert!(b0 == 0 || s.none_of(0, b0));
+            assert!(b0 == b1 || !s.none_of(0, b1));
+        }
     }
 
     #[test]

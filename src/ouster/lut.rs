@@ -73,30 +73,45 @@ impl XyzLut {
     /// origin, as Ouster's SDK does.
     pub fn project(&self, range_mm: &[u32], out: &mut [[f32; 3]]) {
         let n = self.w * self.h;
-        for (((p, &r), d), o) in out[..n]
-            .iter_mut()
-            .zip(&range_mm[..n])
-            .zip(&self.direction)
-            .zip(&self.offset)
+        let (out, range) = (&mut out[..n], &range_mm[..n]);
+        // Four points (twelve floats) at a time with constant indices, so that the compiler
+        // vectorises across the x, y, z interleave; the arithmetic is the per-point formula,
+        // operation for operation, so the result is bit-identical.
+        const K: usize = 4;
+        let quads = n / K * K;
+        let (o4, o_rest) = out.split_at_mut(quads);
+        let dirs = self.direction.as_flattened();
+        let offs = self.offset.as_flattened();
+        for (((p, r), d), o) in o4
+            .as_flattened_mut()
+            .chunks_exact_mut(3 * K)
+            .zip(range.chunks_exact(K))
+            .zip(dirs.chunks_exact(3 * K))
+            .zip(offs.chunks_exact(3 * K))
         {
-            if r == 0 {
-                *p = [0.0; 3];
-            } else {
-                let m = r as f32 * 1e-3;
-                *p = [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]];
+            for j in 0..3 * K {
+                let rj = r[j / 3];
+                let m = rj as f32 * 1e-3;
+                p[j] = if rj == 0 { 0.0 } else { m * d[j] + o[j] };
             }
         }
+        for (i, p) in o_rest.iter_mut().enumerate() {
+            *p = self.point_at(quads + i, range[quads + i]);
+        }
+    }
+
+    fn point_at(&self, i: usize, range_mm: u32) -> [f32; 3] {
+        if range_mm == 0 {
+            return [0.0; 3];
+        }
+        let (d, o) = (self.direction[i], self.offset[i]);
+        let m = range_mm as f32 * 1e-3;
+        [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]]
     }
 
     /// One pixel's point.
     pub fn point(&self, row: usize, col: usize, range_mm: u32) -> [f32; 3] {
-        if range_mm == 0 {
-            return [0.0; 3];
-        }
-        let i = row * self.w + col;
-        let (d, o) = (self.direction[i], self.offset[i]);
-        let m = range_mm as f32 * 1e-3;
-        [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]]
+        self.point_at(row * self.w + col, range_mm)
     }
 
     /// The unit ray direction of a pixel (sensor frame).
@@ -107,5 +122,30 @@ impl XyzLut {
     /// The offset of a pixel's ray origin (metres, sensor frame).
     pub fn offset(&self, row: usize, col: usize) -> [f32; 3] {
         self.offset[row * self.w + col]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ouster::metadata::synthetic_sensor;
+    use crate::ouster::packet::LidarProfile;
+
+    #[test]
+    fn project_matches_the_per_point_formula_bit_for_bit() {
+        let info = synthetic_sensor("OS-1-32", 32, "512x10", LidarProfile::Legacy).unwrap();
+        let lut = XyzLut::new(&info, false);
+        let n = lut.w * lut.h;
+        // Zeros (no return) among ranges from 1 mm to ~1000 m.
+        let range: Vec<u32> = (0..n as u32)
+            .map(|i| if i % 7 == 3 { 0 } else { 1 + i.wrapping_mul(2_654_435_761) % 1_000_000 })
+            .collect();
+        let mut pts = vec![[1f32; 3]; n];
+        lut.project(&range, &mut pts);
+        for (i, p) in pts.iter().enumerate() {
+            let q = lut.point(i / lut.w, i % lut.w, range[i]);
+            assert_eq!(p.map(f32::to_bits), q.map(f32::to_bits), "pixel {i}");
+        }
+        assert_eq!(pts[3], [0.0; 3]);
     }
 }

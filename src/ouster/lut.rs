@@ -73,30 +73,18 @@ impl XyzLut {
     /// origin, as Ouster's SDK does.
     pub fn project(&self, range_mm: &[u32], out: &mut [[f32; 3]]) {
         let n = self.w * self.h;
-        let (out, range) = (&mut out[..n], &range_mm[..n]);
-        // Four points (twelve floats) at a time with constant indices, so that the compiler
-        // vectorises across the x, y, z interleave; the arithmetic is the per-point formula,
-        // operation for operation, so the result is bit-identical.
-        const K: usize = 4;
-        let quads = n / K * K;
-        let (o4, o_rest) = out.split_at_mut(quads);
-        let dirs = self.direction.as_flattened();
-        let offs = self.offset.as_flattened();
-        for (((p, r), d), o) in o4
-            .as_flattened_mut()
-            .chunks_exact_mut(3 * K)
-            .zip(range.chunks_exact(K))
-            .zip(dirs.chunks_exact(3 * K))
-            .zip(offs.chunks_exact(3 * K))
+        for (((p, &r), d), o) in out[..n]
+            .iter_mut()
+            .zip(&range_mm[..n])
+            .zip(&self.direction)
+            .zip(&self.offset)
         {
-            for j in 0..3 * K {
-                let rj = r[j / 3];
-                let m = rj as f32 * 1e-3;
-                p[j] = if rj == 0 { 0.0 } else { m * d[j] + o[j] };
+            if r == 0 {
+                *p = [0.0; 3];
+            } else {
+                let m = r as f32 * 1e-3;
+                *p = [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]];
             }
-        }
-        for (i, p) in o_rest.iter_mut().enumerate() {
-            *p = self.point_at(quads + i, range[quads + i]);
         }
     }
 

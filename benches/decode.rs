@@ -161,11 +161,15 @@ fn decode_rate(p: &Prepared, fields: Fields) -> f64 {
     })
 }
 
-fn pcap_rate(p: &Prepared) -> (f64, usize) {
+fn pcap_rate(p: &Prepared, fields: Fields) -> (f64, usize) {
     let mut scans = 0;
     let r = best_of(5, || {
         let t = Instant::now();
-        let mut set = SensorSet::new(vec![p.info.clone()], DecodeOptions::default()).expect("set");
+        let opts = DecodeOptions {
+            fields,
+            ..DecodeOptions::default()
+        };
+        let mut set = SensorSet::new(vec![p.info.clone()], opts).expect("set");
         let mut reader = PcapReader::open(&p.pcap).expect("open");
         scans = 0;
         loop {
@@ -244,7 +248,7 @@ fn main() {
         "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates per CPU-second, best of 5"
     );
     println!(
-        "{:<28} {:>11} {:>7} {:>10} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
+        "{:<28} {:>11} {:>7} {:>10} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
         "profile",
         "decode p/s",
         "x line",
@@ -257,21 +261,27 @@ fn main() {
         "ratio",
         "xyz pt/s",
         "sdk pt/s",
+        "ratio",
+        "xyz rng",
+        "sdk rng",
         "ratio"
     );
     for profile in LidarProfile::ALL {
         let p = prepare(profile, &dir);
         let dec = decode_rate(&p, Fields::All);
         let dec_range = decode_rate(&p, Fields::Range);
-        let (pcap, scans) = pcap_rate(&p);
+        let (pcap, scans) = pcap_rate(&p, Fields::All);
+        assert_eq!(scans, FRAMES as usize, "{profile:?}: every frame decodes");
+        let (pcap_range, scans) = pcap_rate(&p, Fields::Range);
         assert_eq!(scans, FRAMES as usize, "{profile:?}: every frame decodes");
         let xyz = xyz_rate(&p);
         let sdk = sdk_rate(&p, cpu);
         let get = |k: &str| sdk.as_ref().and_then(|v| v[k].as_f64()).unwrap_or(0.0);
-        let (sd, sp, sx) = (
+        let (sd, sp, sx, sxr) = (
             get("decode_packets_per_s"),
             get("packets_per_s"),
             get("points_per_s_with_xyz"),
+            get("points_per_s_with_xyz_range_only"),
         );
         let ratio = |a: f64, b: f64| {
             if b > 0.0 {
@@ -291,8 +301,9 @@ fn main() {
         let pts_per_scan = (p.info.columns_per_frame * p.info.pixels_per_column) as f64;
         let pkts_per_scan = p.frames[0].len() as f64;
         let ours_pts = 1.0 / (pkts_per_scan / pcap / pts_per_scan + 1.0 / xyz);
+        let ours_pts_range = 1.0 / (pkts_per_scan / pcap_range / pts_per_scan + 1.0 / xyz);
         println!(
-            "{:<28} {:>11.0} {:>6.0}x {:>10.0} {:>6.0}x {:>11} {:>6} {:>10.0} {:>10} {:>6} {:>10.3e} {:>10} {:>6}",
+            "{:<28} {:>11.0} {:>6.0}x {:>10.0} {:>6.0}x {:>11} {:>6} {:>10.0} {:>10} {:>6} {:>10.3e} {:>10} {:>6} {:>10.3e} {:>10} {:>6}",
             profile.name(),
             dec,
             dec / LINE_RATE,
@@ -306,6 +317,9 @@ fn main() {
             ours_pts,
             num(sx),
             ratio(ours_pts, sx),
+            ours_pts_range,
+            num(sxr),
+            ratio(ours_pts_range, sxr),
         );
     }
     println!(
@@ -316,6 +330,9 @@ fn main() {
     );
     println!(
         "pcap: file -> scans (ours vs open_source); xyz: file -> scans -> points (vs open_source + XYZLut)"
+    );
+    println!(
+        "xyz rng: the same with range only decoded (ours Fields::Range vs open_source(field_names=[\"RANGE\"]))"
     );
     println!("x line = decode rate / 1280 packets/s (an OS1-128 at 2048x10)");
 }

@@ -1,6 +1,6 @@
 """Times Ouster's SDK (ouster-sdk from PyPI, its C++ core) on the same captures as
 `cargo bench --bench decode`: packets in memory -> ScanBatcher, pcap -> scans, and
-pcap -> scans -> XYZ. Times are CPU time of the process (all its threads), comparable with
+pcap -> scans -> XYZ (with every field, and with field_names=["RANGE"]). Times are CPU time of the process (all its threads), comparable with
 the Rust side's thread CPU time on a shared machine.
 
 Usage: ouster_sdk_rate.py PCAP JSON --packets N [--min-seconds S]
@@ -29,8 +29,8 @@ def best_time(run, min_seconds):
     return best, result
 
 
-def scans_and_points(pcap, meta, xyz):
-    src = open_source(pcap, meta=[meta])
+def scans_and_points(pcap, meta, xyz, fields=None):
+    src = open_source(pcap, meta=[meta], **({"field_names": fields} if fields else {}))
     lut = core.XYZLut(src.sensor_info[0]) if xyz else None
     scans = points = 0
     for frame in src:
@@ -65,12 +65,16 @@ def main():
     t_dec, _ = best_time(lambda: batch(info, packets), a.min_seconds)
     t_scan, (scans, _) = best_time(lambda: scans_and_points(a.pcap, a.json, False), a.min_seconds)
     t_xyz, (_, points) = best_time(lambda: scans_and_points(a.pcap, a.json, True), a.min_seconds)
+    t_xyz_r, (_, points_r) = best_time(
+        lambda: scans_and_points(a.pcap, a.json, True, ["RANGE"]), a.min_seconds
+    )
     print(json.dumps({
         "scans": scans,
         "decode_packets_per_s": len(packets) / t_dec,
         "packets_per_s": a.packets / t_scan,
         "scans_per_s": scans / t_scan,
         "points_per_s_with_xyz": points / t_xyz,
+        "points_per_s_with_xyz_range_only": points_r / t_xyz_r,
     }))
 
 

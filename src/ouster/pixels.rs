@@ -10,9 +10,10 @@
 //! cache lines in each of H rows of every image, rows 8 KiB apart at 2048 columns (other
 //! pages, the same few cache sets), and a scan (2.5 MB for single return, all channels) does
 //! not stay in L2 from one frame to the next. Every line would be a read-for-ownership miss,
-//! serialised behind the stores. So after each run the lines the next packet will write
-//! (the same rows, the next columns) are prefetched, and they arrive while the next packet
-//! is received and checked.
+//! serialised behind the stores. So as each row is written, the lines the next packet will
+//! write in it (the same row, the next columns) are prefetched, and they arrive while the
+//! next packet is received and checked. Measured in the decode bench (same binary, prefetch
+//! switched off by hand): about twice the packet rate with it.
 
 use super::packet::{Channel, ChannelLayout, LidarProfile};
 use super::scan::LidarScan;

@@ -88,15 +88,18 @@ impl XyzLut {
         }
     }
 
-    /// One pixel's point.
-    pub fn point(&self, row: usize, col: usize, range_mm: u32) -> [f32; 3] {
+    fn point_at(&self, i: usize, range_mm: u32) -> [f32; 3] {
         if range_mm == 0 {
             return [0.0; 3];
         }
-        let i = row * self.w + col;
         let (d, o) = (self.direction[i], self.offset[i]);
         let m = range_mm as f32 * 1e-3;
         [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]]
+    }
+
+    /// One pixel's point.
+    pub fn point(&self, row: usize, col: usize, range_mm: u32) -> [f32; 3] {
+        self.point_at(row * self.w + col, range_mm)
     }
 
     /// The unit ray direction of a pixel (sensor frame).
@@ -107,5 +110,30 @@ impl XyzLut {
     /// The offset of a pixel's ray origin (metres, sensor frame).
     pub fn offset(&self, row: usize, col: usize) -> [f32; 3] {
         self.offset[row * self.w + col]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ouster::metadata::synthetic_sensor;
+    use crate::ouster::packet::LidarProfile;
+
+    #[test]
+    fn project_matches_the_per_point_formula_bit_for_bit() {
+        let info = synthetic_sensor("OS-1-32", 32, "512x10", LidarProfile::Legacy).unwrap();
+        let lut = XyzLut::new(&info, false);
+        let n = lut.w * lut.h;
+        // Zeros (no return) among ranges from 1 mm to ~1000 m.
+        let range: Vec<u32> = (0..n as u32)
+            .map(|i| if i % 7 == 3 { 0 } else { 1 + i.wrapping_mul(2_654_435_761) % 1_000_000 })
+            .collect();
+        let mut pts = vec![[1f32; 3]; n];
+        lut.project(&range, &mut pts);
+        for (i, p) in pts.iter().enumerate() {
+            let q = lut.point(i / lut.w, i % lut.w, range[i]);
+            assert_eq!(p.map(f32::to_bits), q.map(f32::to_bits), "pixel {i}");
+        }
+        assert_eq!(pts[3], [0.0; 3]);
     }
 }

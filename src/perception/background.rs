@@ -12,6 +12,11 @@
 
 use super::config::PerceptionConfig;
 
+/// Consecutive scans without a return after which a pixel's finite background is forgotten
+/// (it is empty now). Long enough that random dropouts and pixels that return every other
+/// scan (dark surfaces far out) keep theirs.
+const EMPTY_AFTER_MISSING: u16 = 10;
+
 /// Per pixel, image order (see `geometry`).
 pub struct BackgroundModel {
     /// Background range (m); infinite until a return is seen.
@@ -29,6 +34,8 @@ pub struct BackgroundModel {
     farther_ref: Vec<f32>,
     /// Never learned because a tracked person covered it during learning.
     held: Vec<bool>,
+    /// Consecutive scans without a return.
+    missing: Vec<u16>,
     settle: u16,
     detect_while_learning: bool,
     scans: u32,
@@ -51,6 +58,7 @@ impl BackgroundModel {
             hits: vec![0; pixels],
             farther_ref: vec![0.0; pixels],
             held: vec![false; pixels],
+            missing: vec![0; pixels],
             settle: cfg.bg_settle_scans,
             detect_while_learning: cfg.detect_while_learning,
             scans: 0,
@@ -85,6 +93,7 @@ impl BackgroundModel {
         self.nearer_tracked.fill(0);
         self.hits.fill(0);
         self.held.fill(false);
+        self.missing.fill(0);
         self.scans = 0;
     }
 
@@ -99,8 +108,9 @@ impl BackgroundModel {
     }
 
     /// Marks foreground pixels of `range` (m, 0 = no return) into `fg`, and into `backed`
-    /// those of them that are nearer than a settled background (evidence that something
-    /// moved into view, as opposed to a pixel whose background is not known yet). While
+    /// those of them that are nearer than what the pixel returned before, or in front of a
+    /// pixel known to be empty (evidence that something moved into view, as opposed to a
+    /// pixel whose background is not known yet, or that has always read this). While
     /// learning nothing is foreground unless `detect_while_learning` is set.
     ///
     /// Returns how much of the view changed: the fraction of the returns with a known
@@ -128,7 +138,11 @@ impl BackgroundModel {
             // learning drags the background out with them. Its returns are candidates;
             // ground removal and the person test sort them.
             *f = r > 0.0 && (nearer || !settled);
-            *b = nearer && settled;
+            // Nearer than anything this pixel has returned before (settled or not) is
+            // something that moved into view since: what stood there from the first scan is
+            // the background it is compared with, never nearer than itself. A pixel that
+            // never returned counts once it is known empty (settled).
+            *b = nearer && (settled || bg.is_finite());
         }
         (compared > 0).then(|| changed as f32 / compared as f32)
     }
@@ -159,10 +173,25 @@ impl BackgroundModel {
         let learning = self.learning();
         for i in 0..self.range.len().min(range.len()).min(tracked.len()) {
             let r = range[i];
+            let bg = self.range[i];
             if r <= 0.0 {
+                // Missing returns carry no information about a known background (a dropout),
+                // but where nothing has ever returned they are what the pixel always reads
+                // (open sky, ground beyond the range): after `settle` such scans in a row the
+                // pixel is known empty, and whatever appears in it later is evidence that
+                // something moved into view (a person walking in front of the sky).
+                // A finite background that stops returning for long (a person walked through
+                // the open sky during learning and was adopted) goes back to empty.
+                self.missing[i] = self.missing[i].saturating_add(1);
+                if bg.is_finite() && self.missing[i] >= EMPTY_AFTER_MISSING {
+                    self.adopt(i, f32::INFINITY);
+                    self.hits[i] = self.missing[i];
+                } else if !bg.is_finite() && !self.held[i] {
+                    self.hits[i] = self.hits[i].saturating_add(1);
+                }
                 continue;
             }
-            let bg = self.range[i];
+            self.missing[i] = 0;
             if !bg.is_finite() && (learning || self.held[i]) {
                 if tracked[i] {
                     // A person tracked during learning hides what is behind them: adopting

@@ -159,28 +159,29 @@ impl GroundModel {
                 // step" from the ground hit in front of it.
                 // (Foreground is a few thousand pixels, so the neighbour search is cheap.)
                 let fg_ground = if fg { self.height_at(p[0], p[1]) } else { None };
-                let is_ground = if let Some(z) = fg_ground {
-                    (p[2] - z).abs() <= self.clearance
-                } else {
-                    steps_flat
-                        || if map.is_finite() {
-                            (p[2] - map).abs() <= self.clearance
-                        } else {
-                            // No map here: a column's first point seeds the walk if it is below
-                            // the sensor and near the ground seen elsewhere (not a person's leg
-                            // where the near ground is out of the beams' reach).
-                            prev[0].is_nan()
-                                && p[2] < SEED_BELOW_SENSOR_M
-                                && (self.mean_n == 0
-                                    || (p[2] - self.mean_z).abs() <= SEED_TOLERANCE_M)
-                        }
+                // No map here: a column's first point seeds the walk if it is below the
+                // sensor and near the ground seen elsewhere (not a person's leg where the
+                // near ground is out of the beams' reach).
+                let seeds = !map.is_finite()
+                    && prev[0].is_nan()
+                    && p[2] < SEED_BELOW_SENSOR_M
+                    && (self.mean_n == 0 || (p[2] - self.mean_z).abs() <= SEED_TOLERANCE_M);
+                let on_map = map.is_finite() && (p[2] - map).abs() <= self.clearance;
+                let is_ground = match fg_ground {
+                    Some(z) => (p[2] - z).abs() <= self.clearance,
+                    None => steps_flat || seeds || on_map,
                 };
                 if !is_ground {
                     continue;
                 }
                 ground[i] = true;
                 self.last[c] = p;
-                if bin < self.bins && !fg {
+                // Only what the walk itself established feeds the map. A point accepted for
+                // lying within the clearance of the map would let the map climb a wall or a
+                // pole: each accepted point raises the cell a little, which accepts the next
+                // beam up (measured: the walkway's wall and pole became "ground" up to 1.8
+                // m within a few seconds, and people passing them lost their feet to it).
+                if bin < self.bins && !fg && (steps_flat || seeds) {
                     let z = &mut self.height[cell];
                     *z = if z.is_finite() {
                         *z + MAP_ALPHA * (p[2] - *z)

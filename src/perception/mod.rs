@@ -336,6 +336,12 @@ impl Perception {
         &self.fg
     }
 
+    /// This scan's person detections (after the learning-period filter) and their pixels
+    /// (image order).
+    pub fn detector(&self) -> &PersonDetector {
+        &self.detector
+    }
+
     /// This scan's clusters (before the person test).
     pub fn clusters(&self) -> &Clusterer {
         &self.clusterer

@@ -51,12 +51,18 @@ pub struct PerceptionConfig {
     /// sensor watching people changes a few percent, a moving sensor (where every post is
     /// new each scan) a fifth or more.
     pub learn_steady_fraction: f32,
-    /// While learning, also believe strong detections with no settled background behind
-    /// them: this is what finds someone standing still from the first scan (the court
-    /// scene's coach). Off by default because shape alone is not enough on every real
-    /// scene: on the static OS-2-128 capture of ../shared/captures one person-shaped thing
-    /// passes the strong test and would be tracked.
+    /// While learning, also believe detections whose shape alone is convincing (strong,
+    /// and resolved finely: see `trust_*`) with no background evidence behind them: this is
+    /// what finds someone standing still from the first scan (the court scene's coach).
     pub trust_shape_while_learning: bool,
+    /// Shape is trusted only with at least this many beams across the head slice
+    /// (`strong_head_m`) at the detection's range.
+    pub trust_min_head_beams: f32,
+    /// ... and, where the legs are in view, a trunk slice at least this many times as wide
+    /// (across the line of sight) as the legs slice. On the static OS-2-128 capture of
+    /// ../shared/captures a post 24 m out passes the strong test and is as wide at its
+    /// base as at its top.
+    pub trust_trunk_leg_ratio: f32,
 
     // ---- ground ----
     /// Largest slope between consecutive beams of a column still called ground (degrees).
@@ -185,7 +191,9 @@ impl Default for PerceptionConfig {
             bg_alpha: 0.1,
             detect_while_learning: true,
             learn_steady_fraction: 0.1,
-            trust_shape_while_learning: false,
+            trust_shape_while_learning: true,
+            trust_min_head_beams: 4.0,
+            trust_trunk_leg_ratio: 1.2,
             ground_max_slope_deg: 20.0,
             ground_clearance_m: 0.05,
             ground_sectors: 360,

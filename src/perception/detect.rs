@@ -29,6 +29,10 @@ const DIP_BAND_M: f32 = 0.08;
 const MIN_SEPARATION_M: f32 = 0.4;
 /// Fewest returns in the head slice and in the shoulder slice for the head test.
 const HEAD_MIN_POINTS: u32 = 3;
+/// Legs (shins and thighs, below the hanging hands) and trunk (hips to chest, arms beside it) as
+/// fractions of a person's height, for the trunk-wider-than-legs test.
+const LEGS_SLICE: [f32; 2] = [0.1, 0.35];
+const TRUNK_SLICE: [f32; 2] = [0.5, 0.8];
 
 /// One person candidate: its pixels are `members[start..start + len]` (image order).
 #[derive(Debug, Clone, Copy, Default)]
@@ -41,8 +45,13 @@ pub struct Detection {
     pub ground_z: f32,
     pub height: f32,
     /// Passes the strong person test as well (body-sized, dense, a head narrower than the
-    /// shoulders): believable without background evidence.
+    /// shoulders): a track of such detections is confirmed sooner.
     pub strong: bool,
+    /// Strong, and sampled finely enough to show a body's parts (several beams across the
+    /// head; where the legs are in view, shoulders wider than the legs): believable from
+    /// its shape alone, without background evidence (someone standing still since the first
+    /// scan).
+    pub shape_trusted: bool,
 }
 
 /// Shape of a set of points on the ground plane.
@@ -156,14 +165,15 @@ impl Test<'_> {
     }
 
     /// The strong person test on a shape that passed `person` (ground `gz`): see the
-    /// `strong_*` config. `pixels` are the shape's own.
+    /// `strong_*` config. `pixels` are the shape's own. Returns (strong, shape trusted):
+    /// see `Detection`.
     fn strong(
         &self,
         g: &ScanGeometry,
         pixels: impl Iterator<Item = u32> + Clone,
         s: &Shape,
         gz: f32,
-    ) -> bool {
+    ) -> (bool, bool) {
         let c = self.cfg;
         let height = s.max_z - gz;
         let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
@@ -186,7 +196,7 @@ impl Test<'_> {
         if beam_spacing > c.strong_head_m / 3.0
             || self.beam_step_rad > c.strong_max_beam_step_deg.to_radians()
         {
-            return false;
+            return (false, false);
         }
         if (s.n as f32) < c.strong_min_point_fraction * expected
             || height < c.strong_min_height_m
@@ -194,7 +204,7 @@ impl Test<'_> {
             || s.length > c.strong_max_length_m
             || s.width > c.strong_max_width_m
         {
-            return false;
+            return (false, false);
         }
         // Widths across the line of sight (what the sensor resolves best) of the head
         // slice and of the shoulder slice below it. Posts, bins and trunks are as wide at
@@ -205,8 +215,13 @@ impl Test<'_> {
             s.max_z - 2.2 * c.strong_head_m,
             s.max_z - 1.2 * c.strong_head_m,
         );
+        // Legs and trunk slices, as fractions of the height above the ground.
+        let (legs_lo, legs_hi) = (gz + LEGS_SLICE[0] * height, gz + LEGS_SLICE[1] * height);
+        let (trunk_lo, trunk_hi) = (gz + TRUNK_SLICE[0] * height, gz + TRUNK_SLICE[1] * height);
         let (mut h0, mut h1, mut hn) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
         let (mut s0, mut s1, mut sn) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
+        let (mut l0, mut l1, mut ln) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
+        let (mut t0, mut t1, mut tn) = (f32::INFINITY, f32::NEG_INFINITY, 0u32);
         for i in pixels {
             let p = g.points[i as usize];
             let a = p[0] * u[0] + p[1] * u[1];
@@ -215,11 +230,26 @@ impl Test<'_> {
             } else if p[2] >= sh_lo && p[2] <= sh_hi {
                 (s0, s1, sn) = (s0.min(a), s1.max(a), sn + 1);
             }
+            if p[2] >= legs_lo && p[2] <= legs_hi {
+                (l0, l1, ln) = (l0.min(a), l1.max(a), ln + 1);
+            } else if p[2] >= trunk_lo && p[2] <= trunk_hi {
+                (t0, t1, tn) = (t0.min(a), t1.max(a), tn + 1);
+            }
         }
         // A head is several returns, and so are the shoulders.
-        hn >= HEAD_MIN_POINTS
+        let strong = hn >= HEAD_MIN_POINTS
             && sn >= HEAD_MIN_POINTS
-            && (h1 - h0) <= c.strong_head_ratio * (s1 - s0)
+            && (h1 - h0) <= c.strong_head_ratio * (s1 - s0);
+        // Shape alone is trusted only where the body's parts are resolved: enough beams
+        // across the head, and a trunk (with the arms beside it) wider than the legs below
+        // it wherever the legs are in view. Posts, pillars and bins with something on top
+        // are as wide at the legs as at the trunk (measured: the one strong detection of the
+        // static OS-2-128 street capture, 24 m out, is 0.31 m wide from its foot to 80% of
+        // its height; people standing in the scenes are 1.3-1.5 times wider at the trunk).
+        let fine = beam_spacing <= c.strong_head_m / c.trust_min_head_beams;
+        let legs_seen = floor <= legs_lo && ln >= HEAD_MIN_POINTS;
+        let body = !legs_seen || (tn >= HEAD_MIN_POINTS && (t1 - t0) >= c.trust_trunk_leg_ratio * (l1 - l0));
+        (strong, strong && fine && body)
     }
 }
 
@@ -441,7 +471,7 @@ impl PersonDetector {
             self.overflow += 1;
             return;
         }
-        let strong = test.strong(g, px.clone(), s, ground_z);
+        let (strong, shape_trusted) = test.strong(g, px.clone(), s, ground_z);
         let start = self.members.len();
         self.members.extend(px);
         let len = self.members.len() - start;
@@ -452,6 +482,7 @@ impl PersonDetector {
             ground_z,
             height,
             strong,
+            shape_trusted,
         });
     }
 

@@ -270,7 +270,7 @@ impl Perception {
             let (backed, trust_shape) = (&self.backed, self.cfg.trust_shape_while_learning);
             self.detector.retain(|d, px| {
                 steady
-                    && ((d.strong && trust_shape)
+                    && ((d.shape_trusted && trust_shape)
                         || px.iter().filter(|&&i| backed[i as usize]).count() as f32
                             >= BACKED_FRACTION * px.len() as f32)
             });

@@ -260,6 +260,7 @@ mod tests {
             ground_z: -1.5,
             height: 1.7,
             strong: false,
+            shape_trusted: false,
         }
     }
 

@@ -7,7 +7,8 @@
 //!   (`DIR/capture.pcap` + `DIR/metadata.json`, e.g. `livehps simulate --scene
 //!   scenes/crowd.toml --out DIR`): its decoded scans, replayed through the stage.
 //!
-//! Only `Perception::process` is timed, after the background learning scans.
+//! Only `Perception::process` is timed (thread CPU time), after the background learning
+//! scans.
 //! Run: cargo bench --bench perception
 
 use livehps::capture::pcap::PcapReader;
@@ -21,7 +22,16 @@ use livehps::ouster::sensors::{SensorEvent, SensorSet};
 use livehps::perception::synth::{SynthPerson, SynthScene};
 use livehps::perception::{Perception, PerceptionConfig};
 use std::path::Path;
-use std::time::Instant;
+
+/// CPU time of this thread (ms): the box is shared, so wall time measures the neighbours.
+fn thread_cpu_ms() -> f64 {
+    // SAFETY: clock_gettime writes into the timespec owned by this frame.
+    unsafe {
+        let mut ts: libc::timespec = std::mem::zeroed();
+        libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts);
+        ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
+    }
+}
 
 fn pin_to_one_cpu() -> Option<usize> {
     // SAFETY: plain libc calls on a zeroed cpu_set_t owned by this frame.
@@ -110,9 +120,9 @@ fn time_scans(name: &str, info: &SensorInfo, scans: &[LidarScan]) {
     let mut times = Vec::new();
     let mut people = 0usize;
     for (k, s) in scans.iter().enumerate() {
-        let t0 = Instant::now();
+        let t0 = thread_cpu_ms();
         p.process(s);
-        let dt = t0.elapsed().as_secs_f64() * 1e3;
+        let dt = thread_cpu_ms() - t0;
         if k >= learn {
             times.push(dt);
             people = people.max(p.people().count());
@@ -137,7 +147,7 @@ fn time_scans(name: &str, info: &SensorInfo, scans: &[LidarScan]) {
 
 fn main() {
     let cpu = pin_to_one_cpu();
-    println!("perception per scan, pinned to cpu {cpu:?}");
+    println!("perception per scan (thread CPU time), pinned to cpu {cpu:?}");
     let info = match synthetic_sensor("OS-1-128", 128, "2048x10", LidarProfile::Legacy) {
         Ok(i) => i,
         Err(e) => return eprintln!("{e}"),

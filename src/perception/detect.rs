@@ -125,6 +125,11 @@ pub struct PersonDetector {
     pub members: Vec<u32>,
     /// Per pixel of the cluster being split: its part.
     part: Vec<u8>,
+    /// Scratch for merging pieces of one person (see `merge_pieces`): the merged lists are
+    /// built here and swapped in.
+    spare_members: Vec<u32>,
+    spare_detections: Vec<Detection>,
+    group: Vec<u16>,
     max_detections: usize,
     /// Candidates rejected this scan, and detections that did not fit (stats).
     pub rejected: u32,
@@ -147,12 +152,14 @@ impl Test<'_> {
         let height = s.max_z - gz;
         let bottom = s.min_z - gz;
         let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
-        let expected = c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
-        let min_points = (c.person_min_point_fraction * expected).max(c.person_min_points as f32);
         // Near the sensor the lowest beam passes over the feet: a bottom at the edge of
-        // the field of view is as low as could be seen.
+        // the field of view is as low as could be seen, and only the part of the body above
+        // it returns points.
         let view_floor =
             (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt() * self.lowest_beam_tan;
+        let visible = ((s.max_z - gz.max(view_floor)) / height.max(1e-3)).clamp(0.0, 1.0);
+        let expected = visible * c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
+        let min_points = (c.person_min_point_fraction * expected).max(c.person_min_points as f32);
         let stands =
             bottom <= c.person_max_bottom_m || s.min_z <= view_floor + VIEW_FLOOR_TOLERANCE_M;
         let ok = (s.n as f32) >= min_points
@@ -259,6 +266,9 @@ impl PersonDetector {
             detections: Vec::with_capacity(cfg.max_detections),
             members: Vec::with_capacity(pixels),
             part: Vec::with_capacity(pixels),
+            spare_members: Vec::with_capacity(pixels),
+            spare_detections: Vec::with_capacity(cfg.max_detections),
+            group: Vec::with_capacity(cfg.max_detections),
             max_detections: cfg.max_detections,
             rejected: 0,
             overflow: 0,
@@ -288,13 +298,80 @@ impl PersonDetector {
         for c in &clusters.clusters {
             // A person's top is at least min_height above the ground and the bottom at most
             // max_bottom: a cluster (or any part of it) shorter than the difference cannot
-            // pass, so skip the shape work (most clusters of a scene are clutter).
+            // pass, so skip the shape work (most clusters of a scene are clutter). Unless
+            // its bottom is at the lowest beam's reach: near the sensor only a head and
+            // shoulders are in view.
             if c.max_z - c.min_z < cfg.person_min_height_m - cfg.person_max_bottom_m {
-                self.rejected += 1;
-                continue;
+                let p = g.points[clusters.pixels(c)[0] as usize];
+                let view_floor = (p[0] * p[0] + p[1] * p[1]).sqrt() * test.lowest_beam_tan;
+                if c.min_z > view_floor + VIEW_FLOOR_TOLERANCE_M {
+                    self.rejected += 1;
+                    continue;
+                }
             }
             self.one_cluster(g, clusters, c, ground, predicted, &test);
         }
+        self.merge_pieces();
+    }
+
+    /// Joins detections whose centroids are closer on the ground plane than two people's
+    /// ever come (`MIN_SEPARATION_M`): they are pieces of one person cut apart by something
+    /// in front (a pole, a sign post), which would otherwise be two tracks, one of them
+    /// false (measured: a walker passing behind the walkway's pole).
+    fn merge_pieces(&mut self) {
+        let n = self.detections.len();
+        if n < 2 {
+            return;
+        }
+        self.group.clear();
+        self.group.extend(0..n as u16);
+        let mut merged = false;
+        for a in 0..n {
+            for b in a + 1..n {
+                let (da, db) = (&self.detections[a], &self.detections[b]);
+                let d2 = (da.centroid[0] - db.centroid[0]).powi(2)
+                    + (da.centroid[1] - db.centroid[1]).powi(2);
+                let (ga, gb) = (self.group[a], self.group[b]);
+                if d2 < MIN_SEPARATION_M * MIN_SEPARATION_M && ga != gb {
+                    for g in self.group.iter_mut().filter(|g| **g == gb) {
+                        *g = ga;
+                    }
+                    merged = true;
+                }
+            }
+        }
+        if !merged {
+            return;
+        }
+        self.spare_members.clear();
+        self.spare_detections.clear();
+        for root in 0..n {
+            if self.group[root] as usize != root {
+                continue;
+            }
+            let start = self.spare_members.len();
+            let mut out = self.detections[root];
+            let (mut sum, mut top) = ([0.0f32; 3], f32::NEG_INFINITY);
+            for j in (0..n).filter(|&j| self.group[j] as usize == root) {
+                let d = self.detections[j];
+                self.spare_members
+                    .extend_from_slice(&self.members[d.start as usize..(d.start + d.len) as usize]);
+                for k in 0..3 {
+                    sum[k] += d.centroid[k] * d.len as f32;
+                }
+                top = top.max(d.ground_z + d.height);
+                out.strong |= d.strong;
+                out.shape_trusted |= d.shape_trusted;
+            }
+            let len = self.spare_members.len() - start;
+            out.start = start as u32;
+            out.len = len as u32;
+            out.centroid = sum.map(|v| v / len.max(1) as f32);
+            out.height = top - out.ground_z;
+            self.spare_detections.push(out);
+        }
+        std::mem::swap(&mut self.members, &mut self.spare_members);
+        std::mem::swap(&mut self.detections, &mut self.spare_detections);
     }
 
     fn one_cluster(

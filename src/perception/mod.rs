@@ -13,8 +13,10 @@
 //! people in view from the first scan are tracked from the first scan, and their pixels are
 //! kept out of the background, so someone standing still from t = 0 is never learned into
 //! it. During learning a detection counts only in a steady view and when it stands mostly
-//! in front of settled background, or (`trust_shape_while_learning`) passes the strong
-//! person test, the only evidence for someone standing still since the first scan.
+//! nearer than what its pixels returned before (something moved into view), or
+//! (`trust_shape_while_learning`) its shape alone is convincing (strong, and resolved
+//! finely enough to show head, shoulders and legs), the only evidence for someone standing
+//! still since the first scan.
 
 pub mod background;
 pub mod cluster;
@@ -70,8 +72,9 @@ pub struct ScanStats {
     pub confirmed_tracks: u32,
 }
 
-/// During learning, the fraction of a detection's pixels that must be in front of settled
-/// background for it to count without passing the strong test.
+/// During learning, the fraction of a detection's pixels that must be nearer than their
+/// background (`BackgroundModel::foreground`'s `backed`) for it to count without its shape
+/// being trusted.
 const BACKED_FRACTION: f32 = 0.5;
 /// Consecutive steady scans (see `learn_steady_fraction`) before detections count while
 /// learning. One is not enough: a view that jumps between a few poses (a sensor swinging,
@@ -260,12 +263,12 @@ impl Perception {
         );
         if learning && self.cfg.bg_learn_scans > 0 {
             // No settled background yet behind most pixels: a cluster is believed when its
-            // shape alone is convincing, or when it stands in front of background that has
-            // settled (something moved into view). Loose person-shaped clutter of the first
+            // shape alone is convincing, or when it stands nearer than what its pixels
+            // returned before (something moved into view). Loose person-shaped clutter of the first
             // scans is neither and is learned into the background like any static thing.
             // And only in a steady view: with nothing to compare yet (the first scan) or a
             // view that keeps changing (a moving sensor) every post and bush of the scene is
-            // new each scan, and "in front of settled background" means nothing either.
+            // new each scan, and "nearer than before" means nothing either.
             let steady = self.steady_scans >= LEARN_STEADY_SCANS;
             let (backed, trust_shape) = (&self.backed, self.cfg.trust_shape_while_learning);
             self.detector.retain(|d, px| {

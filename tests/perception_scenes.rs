@@ -1,0 +1,106 @@
+//! The perception stage on the simulator's bundled scenes (issue 5's "must show"): each
+//! scene is simulated, segmented and scored with the `livehps` commands, every scan counted
+//! (the background's learning period included). The bounds are what the stage reaches
+//! (measured: walkway MOTA 0.956, recall 0.955; court MOTA 0.924, precision 0.998, recall
+//! 0.928; crowd 15 of 17 people found, MOTA 0.775), a little under, so that a regression
+//! fails. The court scene plays a CMU clip from ../shared; without it the test skips court.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn livehps(args: &[&str]) {
+    let out = Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .current_dir(root())
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "livehps {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Simulates, segments and evaluates a scene; returns the eval report's `tracking`.
+fn score(scene: &str) -> Value {
+    let dir = std::env::temp_dir().join(format!("livehps-perception-{}-{scene}", std::process::id()));
+    let d = dir.to_str().unwrap();
+    livehps(&["simulate", "--scene", &format!("scenes/{scene}.toml"), "--out", d]);
+    let (pcap, seg, truth) = (
+        format!("{d}/capture.pcap"),
+        format!("{d}/seg.jsonl"),
+        format!("{d}/truth.jsonl"),
+    );
+    livehps(&["segment", &pcap, "--out", &seg]);
+    let out = Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .current_dir(root())
+        .args(["eval", "--truth", &truth, "--seg", &seg, "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let _ = std::fs::remove_dir_all(&dir);
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("{scene}: {}", report["tracking"]);
+    report["tracking"].clone()
+}
+
+fn f(t: &Value, key: &str) -> f64 {
+    t[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {t}"))
+}
+
+/// People tracked in at least one scan.
+fn found(t: &Value) -> usize {
+    t["per_person"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["tracked_frames"].as_u64().unwrap_or(0) > 0)
+        .count()
+}
+
+#[test]
+fn walkway_people_and_their_points() {
+    let t = score("walkway");
+    assert!(f(&t, "mota") >= 0.95, "MOTA {}", t["mota"]);
+    assert_eq!(f(&t, "id_switches"), 0.0);
+    assert_eq!(f(&t, "false_positives"), 0.0);
+    assert_eq!(f(&t, "mostly_tracked"), 3.0);
+    assert!(f(&t, "point_recall") >= 0.95, "{}", t["point_recall"]);
+    assert!(f(&t, "min_person_recall") >= 0.94, "{}", t["min_person_recall"]);
+    // The commuter's bag is counted as theirs (about 15% of their points).
+    assert!(f(&t, "point_precision") >= 0.93, "{}", t["point_precision"]);
+    assert!(f(&t, "min_person_precision") >= 0.84, "{}", t["min_person_precision"]);
+}
+
+#[test]
+fn court_mota_and_id_switches() {
+    if !Path::new(&root().join("../shared/data/cmu-mocap/06_10.bvh")).exists() {
+        eprintln!("skipped: the court scene's clip ../shared/data/cmu-mocap/06_10.bvh is missing");
+        return;
+    }
+    let t = score("court");
+    assert!(f(&t, "mota") >= 0.92, "MOTA {}", t["mota"]);
+    assert!(f(&t, "id_switches_per_100_track_frames") <= 1.0);
+    assert_eq!(f(&t, "false_positives"), 0.0);
+    // The coach stands still from the first scan: found by shape alone.
+    assert_eq!(f(&t, "mostly_tracked"), 7.0);
+    assert!(f(&t, "point_precision") >= 0.99, "{}", t["point_precision"]);
+    assert!(f(&t, "point_recall") >= 0.92, "{}", t["point_recall"]);
+}
+
+#[test]
+fn crowd_people_found_and_tracked() {
+    let t = score("crowd");
+    // Two of the 17 are not found: one stands still from the first scan 14.6 m out (too
+    // coarsely sampled for the shape test), one stands still behind a bench (legs hidden).
+    assert!(found(&t) >= 15, "found {}", found(&t));
+    assert!(f(&t, "mostly_tracked") >= 13.0, "{}", t["mostly_tracked"]);
+    assert!(f(&t, "mota") >= 0.77, "MOTA {}", t["mota"]);
+    assert_eq!(f(&t, "false_positives"), 0.0);
+    assert_eq!(f(&t, "id_switches"), 0.0);
+}

@@ -13,8 +13,16 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The `livehps` binary: this build's, or `LIVEHPS_BIN` (a target directory shared between
+/// checkouts may hold another checkout's build under the same name).
+fn bin() -> PathBuf {
+    std::env::var_os("LIVEHPS_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_livehps")))
+}
+
 fn livehps(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_livehps"))
+    let out = Command::new(bin())
         .current_dir(root())
         .args(args)
         .output()
@@ -28,21 +36,32 @@ fn livehps(args: &[&str]) {
 
 /// Simulates, segments and evaluates a scene; returns the eval report's `tracking`.
 fn score(scene: &str) -> Value {
-    let dir = std::env::temp_dir().join(format!("livehps-perception-{}-{scene}", std::process::id()));
+    let dir =
+        std::env::temp_dir().join(format!("livehps-perception-{}-{scene}", std::process::id()));
     let d = dir.to_str().unwrap();
-    livehps(&["simulate", "--scene", &format!("scenes/{scene}.toml"), "--out", d]);
+    livehps(&[
+        "simulate",
+        "--scene",
+        &format!("scenes/{scene}.toml"),
+        "--out",
+        d,
+    ]);
     let (pcap, seg, truth) = (
         format!("{d}/capture.pcap"),
         format!("{d}/seg.jsonl"),
         format!("{d}/truth.jsonl"),
     );
     livehps(&["segment", &pcap, "--out", &seg]);
-    let out = Command::new(env!("CARGO_BIN_EXE_livehps"))
+    let out = Command::new(bin())
         .current_dir(root())
         .args(["eval", "--truth", &truth, "--seg", &seg, "--json"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let _ = std::fs::remove_dir_all(&dir);
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{scene}: {}", report["tracking"]);
@@ -50,7 +69,9 @@ fn score(scene: &str) -> Value {
 }
 
 fn f(t: &Value, key: &str) -> f64 {
-    t[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {t}"))
+    t[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} missing in {t}"))
 }
 
 /// People tracked in at least one scan.
@@ -71,10 +92,18 @@ fn walkway_people_and_their_points() {
     assert_eq!(f(&t, "false_positives"), 0.0);
     assert_eq!(f(&t, "mostly_tracked"), 3.0);
     assert!(f(&t, "point_recall") >= 0.95, "{}", t["point_recall"]);
-    assert!(f(&t, "min_person_recall") >= 0.94, "{}", t["min_person_recall"]);
+    assert!(
+        f(&t, "min_person_recall") >= 0.94,
+        "{}",
+        t["min_person_recall"]
+    );
     // The commuter's bag is counted as theirs (about 15% of their points).
     assert!(f(&t, "point_precision") >= 0.93, "{}", t["point_precision"]);
-    assert!(f(&t, "min_person_precision") >= 0.84, "{}", t["min_person_precision"]);
+    assert!(
+        f(&t, "min_person_precision") >= 0.84,
+        "{}",
+        t["min_person_precision"]
+    );
 }
 
 #[test]

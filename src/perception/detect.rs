@@ -255,7 +255,8 @@ impl Test<'_> {
         // its height; people standing in the scenes are 1.3-1.5 times wider at the trunk).
         let fine = beam_spacing <= c.strong_head_m / c.trust_min_head_beams;
         let legs_seen = floor <= legs_lo && ln >= HEAD_MIN_POINTS;
-        let body = !legs_seen || (tn >= HEAD_MIN_POINTS && (t1 - t0) >= c.trust_trunk_leg_ratio * (l1 - l0));
+        let body = !legs_seen
+            || (tn >= HEAD_MIN_POINTS && (t1 - t0) >= c.trust_trunk_leg_ratio * (l1 - l0));
         (strong, strong && fine && body)
     }
 }

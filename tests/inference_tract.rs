@@ -121,3 +121,64 @@ fn a_missing_or_wrong_model_is_a_clear_error() {
     assert!(e.to_string().contains("not a loadable ONNX model"), "{e}");
     let _ = std::fs::remove_file(junk);
 }
+
+/// The streaming pair (encoder per frame, newest-frame head) in tract gives the one-file
+/// model's onnxruntime outputs for each window's newest frame.
+#[test]
+fn split_pair_in_tract_matches_the_one_file_model_on_the_newest_frame() {
+    use livehps::inference::split::SplitNetwork;
+    let Some(d) = dir() else { return };
+    let (enc, head) = (d.join("model.encoder.onnx"), d.join("model.head.onnx"));
+    assert!(
+        enc.exists() && head.exists(),
+        "{}: inference_reference.py writes the split pair too",
+        d.display()
+    );
+    let pts = load(&d, "points");
+    let (b, t) = (pts.shape[0], pts.shape[1]);
+    let pts: Vec<[f32; 3]> = pts
+        .to_f32()
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    // Encoder batches of at most 4 frames: the windows' frames run in several batches.
+    let mut net = SplitNetwork::load(&enc, &head, 4, 2).unwrap();
+    assert_eq!(net.window(), t);
+    let (c, k) = (net.feature_dim(), net.token_dim());
+    let mut feat = vec![0f32; b * t * c];
+    let mut tok = vec![0f32; b * t * NUM_FPS * k];
+    net.encode(&pts, b * t, &mut feat, &mut tok).unwrap();
+    // The head takes each window's newest frame's tokens only.
+    let newest: Vec<f32> = (0..b)
+        .flat_map(|w| {
+            let f = w * t + t - 1;
+            tok[f * NUM_FPS * k..(f + 1) * NUM_FPS * k].to_vec()
+        })
+        .collect();
+    let mut out = vec![TrackEstimate::ZERO; b];
+    net.head(&feat, &newest, b, &mut out).unwrap();
+    let joints = load(&d, "joints").to_f32();
+    let pose6d = load(&d, "pose6d").to_f32();
+    let betas = load(&d, "betas").to_f32();
+    let bias = load(&d, "trans_bias").to_f32();
+    let mut worst = 0f32;
+    for w in 0..b {
+        let last = w * t + t - 1;
+        for j in 0..24 {
+            for x in 0..3 {
+                worst = worst.max((out[w].joints[j][x] - joints[(last * 24 + j) * 3 + x]).abs());
+            }
+            for x in 0..6 {
+                worst = worst.max((out[w].pose6d[j][x] - pose6d[(last * 24 + j) * 6 + x]).abs());
+            }
+        }
+        for x in 0..10 {
+            worst = worst.max((out[w].betas[x] - betas[w * 10 + x]).abs());
+        }
+        for x in 0..3 {
+            worst = worst.max((out[w].trans_bias[x] - bias[last * 3 + x]).abs());
+        }
+    }
+    assert!(worst <= 1e-4, "split pair in tract and the one-file model differ by {worst}");
+    eprintln!("split pair vs one-file onnxruntime: max abs difference {worst:.2e}");
+}

@@ -133,6 +133,15 @@ pub fn sample_window<'a>(
         points[i * NUM_FPS..(i + 1) * NUM_FPS].fill([0.0; 3]);
         loc[i] = [0.0; 3];
     }
+    fill_empty_locs(&mut loc[..t], &have[..t]);
+    valid
+}
+
+/// The means of empty frames (`have[i]` false): the nearest earlier non-empty frame's, else
+/// the first later one's; untouched when every frame or none is empty.
+pub fn fill_empty_locs(loc: &mut [[f32; 3]], have: &[bool]) {
+    let t = loc.len().min(have.len());
+    let valid = have[..t].iter().filter(|h| **h).count();
     if valid > 0 && valid < t {
         let first_valid = (0..t).find(|&i| have[i]).unwrap_or(0);
         let mut last_valid: Option<usize> = None;
@@ -144,7 +153,6 @@ pub fn sample_window<'a>(
             }
         }
     }
-    valid
 }
 
 #[cfg(test)]

@@ -4,3 +4,5 @@
 pub mod fps;
 #[cfg(feature = "inference")]
 pub mod model;
+#[cfg(feature = "inference")]
+pub mod split;

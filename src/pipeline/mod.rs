@@ -4,11 +4,13 @@
 
 pub mod heading;
 pub mod latency;
+pub mod stream;
 
 use crate::body::rotation::{Mat3, matrix_to_axis_angle, sixd_to_matrix};
 use crate::body::{BodyModel, BodyOutput, NUM_BETAS, NUM_JOINTS};
 use crate::inference::fps::{FpsScratch, NUM_FPS, sample_window};
 use crate::inference::model::{Network, TrackEstimate};
+use crate::inference::split::SplitNetwork;
 use crate::ipc::{HumanFrame, MAX_PERSONS, Person};
 use crate::ouster::metadata::SensorInfo;
 use crate::ouster::scan::LidarScan;
@@ -16,15 +18,22 @@ use crate::perception::{Perception, PerceptionConfig};
 use heading::Heading;
 use latency::Histogram;
 use serde::Deserialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use stream::Streamer;
 use std::time::Instant;
 
 /// Pipeline settings (the `[pipeline]` table of the daemon's config).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
-    /// The ONNX network (f32 or int8).
+    /// The ONNX network (f32 or int8). When its streaming pair sits beside it (NAME.onnx ->
+    /// NAME.encoder.onnx and NAME.head.onnx, from `export --split`), that pair runs instead.
     pub model: PathBuf,
+    /// Use the streaming pair when present (false: always the one-file model).
+    pub streaming: bool,
+    /// Streaming: how far (degrees) a window's heading may turn from the one its cached frames
+    /// were encoded in before the track encodes its window again (0: every scan, exact).
+    pub heading_tolerance_deg: f32,
     /// An SMPL-layout body model (.npz): the shipped open model, or a licensed SMPL file.
     pub body_model: PathBuf,
     /// Most people estimated per scan (at most 32, the HumanFrame capacity).
@@ -40,6 +49,8 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             model: PathBuf::from("models/livehps-edge-f32.onnx"),
+            streaming: true,
+            heading_tolerance_deg: 3.0,
             body_model: PathBuf::from("models/body/open-body.npz"),
             max_people: 16,
             max_batch: 8,
@@ -80,9 +91,23 @@ struct FusedBetas {
     betas: [f32; NUM_BETAS],
 }
 
+/// The streaming pair of a one-file model path, when both files exist.
+pub fn split_pair(model: &Path) -> Option<(PathBuf, PathBuf)> {
+    let stem = model.file_stem()?.to_str()?;
+    let enc = model.with_file_name(format!("{stem}.encoder.onnx"));
+    let head = model.with_file_name(format!("{stem}.head.onnx"));
+    (enc.exists() && head.exists()).then_some((enc, head))
+}
+
+/// The network as it runs: one file over whole windows, or the streaming pair.
+enum Engine {
+    Whole(Network),
+    Split(Box<Streamer>),
+}
+
 pub struct Pipeline {
     perception: Perception,
-    network: Network,
+    engine: Engine,
     body: BodyModel,
     body_out: BodyOutput,
     scratch: FpsScratch,
@@ -104,18 +129,34 @@ impl Pipeline {
         if cfg.max_people == 0 || cfg.max_people > MAX_PERSONS {
             return Err(PipelineError::MaxPeople(cfg.max_people));
         }
-        let network = Network::load(&cfg.model, cfg.max_batch.min(cfg.max_people))?;
+        let batch = cfg.max_batch.min(cfg.max_people);
+        let engine = match split_pair(&cfg.model).filter(|_| cfg.streaming) {
+            Some((enc, head)) => {
+                // Encoder runs of up to 32 frames: one new frame per track, more on a re-encode.
+                let net = SplitNetwork::load(&enc, &head, 32, batch)?;
+                let s = Streamer::new(net, cfg.max_people, cfg.heading_tolerance_deg);
+                Engine::Split(Box::new(s))
+            }
+            None => Engine::Whole(Network::load(&cfg.model, batch)?),
+        };
         let body = BodyModel::load(&cfg.body_model)?;
         let body_out = body.new_output(false);
         let perception = Perception::new(info, cfg.perception.clone())?;
-        let t = network.window();
+        let t = match &engine {
+            Engine::Whole(n) => n.window(),
+            Engine::Split(s) => s.window(),
+        };
         let n = cfg.max_people;
         Ok(Pipeline {
             perception,
             scratch: FpsScratch::new(cfg.window_points.max(NUM_FPS) * 4),
             window: t,
             max_people: n,
-            input: vec![[0.0; 3]; n * t * NUM_FPS],
+            // Whole windows are only assembled for the one-file model.
+            input: match engine {
+                Engine::Whole(_) => vec![[0.0; 3]; n * t * NUM_FPS],
+                Engine::Split(_) => Vec::new(),
+            },
             loc: vec![[0.0; 3]; n * t],
             estimates: vec![TrackEstimate::ZERO; n],
             headings: vec![Heading::IDENTITY; n],
@@ -123,7 +164,7 @@ impl Pipeline {
             fused: heapless::Vec::new(),
             frame: HumanFrame::EMPTY,
             sensor_id: info.prod_sn,
-            network,
+            engine,
             body,
             body_out,
             latency: StageLatency::default(),
@@ -163,27 +204,36 @@ impl Pipeline {
                 .push((w.track_id, latest, filled.min(1.0), w.len() as u32));
         }
         let n = self.ids.len();
-        for (k, &(id, ..)) in self.ids.iter().enumerate() {
-            let Some(w) = self.perception.windows().find(|w| w.track_id == id) else {
-                continue;
-            };
-            // A young track has fewer than T frames: its oldest frame stands in for the rest.
-            let len = w.len();
-            let frames =
-                (0..t).filter_map(|i| w.frame((i + len).saturating_sub(t)).map(|f| f.points));
-            let pts = &mut self.input[k * t * NUM_FPS..(k + 1) * t * NUM_FPS];
-            let loc = &mut self.loc[k * t..(k + 1) * t];
-            sample_window(frames, &mut self.scratch, pts, loc);
-            // Into the window's canonical heading frame, as in training.
-            let h = Heading::of_window(loc);
-            for p in pts.iter_mut() {
-                *p = h.to_canonical(*p);
+        match &mut self.engine {
+            Engine::Whole(net) => {
+                Self::whole_windows(
+                    &self.perception,
+                    &self.ids,
+                    t,
+                    &mut self.scratch,
+                    &mut self.input,
+                    &mut self.loc,
+                    &mut self.headings,
+                );
+                if n > 0 {
+                    net.run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
+                }
             }
-            self.headings[k] = h;
-        }
-        if n > 0 {
-            self.network
-                .run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
+            Engine::Split(s) => {
+                let perception = &self.perception;
+                let windows = self
+                    .ids
+                    .iter()
+                    .filter_map(|&(id, ..)| perception.windows().find(|w| w.track_id == id));
+                let done = s.run(
+                    windows,
+                    &mut self.scratch,
+                    &mut self.loc,
+                    &mut self.headings,
+                    &mut self.estimates,
+                )?;
+                debug_assert_eq!(done, n, "every selected window has a cache");
+            }
         }
         let t2 = Instant::now();
 
@@ -243,6 +293,36 @@ impl Pipeline {
         self.latency.infer.record((t2 - t1).as_nanos() as u64);
         self.latency.body.record((t3 - t2).as_nanos() as u64);
         Ok(&self.frame)
+    }
+
+    /// The one-file path: every window sampled in full and turned into its own heading.
+    fn whole_windows(
+        perception: &Perception,
+        ids: &[(u32, u32, f32, u32)],
+        t: usize,
+        scratch: &mut FpsScratch,
+        input: &mut [[f32; 3]],
+        loc_all: &mut [[f32; 3]],
+        headings: &mut [Heading],
+    ) {
+        for (k, &(id, ..)) in ids.iter().enumerate() {
+            let Some(w) = perception.windows().find(|w| w.track_id == id) else {
+                continue;
+            };
+            // A young track has fewer than T frames: its oldest frame stands in for the rest.
+            let len = w.len();
+            let frames =
+                (0..t).filter_map(|i| w.frame((i + len).saturating_sub(t)).map(|f| f.points));
+            let pts = &mut input[k * t * NUM_FPS..(k + 1) * t * NUM_FPS];
+            let loc = &mut loc_all[k * t..(k + 1) * t];
+            sample_window(frames, scratch, pts, loc);
+            // Into the window's canonical heading frame, as in training.
+            let h = Heading::of_window(loc);
+            for p in pts.iter_mut() {
+                *p = h.to_canonical(*p);
+            }
+            headings[k] = h;
+        }
     }
 
     fn fuse_betas(&mut self, id: u32, betas: &[f32; NUM_BETAS], weight: f32) -> [f32; NUM_BETAS] {

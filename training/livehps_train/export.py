@@ -51,15 +51,22 @@ def export_onnx(model: LiveHPS, path: str | Path, batch: int = 1) -> Path:
             dynamo=False,
             do_constant_folding=True,
         )
+    _finish(path, model, {INPUT: np.zeros((batch, model.cfg.T, 256, 3), np.float32)})
+    return path
+
+
+def _finish(path: Path, model: LiveHPS, feeds: dict[str, np.ndarray]) -> None:
+    """Rewrites the graph into ops tract runs fast (onnx_rewrite.py, same math), checks it and
+    records the preset in the file so a reader can tell widths without guessing."""
     import onnx
 
-    m = onnx.load(str(path))
+    from .onnx_rewrite import rewrite_for_tract
+
+    m = rewrite_for_tract(onnx.load(str(path)), feeds)
     onnx.checker.check_model(m)
-    # Record the preset in the file so a reader can tell widths without guessing.
     meta = m.metadata_props.add()
     meta.key, meta.value = "livehps_config", json.dumps(model.cfg.to_dict())
     onnx.save(m, str(path), save_as_external_data=False)
-    return path
 
 
 class _Calibration:
@@ -135,44 +142,75 @@ class _Encoder(nn.Module):
         return self.model.encode_frames(points)
 
 
-class _Head(nn.Module):
+def _st_block_newest(block, feat: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+    """STBlock.forward (model.py) with the spatial part for the newest frame only: the
+    temporal attention still runs over the whole window, the 24-joint attention (which is
+    per frame) only where an output is read. Returns [B,1,24,spatial_dim]. It repeats
+    STBlock's steps, so export_split checks it against the full block on every export."""
+    b, t = feat.shape[:2]
+    x = block.t_in(torch.cat([feat, joints.reshape(b, t, -1)], dim=-1))
+    x = block.temporal(x + block.t_pos[:t])
+    ft = block.t_out(x[:, -1:])
+    frame = block.s_frame(torch.cat([ft, feat[:, -1:]], dim=-1)).unsqueeze(2)
+    tok = frame + block.s_joint(joints[:, -1:]) + block.s_pos
+    d = tok.shape[-1]
+    return block.spatial(tok.reshape(b, -1, d)).reshape(b, 1, -1, d)
+
+
+class _NewestHead(nn.Module):
+    """LiveHPS.head for a streaming daemon that publishes the newest frame of each window:
+    the tracker GRU, the CPO and the temporal attention of every block still see all T
+    frames (each frame's refined joints feed the pose block's temporal attention), the shape
+    head still pools the whole window; the pose block's spatial attention and the
+    translation cross-attention run for the newest frame only, so the head takes only that
+    frame's point tokens. Outputs keep the one-file names with T = 1 where per frame."""
+
     def __init__(self, model: LiveHPS):
         super().__init__()
         self.model = model
 
     def forward(self, frame_feature: torch.Tensor, point_tokens: torch.Tensor):
-        out = self.model.head(frame_feature, point_tokens)
-        return tuple(out[k] for k in OUTPUTS)
+        m = self.model
+        feat, j_track = m.tracker.from_frames(frame_feature)
+        j_ref = j_track + m.cpo_head(m.cpo(feat, j_track)) if m.cpo is not None else j_track
+        pose6d = m.pose_head(_st_block_newest(m.pose_block, feat, j_ref)) + m.identity6d
+        betas = m.shape_head(m.shape_block(feat, j_ref).amax(dim=(1, 2)))
+        bias = m.trans.attend(point_tokens, j_ref[:, -1:])
+        return j_ref[:, -1:], pose6d, betas, bias
 
 
 def export_split(model: LiveHPS, encoder_path: str | Path, head_path: str | Path) -> tuple[Path, Path]:
     """The same network as two files for a streaming daemon: the per-frame encoder
     (`points [N,256,3]` -> `frame_feature [N,C]`, `point_tokens [N,256,d]`), run once per new
-    frame and cached, and the window head (`frame_feature [B,T,C]`, `point_tokens
-    [B,T,256,d]` -> the four outputs of the one-file model). Only for the skeleton-aware
-    translation (the "average" variant has no point tokens)."""
-    import onnx
-
+    frame and cached, and the newest-frame head (`frame_feature [B,T,C]` of the window and
+    `point_tokens [B,1,256,d]` of its newest frame -> `joints [B,1,24,3]`, `pose6d [B,1,24,6]`,
+    `betas [B,10]`, `trans_bias [B,1,3]`: the one-file model's outputs for the newest frame).
+    Only for the skeleton-aware translation (the "average" variant has no point tokens)."""
     if model.trans is None:
         raise ValueError("export_split needs the skeleton-aware translation solver")
     model = model.eval()
     enc_path, head_path = Path(encoder_path), Path(head_path)
-    pts = torch.zeros(1, 256, 3)
+    T = model.cfg.T
+    g = torch.Generator().manual_seed(0)
+    pts = torch.randn(2, T, 256, 3, generator=g) * 0.3
     with torch.no_grad():
         feat, tok = model.encode_frames(pts)
-        torch.onnx.export(_Encoder(model), (pts,), str(enc_path), input_names=[INPUT],
+        whole = model.head(feat, tok)
+        newest = _NewestHead(model)(feat, tok[:, -1:])
+        # The newest-frame head repeats STBlock's steps: refuse to export if they drifted.
+        for k, v in zip(OUTPUTS, newest):
+            w = whole[k] if k == "betas" else whole[k][:, -1:]
+            err = float((v - w).abs().max())
+            if err > 1e-5:
+                raise RuntimeError(f"newest-frame head differs from LiveHPS.head on {k} by {err}")
+        one = pts[0, :1]
+        torch.onnx.export(_Encoder(model), (one,), str(enc_path), input_names=[INPUT],
                           output_names=SPLIT_ENCODER_OUTPUTS, opset_version=OPSET, dynamo=False,
                           dynamic_axes={INPUT: {0: "N"}, **{k: {0: "N"} for k in SPLIT_ENCODER_OUTPUTS}})
-        T = model.cfg.T
-        f = feat[:, None].expand(1, T, feat.shape[-1]).contiguous()
-        k = tok[:, None].expand(1, T, *tok.shape[1:]).contiguous()
-        torch.onnx.export(_Head(model), (f, k), str(head_path), input_names=SPLIT_ENCODER_OUTPUTS,
+        f, k = feat[:1], tok[:1, -1:]
+        torch.onnx.export(_NewestHead(model), (f, k), str(head_path), input_names=SPLIT_ENCODER_OUTPUTS,
                           output_names=OUTPUTS, opset_version=OPSET, dynamo=False,
                           dynamic_axes={**{n: {0: "B"} for n in SPLIT_ENCODER_OUTPUTS}, **{n: {0: "B"} for n in OUTPUTS}})
-    for p in (enc_path, head_path):
-        m = onnx.load(str(p))
-        onnx.checker.check_model(m)
-        meta = m.metadata_props.add()
-        meta.key, meta.value = "livehps_config", json.dumps(model.cfg.to_dict())
-        onnx.save(m, str(p), save_as_external_data=False)
+    _finish(enc_path, model, {INPUT: one.numpy()})
+    _finish(head_path, model, {"frame_feature": f.numpy(), "point_tokens": k.numpy()})
     return enc_path, head_path

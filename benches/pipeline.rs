@@ -1,5 +1,8 @@
 //! End-to-end latency per scan and sustained throughput of the pipeline (decode -> perception
-//! -> network -> body model -> publish), for the bundled scenes, f32 and int8 models.
+//! -> network -> body model -> publish), for the bundled scenes: the one-file f32 model, its
+//! streaming files (exact; 3 degrees heading tolerance with a shape every scan or every 4th;
+//! 10 degrees), the int8 model, and optionally an
+//! older model as the "before" row (LIVEHPS_BENCH_BEFORE=FILE), all in one run.
 //!
 //! Run: cargo bench --features ipc,inference --bench pipeline
 //! Scenes are simulated into target/bench-scenes on first use (`livehps simulate`).
@@ -12,7 +15,7 @@ use livehps::ouster::metadata::SensorInfo;
 use livehps::ouster::scan::LidarScan;
 use livehps::ouster::sensors::{SensorEvent, SensorSet};
 use livehps::pipeline::latency::Histogram;
-use livehps::pipeline::{Pipeline, PipelineConfig};
+use livehps::pipeline::{Pipeline, PipelineConfig, split_pair};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -74,24 +77,75 @@ fn ms(h: &Histogram, q: f64) -> f64 {
     h.quantile_ns(q) / 1e6
 }
 
-fn main() {
-    // LIVEHPS_BENCH_MODEL=FILE times another model (latency does not depend on the weights).
-    let models: Vec<(&str, PathBuf)> = match std::env::var_os("LIVEHPS_BENCH_MODEL") {
-        Some(p) => vec![("env", PathBuf::from(p))],
-        None => vec![
-            ("f32", root().join("models/livehps-edge-f32.onnx")),
-            ("int8", root().join("models/livehps-edge-int8.onnx")),
-        ],
+/// Thread CPU seconds: the box is shared, so wall time would count other processes.
+fn cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid timespec pointer for the duration of the call.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// One row: a label, the model path, and whether its streaming pair may run.
+struct Variant {
+    label: String,
+    model: PathBuf,
+    streaming: bool,
+    tolerance_deg: f32,
+    betas_every: usize,
+}
+
+fn variants() -> Vec<Variant> {
+    let v = |label: &str, model: PathBuf, streaming: bool, tol: f32, every: usize| Variant {
+        label: label.to_string(),
+        model,
+        streaming,
+        tolerance_deg: tol,
+        betas_every: every,
+    };
+    // LIVEHPS_BENCH_MODEL=FILE times another model (latency does not depend on the weights);
+    // LIVEHPS_BENCH_BEFORE=FILE adds an older one-file model as the "before" row.
+    let mut out = Vec::new();
+    if let Some(p) = std::env::var_os("LIVEHPS_BENCH_BEFORE") {
+        out.push(v("before", PathBuf::from(p), false, 0.0, 1));
     }
-    .into_iter()
-    .filter(|(_, p)| p.exists())
-    .collect();
-    if models.is_empty() {
+    let (f32m, int8m) = match std::env::var_os("LIVEHPS_BENCH_MODEL") {
+        Some(p) => (PathBuf::from(p), None),
+        None => (
+            root().join("models/livehps-edge-f32.onnx"),
+            Some(root().join("models/livehps-edge-int8.onnx")),
+        ),
+    };
+    out.push(v("f32-1file", f32m.clone(), false, 0.0, 1));
+    if split_pair(&f32m).is_some() {
+        // Streaming, exact (tolerance 0, shape every scan), then as the daemon runs it by
+        // default (3 degrees, shape every 4th scan), and looser.
+        out.push(v("st-exact", f32m.clone(), true, 0.0, 1));
+        out.push(v("st3-b1", f32m.clone(), true, 3.0, 1));
+        out.push(v("st3-b4", f32m.clone(), true, 3.0, 4));
+        out.push(v("st10-b4", f32m, true, 10.0, 4));
+    }
+    if let Some(p) = int8m {
+        out.push(v("int8", p, false, 0.0, 1));
+    }
+    // LIVEHPS_BENCH_ROWS=label,label,... keeps only those rows.
+    let keep = std::env::var("LIVEHPS_BENCH_ROWS").ok();
+    let wanted = |l: &str| keep.as_deref().is_none_or(|k| k.split(',').any(|x| x == l));
+    out.into_iter()
+        .filter(|r| r.model.exists() && wanted(&r.label))
+        .collect()
+}
+
+fn main() {
+    let rows = variants();
+    if rows.is_empty() {
         eprintln!("no shipped model under models/: nothing to measure");
         return;
     }
     println!(
-        "{:<8} {:<5} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "{:<8} {:<9} {:>5} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
         "scene",
         "model",
         "scans",
@@ -102,8 +156,10 @@ fn main() {
         "infer99",
         "total50",
         "total99",
+        "cpu50",
+        "cpu99",
         "scans/s",
-        "realtime"
+        "enc/pf"
     );
     for scene in ["walkway", "court", "crowd"] {
         let Some(pcap) = scene_capture(scene) else {
@@ -111,16 +167,20 @@ fn main() {
         };
         let info = SensorInfo::from_file(&pcap.with_file_name("metadata.json")).expect("metadata");
         let scans = decode(&pcap, &info);
-        for (label, model) in &models {
+        for row in &rows {
             let cfg = PipelineConfig {
-                model: model.clone(),
+                model: row.model.clone(),
+                streaming: row.streaming,
+                heading_tolerance_deg: row.tolerance_deg,
+                betas_every: row.betas_every,
                 max_people: 32,
                 ..PipelineConfig::default()
             };
+            let label = &row.label;
             let mut p = match Pipeline::new(&info, &cfg) {
                 Ok(p) => p,
                 Err(e) => {
-                    println!("{scene:<8} {label:<5} cannot run: {e}");
+                    println!("{scene:<8} {label:<9} cannot run: {e}");
                     continue;
                 }
             };
@@ -129,24 +189,36 @@ fn main() {
                     .expect("publisher");
             let mut people = 0u32;
             let mut busy = 0f64;
+            let mut cpu = Histogram::default();
+            let (mut encoded, mut person_frames) = (0usize, 0usize);
             for (s, decode_ns) in &scans {
+                let c0 = cpu_s();
                 let t = Instant::now();
                 let frame = *p.process(s).expect("process");
                 let t1 = Instant::now();
                 publisher.publish_humans(&frame);
                 let t2 = Instant::now();
+                let c = cpu_s() - c0 + *decode_ns as f64 / 1e9;
                 p.latency.decode.record(*decode_ns);
                 p.latency.publish.record((t2 - t1).as_nanos() as u64);
                 p.latency
                     .total
                     .record((t2 - t).as_nanos() as u64 + decode_ns);
-                busy += (t2 - t).as_secs_f64() + *decode_ns as f64 / 1e9;
+                cpu.record((c * 1e9) as u64);
+                busy += c;
                 people = people.max(frame.n_persons);
+                encoded += p.encoded_frames().unwrap_or(0);
+                person_frames += frame.n_persons as usize;
             }
             let l = &p.latency;
             let rate = scans.len() as f64 / busy;
+            let enc = if row.streaming {
+                format!("{:.2}", encoded as f64 / person_frames.max(1) as f64)
+            } else {
+                format!("{}", p.window())
+            };
             println!(
-                "{:<8} {:<5} {:>6} {:>7} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.1} {:>9.1}x",
+                "{:<8} {:<9} {:>5} {:>6} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>8}",
                 scene,
                 label,
                 scans.len(),
@@ -157,12 +229,16 @@ fn main() {
                 ms(&l.infer, 0.99),
                 ms(&l.total, 0.5),
                 ms(&l.total, 0.99),
+                ms(&cpu, 0.5),
+                ms(&cpu, 0.99),
                 rate,
-                rate / info.fps as f64,
+                enc,
             );
         }
     }
     println!(
-        "latencies in ms per scan (p50/p99); realtime = sustained scans/s over the sensor's frame rate"
+        "ms per scan (p50/p99): stages and total in wall time, cpu = the scan's thread CPU time \
+         (decode included); scans/s = scans per CPU second; enc/pf = frames encoded per \
+         person-frame (the one-file model runs all T)"
     );
 }

@@ -7,6 +7,7 @@ use livehps::capture::pcap::PcapReader;
 use livehps::capture::{DatagramSource, Next};
 use livehps::ouster::decoder::DecodeOptions;
 use livehps::ouster::metadata::SensorInfo;
+use livehps::ouster::scan::LidarScan;
 use livehps::ouster::sensors::{SensorEvent, SensorSet};
 use livehps::pipeline::{Pipeline, PipelineConfig};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -38,6 +39,22 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
+fn demo_scans(root: &std::path::Path) -> (SensorInfo, Vec<LidarScan>) {
+    let cap = root.join("data/demo/walkway/capture.pcap");
+    let info = SensorInfo::from_file(&cap.with_file_name("metadata.json")).unwrap();
+    let mut set = SensorSet::new(vec![info.clone()], DecodeOptions::default()).unwrap();
+    let mut reader = PcapReader::open(&cap).unwrap();
+    let mut scans = Vec::new();
+    while let Next::Datagram(d) = reader.next().unwrap() {
+        set.push(&d, |_, ev| {
+            if let SensorEvent::Scan(s) = ev {
+                scans.push(s.clone())
+            }
+        });
+    }
+    (info, scans)
+}
+
 #[test]
 fn pipeline_allocations_are_zero_or_constant() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
@@ -51,18 +68,7 @@ fn pipeline_allocations_are_zero_or_constant() {
         eprintln!("skipping: no model at {}", model.display());
         return;
     }
-    let cap = root.join("data/demo/walkway/capture.pcap");
-    let info = SensorInfo::from_file(&cap.with_file_name("metadata.json")).unwrap();
-    let mut set = SensorSet::new(vec![info.clone()], DecodeOptions::default()).unwrap();
-    let mut reader = PcapReader::open(&cap).unwrap();
-    let mut scans = Vec::new();
-    while let Next::Datagram(d) = reader.next().unwrap() {
-        set.push(&d, |_, ev| {
-            if let SensorEvent::Scan(s) = ev {
-                scans.push(s.clone())
-            }
-        });
-    }
+    let (info, scans) = demo_scans(&root);
     // What tract alone allocates per run, by number of windows.
     let mut net = livehps::inference::model::Network::load(&model, 8).unwrap();
     let per = net.window() * livehps::inference::fps::NUM_FPS;
@@ -78,8 +84,10 @@ fn pipeline_allocations_are_zero_or_constant() {
         tract_allocs[n] = ALLOCS.load(Ordering::Relaxed) - before;
     }
     drop(net);
+    // The one-file model here; the streaming files beside it have their own test below.
     let cfg = PipelineConfig {
         model,
+        streaming: false,
         ..PipelineConfig::default()
     };
     let mut p = Pipeline::new(&info, &cfg).unwrap();
@@ -116,3 +124,4 @@ fn pipeline_allocations_are_zero_or_constant() {
         "memory grew from {live_after_warmup} to {live} bytes"
     );
 }
+

@@ -141,8 +141,10 @@ fn split_pair_in_tract_matches_the_one_file_model_on_the_newest_frame() {
         .chunks_exact(3)
         .map(|c| [c[0], c[1], c[2]])
         .collect();
+    let pose = d.join("model.posehead.onnx");
     // Encoder batches of at most 4 frames: the windows' frames run in several batches.
-    let mut net = SplitNetwork::load(&enc, &head, 4, 2).unwrap();
+    let mut net = SplitNetwork::load(&enc, &head, Some(&pose), 4, 2).unwrap();
+    assert!(net.has_pose_head());
     assert_eq!(net.window(), t);
     let (c, k) = (net.feature_dim(), net.token_dim());
     let mut feat = vec![0f32; b * t * c];
@@ -156,7 +158,21 @@ fn split_pair_in_tract_matches_the_one_file_model_on_the_newest_frame() {
         })
         .collect();
     let mut out = vec![TrackEstimate::ZERO; b];
-    net.head(&feat, &newest, b, &mut out).unwrap();
+    net.head(&feat, &newest, b, true, &mut out).unwrap();
+    assert!(out.iter().all(|e| e.betas_fresh));
+    // The pose head gives the same pose and translation and leaves the betas alone.
+    let mut pose_only = out.clone();
+    pose_only.iter_mut().for_each(|e| e.betas = [7.0; 10]);
+    net.head(&feat, &newest, b, false, &mut pose_only).unwrap();
+    for (p, o) in pose_only.iter().zip(&out) {
+        assert!(!p.betas_fresh && p.betas == [7.0; 10]);
+        let d = p.joints.iter().flatten().zip(o.joints.iter().flatten())
+            .chain(p.pose6d.iter().flatten().zip(o.pose6d.iter().flatten()))
+            .chain(p.trans_bias.iter().zip(&o.trans_bias))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max);
+        assert!(d <= 1e-5, "pose head and full head differ by {d}");
+    }
     let joints = load(&d, "joints").to_f32();
     let pose6d = load(&d, "pose6d").to_f32();
     let betas = load(&d, "betas").to_f32();

@@ -292,6 +292,15 @@ impl Config {
                 crate::ipc::MAX_PERSONS
             ));
         }
+        if !(0.0..=90.0).contains(&p.heading_tolerance_deg) {
+            return Err(format!(
+                "pipeline.heading_tolerance_deg = {}: allowed 0..=90",
+                p.heading_tolerance_deg
+            ));
+        }
+        if p.betas_every == 0 {
+            return Err("pipeline.betas_every = 0: allowed 1 or more".into());
+        }
         if p.max_batch == 0 || p.max_batch > p.max_people {
             return Err(format!(
                 "pipeline.max_batch = {}: allowed 1..=pipeline.max_people ({})",
@@ -374,8 +383,14 @@ impl Config {
             || a.max_people != b.max_people
             || a.max_batch != b.max_batch
             || a.window_points != b.window_points
+            || a.streaming != b.streaming
+            || a.heading_tolerance_deg != b.heading_tolerance_deg
+            || a.betas_every != b.betas_every
         {
-            out.push("pipeline (model, body_model, max_people, max_batch, window_points)");
+            out.push(
+                "pipeline (model, body_model, max_people, max_batch, window_points, streaming, \
+                 heading_tolerance_deg, betas_every)",
+            );
         }
         out
     }

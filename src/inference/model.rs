@@ -31,6 +31,9 @@ pub struct TrackEstimate {
     pub betas: [f32; NUM_BETAS],
     /// Translation bias of the newest frame (add the frame's point mean).
     pub trans_bias: [f32; 3],
+    /// Whether `betas` were estimated on this window (the streaming path estimates a track's
+    /// shape every few scans and repeats the last one in between).
+    pub betas_fresh: bool,
 }
 
 impl TrackEstimate {
@@ -39,6 +42,7 @@ impl TrackEstimate {
         pose6d: [[0.0; 6]; NUM_JOINTS],
         betas: [0.0; NUM_BETAS],
         trans_bias: [0.0; 3],
+        betas_fresh: false,
     };
 }
 
@@ -157,12 +161,9 @@ impl Network {
         let mut done = 0;
         while done < n {
             let left = n - done;
-            // The smallest plan that holds what is left, else the largest.
-            let pi = self
-                .plans
-                .iter()
-                .position(|p| p.batch >= left)
-                .unwrap_or(self.plans.len() - 1);
+            // The largest plan that what is left fills: tract's time grows linearly with the
+            // batch (measured), so 6 windows run as 4 + 2 rather than as 8 with 2 of padding.
+            let pi = self.plans.iter().rposition(|p| p.batch <= left).unwrap_or(0);
             let b = self.plans[pi].batch;
             let take = left.min(b);
             self.run_plan(
@@ -243,6 +244,7 @@ impl Network {
                 .copy_from_slice(&betas[i * NUM_BETAS..(i + 1) * NUM_BETAS]);
             let bf = (i * t + last) * 3;
             o.trans_bias.copy_from_slice(&bias[bf..bf + 3]);
+            o.betas_fresh = true;
         }
         Ok(())
     }

@@ -5,7 +5,8 @@
 //! - encoder: `points [N,256,3]` -> `frame_feature [N,C]`, `point_tokens [N,256,d]`;
 //! - head: `frame_feature [B,T,C]` (the window) and `point_tokens [B,1,256,d]` (its newest
 //!   frame) -> `joints [B,1,24,3]`, `pose6d [B,1,24,6]`, `betas [B,10]`, `trans_bias [B,1,3]`,
-//!   the one-file model's outputs for the newest frame.
+//!   the one-file model's outputs for the newest frame;
+//! - pose head (optional): the head without the shape block, the same outputs less `betas`.
 //!
 //! T, C and d are read from the files; plans are pinned per batch size (1, 2, 4, ...).
 
@@ -116,12 +117,11 @@ impl Graph {
         })
     }
 
-    /// The smallest plan that holds `n`, else the largest.
+    /// The largest plan that `n` fills: tract's time grows linearly with the batch here
+    /// (measured: the head costs the same per window at batch 1 and 8), so 6 windows run as
+    /// 4 + 2 rather than as 8 with 2 of padding.
     fn plan_for(&self, n: usize) -> usize {
-        self.plans
-            .iter()
-            .position(|p| p.batch >= n)
-            .unwrap_or(self.plans.len() - 1)
+        self.plans.iter().rposition(|p| p.batch <= n.max(1)).unwrap_or(0)
     }
 
     /// Runs plan `pi` with input i filled from `data[i]` (zero-padded to the batch), and hands
@@ -183,23 +183,26 @@ fn load_onnx(path: &Path) -> Result<InferenceModel, ModelError> {
         .map_err(|x| err(&name, format!("not a loadable ONNX model: {x}")))
 }
 
-/// The encoder and newest-frame head, with their widths.
+/// The encoder and newest-frame head (and the head without the shape block), with widths.
 pub struct SplitNetwork {
     encoder: Graph,
     head: Graph,
+    pose_head: Option<Graph>,
     window: usize,
     feature_dim: usize,
     token_dim: usize,
 }
 
 const HEAD_OUTPUTS: [&str; 4] = ["joints", "pose6d", "betas", "trans_bias"];
+const POSE_OUTPUTS: [&str; 3] = ["joints", "pose6d", "trans_bias"];
 
 impl SplitNetwork {
-    /// Loads the pair; encoder plans up to `max_frames` frames per run, head plans up to
-    /// `max_batch` windows per run.
+    /// Loads the pair (and the pose head if given, which takes the head's inputs); encoder
+    /// plans up to `max_frames` frames per run, head plans up to `max_batch` windows per run.
     pub fn load(
         encoder: &Path,
         head: &Path,
+        pose_head: Option<&Path>,
         max_frames: usize,
         max_batch: usize,
     ) -> Result<SplitNetwork, ModelError> {
@@ -239,16 +242,22 @@ impl SplitNetwork {
             &["frame_feature", "point_tokens"],
             max_frames,
         )?;
-        let head = Graph::load(
-            head,
-            hm,
-            &[vec![window, feature_dim], vec![1, NUM_FPS, token_dim]],
-            &HEAD_OUTPUTS,
-            max_batch,
-        )?;
+        let head_inputs = [vec![window, feature_dim], vec![1, NUM_FPS, token_dim]];
+        let head = Graph::load(head, hm, &head_inputs, &HEAD_OUTPUTS, max_batch)?;
+        let pose_head = match pose_head {
+            Some(p) => Some(Graph::load(
+                p,
+                load_onnx(p)?,
+                &head_inputs,
+                &POSE_OUTPUTS,
+                max_batch,
+            )?),
+            None => None,
+        };
         Ok(SplitNetwork {
             encoder,
             head,
+            pose_head,
             window,
             feature_dim,
             token_dim,
@@ -310,46 +319,62 @@ impl SplitNetwork {
         Ok(())
     }
 
+    /// Whether a head without the shape block is loaded.
+    pub fn has_pose_head(&self) -> bool {
+        self.pose_head.is_some()
+    }
+
     /// Runs the head for `n` windows: `features` n x T x C, `tokens` n x 256 x d (each
-    /// window's newest frame); one estimate per window into `out`.
+    /// window's newest frame); one estimate per window into `out`. With `betas` false and a
+    /// pose head loaded, the pose head runs and `out`'s betas are left as they are.
     pub fn head(
         &mut self,
         features: &[f32],
         tokens: &[f32],
         n: usize,
+        betas: bool,
         out: &mut [TrackEstimate],
     ) -> Result<(), ModelError> {
         let (fc, td) = (self.window * self.feature_dim, self.token_dim * NUM_FPS);
-        let path = self.head.path.clone();
+        let graph = match (&mut self.pose_head, betas) {
+            (Some(g), false) => g,
+            _ => &mut self.head,
+        };
+        let with_betas = graph.outputs.len() == HEAD_OUTPUTS.len();
+        let path = graph.path.clone();
         if features.len() < n * fc || tokens.len() < n * td || out.len() < n {
             return Err(err(&path, "head: buffers smaller than n windows"));
         }
         let mut done = 0;
         while done < n {
-            let pi = self.head.plan_for(n - done);
-            let take = (n - done).min(self.head.plans[pi].batch);
+            let pi = graph.plan_for(n - done);
+            let take = (n - done).min(graph.plans[pi].batch);
             let f = &features[done * fc..(done + take) * fc];
             let t = &tokens[done * td..(done + take) * td];
             let out = &mut out[done..done + take];
-            self.head.run(pi, &[f, t], |o| {
-                let need = [
-                    take * NUM_JOINTS * 3,
-                    take * NUM_JOINTS * 6,
-                    take * NUM_BETAS,
-                    take * 3,
-                ];
-                if o.iter().zip(need).any(|(s, n)| s.len() < n) {
+            graph.run(pi, &[f, t], |o| {
+                // Outputs in HEAD_OUTPUTS or POSE_OUTPUTS order: the bias is the last one.
+                let (joints, pose, bias) = (o[0], o[1], o[o.len() - 1]);
+                let betas = if with_betas { o[2] } else { &[] };
+                let short = joints.len() < take * NUM_JOINTS * 3
+                    || pose.len() < take * NUM_JOINTS * 6
+                    || bias.len() < take * 3
+                    || (with_betas && betas.len() < take * NUM_BETAS);
+                if short {
                     return Err(err(&path, "head outputs are smaller than the interface says"));
                 }
                 for (i, e) in out.iter_mut().enumerate() {
                     for j in 0..NUM_JOINTS {
                         let b = i * NUM_JOINTS + j;
-                        e.joints[j].copy_from_slice(&o[0][b * 3..b * 3 + 3]);
-                        e.pose6d[j].copy_from_slice(&o[1][b * 6..b * 6 + 6]);
+                        e.joints[j].copy_from_slice(&joints[b * 3..b * 3 + 3]);
+                        e.pose6d[j].copy_from_slice(&pose[b * 6..b * 6 + 6]);
                     }
-                    e.betas
-                        .copy_from_slice(&o[2][i * NUM_BETAS..(i + 1) * NUM_BETAS]);
-                    e.trans_bias.copy_from_slice(&o[3][i * 3..i * 3 + 3]);
+                    if with_betas {
+                        e.betas
+                            .copy_from_slice(&betas[i * NUM_BETAS..(i + 1) * NUM_BETAS]);
+                    }
+                    e.betas_fresh = with_betas;
+                    e.trans_bias.copy_from_slice(&bias[i * 3..i * 3 + 3]);
                 }
                 Ok(())
             })?;

@@ -34,6 +34,9 @@ pub struct PipelineConfig {
     /// Streaming: how far (degrees) a window's heading may turn from the one its cached frames
     /// were encoded in before the track encodes its window again (0: every scan, exact).
     pub heading_tolerance_deg: f32,
+    /// Streaming with NAME.posehead.onnx present: a track's shape is estimated every this
+    /// many scans (1: every scan), the pose head runs in between.
+    pub betas_every: usize,
     /// An SMPL-layout body model (.npz): the shipped open model, or a licensed SMPL file.
     pub body_model: PathBuf,
     /// Most people estimated per scan (at most 32, the HumanFrame capacity).
@@ -51,6 +54,7 @@ impl Default for PipelineConfig {
             model: PathBuf::from("models/livehps-edge-f32.onnx"),
             streaming: true,
             heading_tolerance_deg: 3.0,
+            betas_every: 4,
             body_model: PathBuf::from("models/body/open-body.npz"),
             max_people: 16,
             max_batch: 8,
@@ -91,12 +95,14 @@ struct FusedBetas {
     betas: [f32; NUM_BETAS],
 }
 
-/// The streaming pair of a one-file model path, when both files exist.
-pub fn split_pair(model: &Path) -> Option<(PathBuf, PathBuf)> {
+/// The streaming files of a one-file model path NAME.onnx (training's export `--stream`):
+/// NAME.encoder.onnx and NAME.head.onnx when both exist, and NAME.posehead.onnx if present.
+pub fn split_pair(model: &Path) -> Option<(PathBuf, PathBuf, Option<PathBuf>)> {
     let stem = model.file_stem()?.to_str()?;
-    let enc = model.with_file_name(format!("{stem}.encoder.onnx"));
-    let head = model.with_file_name(format!("{stem}.head.onnx"));
-    (enc.exists() && head.exists()).then_some((enc, head))
+    let file = |k: &str| model.with_file_name(format!("{stem}.{k}.onnx"));
+    let (enc, head, pose) = (file("encoder"), file("head"), file("posehead"));
+    let pose = pose.exists().then_some(pose);
+    (enc.exists() && head.exists()).then_some((enc, head, pose))
 }
 
 /// The network as it runs: one file over whole windows, or the streaming pair.
@@ -131,10 +137,11 @@ impl Pipeline {
         }
         let batch = cfg.max_batch.min(cfg.max_people);
         let engine = match split_pair(&cfg.model).filter(|_| cfg.streaming) {
-            Some((enc, head)) => {
+            Some((enc, head, pose)) => {
                 // Encoder runs of up to 32 frames: one new frame per track, more on a re-encode.
-                let net = SplitNetwork::load(&enc, &head, 32, batch)?;
-                let s = Streamer::new(net, cfg.max_people, cfg.heading_tolerance_deg);
+                let net = SplitNetwork::load(&enc, &head, pose.as_deref(), 32, batch)?;
+                let (tol, every) = (cfg.heading_tolerance_deg, cfg.betas_every);
+                let s = Streamer::new(net, cfg.max_people, tol, every);
                 Engine::Split(Box::new(s))
             }
             None => Engine::Whole(Network::load(&cfg.model, batch)?),
@@ -183,6 +190,23 @@ impl Pipeline {
 
     pub fn window(&self) -> usize {
         self.window
+    }
+
+    /// Frames the streaming encoder ran on in the last scan (None: the one-file model runs).
+    pub fn encoded_frames(&self) -> Option<usize> {
+        match &self.engine {
+            Engine::Whole(_) => None,
+            Engine::Split(s) => Some(s.encoded_last),
+        }
+    }
+
+    /// Tracks whose shape the streaming head estimated in the last scan (None: one-file model,
+    /// which estimates every track's shape every scan).
+    pub fn shape_estimates(&self) -> Option<usize> {
+        match &self.engine {
+            Engine::Whole(_) => None,
+            Engine::Split(s) => Some(s.shapes_last),
+        }
     }
 
     /// Runs one scan through every stage and returns the frame to publish.
@@ -255,11 +279,10 @@ impl Pipeline {
             let mut est = self.estimates[k];
             let rest_pelvis = self.body.rest_joints(&est.betas)[0];
             self.headings[k].to_sensor(&mut est, rest_pelvis);
-            let betas = self.fuse_betas(
-                id,
-                &est.betas,
-                num_points.max(1) as f32 * confidence.max(0.05),
-            );
+            // A repeated (not fresh) shape adds no weight: it was fused when estimated.
+            let weight = num_points.max(1) as f32 * confidence.max(0.05);
+            let weight = if est.betas_fresh { weight } else { 0.0 };
+            let betas = self.fuse_betas(id, &est.betas, weight);
             let mut pose: [Mat3; NUM_JOINTS] = [[[0.0; 3]; 3]; NUM_JOINTS];
             for j in 0..NUM_JOINTS {
                 pose[j] = sixd_to_matrix(&est.pose6d[j]);
@@ -343,6 +366,9 @@ impl Pipeline {
             }
         };
         let total = f.weight + weight;
+        if total <= 0.0 {
+            return *betas;
+        }
         for (a, b) in f.betas.iter_mut().zip(betas) {
             *a = (*a * f.weight + b * weight) / total;
         }

@@ -10,11 +10,15 @@
 //! on the same window; with a few degrees, the model sees its sensor within that angle of -x
 //! (as from a person a few degrees off the window's mean bearing) and re-encodes rarely.
 //!
+//! A track's shape (betas) is estimated on its first scan and then every `betas_every` scans,
+//! by the full head; on the other scans the pose head (the head without the shape block, half
+//! its work) runs and the last shape stands. The pipeline fuses only fresh shapes.
+//!
 //! Every buffer is sized at construction for `max_people` tracks; nothing allocates per scan.
 
 use super::heading::Heading;
 use crate::inference::fps::{FpsScratch, NUM_FPS, fill_empty_locs, sample_frame};
-use crate::inference::model::{ModelError, TrackEstimate};
+use crate::inference::model::{ModelError, NUM_BETAS, TrackEstimate};
 use crate::inference::split::SplitNetwork;
 use crate::perception::window::TrackWindow;
 
@@ -43,6 +47,9 @@ struct TrackCache {
     /// Per window frame (oldest first, at most T): its slot.
     window: Vec<usize>,
     live: Vec<bool>,
+    /// The last estimated shape, and scans since (NONE: never).
+    betas: [f32; NUM_BETAS],
+    betas_age: usize,
 }
 
 impl TrackCache {
@@ -64,6 +71,8 @@ impl TrackCache {
             tokens_slot: NONE,
             window: Vec::with_capacity(t),
             live: vec![false; t],
+            betas: [0.0; NUM_BETAS],
+            betas_age: NONE,
         }
     }
 
@@ -73,6 +82,7 @@ impl TrackCache {
         self.slots.iter_mut().for_each(|s| *s = Slot { key: None, mean: None, encoded: false });
         self.tokens_slot = NONE;
         self.window.clear();
+        self.betas_age = NONE;
     }
 
     /// Matches the window's frames to slots, sampling the frames not seen before.
@@ -127,6 +137,11 @@ pub struct Streamer {
     assigned: Vec<usize>,
     /// cos of the heading tolerance: below it a track re-encodes its window.
     min_cos: f32,
+    /// A track's shape is estimated every `betas_every` scans (with the pose head loaded).
+    betas_every: usize,
+    /// This scan's tracks, those due for a shape first: head rows -> track index.
+    order: Vec<usize>,
+    head_out: Vec<TrackEstimate>,
     have: Vec<bool>,
     /// Frames to encode this scan: (cache, slot), and the encoder's batch buffers.
     queue: Vec<(usize, usize)>,
@@ -135,18 +150,28 @@ pub struct Streamer {
     enc_tokens: Vec<f32>,
     head_features: Vec<f32>,
     head_tokens: Vec<f32>,
-    /// Frames encoded by the last scan (for benchmarks and tests).
+    /// Frames encoded, and tracks whose shape was estimated, in the last scan (for benchmarks
+    /// and tests).
     pub encoded_last: usize,
+    pub shapes_last: usize,
 }
 
 impl Streamer {
-    pub fn new(net: SplitNetwork, max_people: usize, tolerance_deg: f32) -> Streamer {
+    pub fn new(
+        net: SplitNetwork,
+        max_people: usize,
+        tolerance_deg: f32,
+        betas_every: usize,
+    ) -> Streamer {
         let (t, c, d) = (net.window(), net.feature_dim(), net.token_dim());
         let m = net.max_frames();
         Streamer {
             caches: (0..max_people).map(|_| TrackCache::new(t, c, d)).collect(),
             assigned: Vec::with_capacity(max_people),
             min_cos: tolerance_deg.max(0.0).to_radians().cos(),
+            betas_every: if net.has_pose_head() { betas_every.max(1) } else { 1 },
+            order: Vec::with_capacity(max_people),
+            head_out: vec![TrackEstimate::ZERO; max_people],
             have: vec![false; t],
             queue: Vec::with_capacity(max_people * t),
             enc_points: vec![[0.0; 3]; m * NUM_FPS],
@@ -155,6 +180,7 @@ impl Streamer {
             head_features: vec![0.0; max_people * t * c],
             head_tokens: vec![0.0; max_people * NUM_FPS * d],
             encoded_last: 0,
+            shapes_last: 0,
             net,
         }
     }
@@ -230,23 +256,48 @@ impl Streamer {
         }
         self.encode_queue()?;
         let n = self.assigned.len();
+        // Rows of the head: the tracks due for a shape estimate first, then the rest.
+        let every = self.betas_every;
+        let due = |c: &TrackCache| c.betas_age == NONE || c.betas_age + 1 >= every;
+        self.order.clear();
+        self.order
+            .extend((0..n).filter(|&k| due(&self.caches[self.assigned[k]])));
+        let n_due = self.order.len();
+        self.shapes_last = n_due;
+        self.order
+            .extend((0..n).filter(|&k| !due(&self.caches[self.assigned[k]])));
         let (c_dim, td) = (self.net.feature_dim(), self.net.token_dim() * NUM_FPS);
-        for (k, &ci) in self.assigned.iter().enumerate() {
-            let c = &self.caches[ci];
+        for (r, &k) in self.order.iter().enumerate() {
+            let c = &self.caches[self.assigned[k]];
             for i in 0..t {
                 let s = c.slot_at(i, t);
-                self.head_features[(k * t + i) * c_dim..(k * t + i + 1) * c_dim]
+                self.head_features[(r * t + i) * c_dim..(r * t + i + 1) * c_dim]
                     .copy_from_slice(&c.features[s * c_dim..(s + 1) * c_dim]);
             }
-            self.head_tokens[k * td..(k + 1) * td].copy_from_slice(&c.tokens);
+            self.head_tokens[r * td..(r + 1) * td].copy_from_slice(&c.tokens);
         }
-        if n > 0 {
-            self.net.head(
-                &self.head_features[..n * t * c_dim],
-                &self.head_tokens[..n * td],
-                n,
-                &mut out[..n],
-            )?;
+        for (from, to, betas) in [(0, n_due, true), (n_due, n, false)] {
+            if to > from {
+                self.net.head(
+                    &self.head_features[from * t * c_dim..to * t * c_dim],
+                    &self.head_tokens[from * td..to * td],
+                    to - from,
+                    betas,
+                    &mut self.head_out[from..to],
+                )?;
+            }
+        }
+        for (r, &k) in self.order.iter().enumerate() {
+            let c = &mut self.caches[self.assigned[k]];
+            let mut e = self.head_out[r];
+            if e.betas_fresh {
+                c.betas = e.betas;
+                c.betas_age = 0;
+            } else {
+                e.betas = c.betas;
+                c.betas_age = c.betas_age.saturating_add(1);
+            }
+            out[k] = e;
         }
         Ok(n)
     }

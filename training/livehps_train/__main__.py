@@ -53,7 +53,10 @@ def main(argv=None) -> int:
     x.add_argument("--data", help="calibration data (train split) for --int8")
     x.add_argument("--calib", type=int, default=64, help="calibration windows")
     x.add_argument("--split", nargs=2, metavar=("ENCODER", "HEAD"),
-                   help="also write the streaming pair: per-frame encoder and window head")
+                   help="also write the streaming pair: per-frame encoder and newest-frame head")
+    x.add_argument("--stream", action="store_true",
+                   help="also write the streaming files beside --out where the daemon finds them "
+                        "(NAME.encoder.onnx, NAME.head.onnx, NAME.posehead.onnx)")
 
     f = sub.add_parser("fixture", help="write a tiny dataset in the simulator's format")
     f.add_argument("--out", required=True)
@@ -132,6 +135,11 @@ def main(argv=None) -> int:
                 from .export import export_split
 
                 for q in export_split(model, *a.split):
+                    print(f"wrote {q} ({q.stat().st_size} bytes)")
+            if a.stream:
+                from .export import export_split, stream_paths
+
+                for q in export_split(model, *stream_paths(p)):
                     print(f"wrote {q} ({q.stat().st_size} bytes)")
             if a.int8:
                 if not a.data:

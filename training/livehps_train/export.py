@@ -101,6 +101,14 @@ def quantize_int8(f32_path: str | Path, int8_path: str | Path, windows: list[np.
         # The GRU stays f32: onnxruntime's QDQ for recurrent ops is not supported by tract.
         op_types_to_quantize=["MatMul", "Gemm", "Conv"],
     )
+    # onnxruntime's quantizer leaves shape hints (value_info, with the symbolic batch) on the
+    # Q/DQ outputs that tract 0.23 fails to unify ("Failed analyse ... QuantizeLinear"); the
+    # graph is complete without them.
+    import onnx
+
+    m = onnx.load(str(int8_path))
+    del m.graph.value_info[:]
+    onnx.save(m, str(int8_path), save_as_external_data=False)
     return int8_path
 
 
@@ -165,27 +173,44 @@ class _NewestHead(nn.Module):
     translation cross-attention run for the newest frame only, so the head takes only that
     frame's point tokens. Outputs keep the one-file names with T = 1 where per frame."""
 
-    def __init__(self, model: LiveHPS):
+    def __init__(self, model: LiveHPS, betas: bool = True):
         super().__init__()
         self.model = model
+        self.betas = betas
 
     def forward(self, frame_feature: torch.Tensor, point_tokens: torch.Tensor):
         m = self.model
         feat, j_track = m.tracker.from_frames(frame_feature)
         j_ref = j_track + m.cpo_head(m.cpo(feat, j_track)) if m.cpo is not None else j_track
         pose6d = m.pose_head(_st_block_newest(m.pose_block, feat, j_ref)) + m.identity6d
-        betas = m.shape_head(m.shape_block(feat, j_ref).amax(dim=(1, 2)))
         bias = m.trans.attend(point_tokens, j_ref[:, -1:])
+        if not self.betas:  # the pose head: no shape block (a third of the head's work)
+            return j_ref[:, -1:], pose6d, bias
+        betas = m.shape_head(m.shape_block(feat, j_ref).amax(dim=(1, 2)))
         return j_ref[:, -1:], pose6d, betas, bias
 
 
-def export_split(model: LiveHPS, encoder_path: str | Path, head_path: str | Path) -> tuple[Path, Path]:
+POSE_OUTPUTS = ["joints", "pose6d", "trans_bias"]
+
+
+def stream_paths(one_file: str | Path) -> tuple[Path, Path, Path]:
+    """Where the daemon looks for the streaming files of NAME.onnx (src/pipeline/mod.rs,
+    `split_pair`): NAME.encoder.onnx, NAME.head.onnx, NAME.posehead.onnx."""
+    p = Path(one_file)
+    return tuple(p.with_name(f"{p.stem}.{k}.onnx") for k in ("encoder", "head", "posehead"))
+
+
+def export_split(model: LiveHPS, encoder_path: str | Path, head_path: str | Path,
+                 pose_head_path: str | Path | None = None) -> tuple[Path, ...]:
     """The same network as two files for a streaming daemon: the per-frame encoder
     (`points [N,256,3]` -> `frame_feature [N,C]`, `point_tokens [N,256,d]`), run once per new
     frame and cached, and the newest-frame head (`frame_feature [B,T,C]` of the window and
     `point_tokens [B,1,256,d]` of its newest frame -> `joints [B,1,24,3]`, `pose6d [B,1,24,6]`,
-    `betas [B,10]`, `trans_bias [B,1,3]`: the one-file model's outputs for the newest frame).
-    Only for the skeleton-aware translation (the "average" variant has no point tokens)."""
+    `betas [B,10]`, `trans_bias [B,1,3]`: the one-file model's outputs for the newest frame),
+    and optionally the same head without the shape block (`pose_head_path`: no `betas`), which
+    the daemon runs on the scans where a track's shape is not due (betas are fused over a
+    track's life anyway). Only for the skeleton-aware translation (the "average" variant has
+    no point tokens)."""
     if model.trans is None:
         raise ValueError("export_split needs the skeleton-aware translation solver")
     model = model.eval()
@@ -211,6 +236,15 @@ def export_split(model: LiveHPS, encoder_path: str | Path, head_path: str | Path
         torch.onnx.export(_NewestHead(model), (f, k), str(head_path), input_names=SPLIT_ENCODER_OUTPUTS,
                           output_names=OUTPUTS, opset_version=OPSET, dynamo=False,
                           dynamic_axes={**{n: {0: "B"} for n in SPLIT_ENCODER_OUTPUTS}, **{n: {0: "B"} for n in OUTPUTS}})
+        if pose_head_path is not None:
+            torch.onnx.export(_NewestHead(model, betas=False), (f, k), str(pose_head_path),
+                              input_names=SPLIT_ENCODER_OUTPUTS, output_names=POSE_OUTPUTS,
+                              opset_version=OPSET, dynamo=False,
+                              dynamic_axes={n: {0: "B"} for n in SPLIT_ENCODER_OUTPUTS + POSE_OUTPUTS})
+    feeds = {"frame_feature": f.numpy(), "point_tokens": k.numpy()}
     _finish(enc_path, model, {INPUT: one.numpy()})
-    _finish(head_path, model, {"frame_feature": f.numpy(), "point_tokens": k.numpy()})
-    return enc_path, head_path
+    _finish(head_path, model, feeds)
+    if pose_head_path is None:
+        return enc_path, head_path
+    _finish(Path(pose_head_path), model, feeds)
+    return enc_path, head_path, Path(pose_head_path)

@@ -45,7 +45,9 @@ def test_single_file_with_the_documented_interface(exported):
     assert [o.name for o in m.graph.output] == OUTPUTS
     meta = {p.key: p.value for p in m.metadata_props}
     assert json.loads(meta["livehps_config"])["T"] == model.cfg.T
-    assert {"GRU", "Softmax", "MatMul"} <= {n.op_type for n in m.graph.node}
+    ops = {n.op_type for n in m.graph.node}
+    # onnx_rewrite.py: softmax and the point max-pool as MaxPool + element-wise ops for tract.
+    assert {"GRU", "MatMul", "MaxPool", "Exp"} <= ops and "Softmax" not in ops
 
 
 def test_int8_static_quantization_runs_close_to_f32(exported, tmp_path_factory):
@@ -61,19 +63,39 @@ def test_int8_static_quantization_runs_close_to_f32(exported, tmp_path_factory):
     assert err < 0.02, err  # metres, on calibration-like input
 
 
-def test_split_encoder_and_head_reproduce_the_one_file_model(exported, tmp_path):
+def test_split_encoder_and_newest_frame_heads_reproduce_the_one_file_model(exported, tmp_path):
     import onnxruntime as ort
 
-    from livehps_train.export import export_split
+    from livehps_train.export import POSE_OUTPUTS, export_split, stream_paths
 
     model, path = exported
-    enc, head = export_split(model, tmp_path / "enc.onnx", tmp_path / "head.onnx")
+    enc, head, pose = export_split(model, *stream_paths(tmp_path / "m.onnx"))
+    assert [p.name for p in (enc, head, pose)] == ["m.encoder.onnx", "m.head.onnx", "m.posehead.onnx"]
     T = model.cfg.T
     x = np.random.default_rng(3).normal(0, 0.3, (2, T, 256, 3)).astype(np.float32)
     e = ort.InferenceSession(str(enc), providers=["CPUExecutionProvider"])
     feat, tok = e.run(None, {"points": x.reshape(2 * T, 256, 3)})  # frame by frame, as cached
-    h = ort.InferenceSession(str(head), providers=["CPUExecutionProvider"])
-    outs = h.run(OUTPUTS, {"frame_feature": feat.reshape(2, T, -1), "point_tokens": tok.reshape(2, T, 256, -1)})
+    feeds = {"frame_feature": feat.reshape(2, T, -1),
+             "point_tokens": tok.reshape(2, T, 256, -1)[:, -1:]}  # the newest frame's only
     whole = run_onnx(path, x)
+    outs = ort.InferenceSession(str(head), providers=["CPUExecutionProvider"]).run(OUTPUTS, feeds)
     for k, v in zip(OUTPUTS, outs):
-        np.testing.assert_allclose(v, whole[k], atol=1e-4, rtol=0, err_msg=k)
+        want = whole[k] if k == "betas" else whole[k][:, -1:]
+        assert v.shape == want.shape, k
+        np.testing.assert_allclose(v, want, atol=1e-4, rtol=0, err_msg=k)
+    outs = ort.InferenceSession(str(pose), providers=["CPUExecutionProvider"]).run(POSE_OUTPUTS, feeds)
+    for k, v in zip(POSE_OUTPUTS, outs):
+        np.testing.assert_allclose(v, whole[k][:, -1:], atol=1e-4, rtol=0, err_msg=k)
+
+
+def test_tract_rewrite_keeps_the_math(exported):
+    """The rewritten graph (what export writes) against the torch model on a batch of 3 and
+    inputs far from zero, where an unstabilised softmax would overflow."""
+    model, path = exported
+    x = np.random.default_rng(5).normal(0, 3.0, (3, model.cfg.T, 256, 3)).astype(np.float32)
+    got = run_onnx(path, x)
+    with torch.no_grad():
+        want = model(torch.from_numpy(x))
+    for k in OUTPUTS:
+        assert np.isfinite(got[k]).all(), k
+        np.testing.assert_allclose(got[k], want[k].numpy(), atol=1e-4, rtol=1e-4, err_msg=k)

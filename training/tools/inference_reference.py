@@ -13,7 +13,7 @@ import torch
 
 from livehps_train.config import preset
 from livehps_train.data import preprocess_window
-from livehps_train.export import export_onnx, export_split
+from livehps_train.export import export_onnx, export_split, stream_paths
 from livehps_train.model import LiveHPS
 
 
@@ -28,8 +28,8 @@ def main():
     torch.manual_seed(7)
     model = LiveHPS(preset(a.preset))
     export_onnx(model, out / "model.onnx")
-    # The streaming pair beside it (the daemon's naming: NAME.encoder.onnx, NAME.head.onnx).
-    export_split(model, out / "model.encoder.onnx", out / "model.head.onnx")
+    # The streaming files beside it, named as the daemon looks for them.
+    export_split(model, *stream_paths(out / "model.onnx"))
     T = model.cfg.T
     rng = np.random.default_rng(7)
     B, P = a.windows, 700

@@ -4,11 +4,13 @@
 
 pub mod heading;
 pub mod latency;
+pub mod stream;
 
 use crate::body::rotation::{Mat3, matrix_to_axis_angle, sixd_to_matrix};
 use crate::body::{BodyModel, BodyOutput, NUM_BETAS, NUM_JOINTS};
 use crate::inference::fps::{FpsScratch, NUM_FPS, sample_window};
 use crate::inference::model::{Network, TrackEstimate};
+use crate::inference::split::SplitNetwork;
 use crate::ipc::{HumanFrame, MAX_PERSONS, Person};
 use crate::ouster::metadata::SensorInfo;
 use crate::ouster::scan::LidarScan;
@@ -16,15 +18,25 @@ use crate::perception::{Perception, PerceptionConfig};
 use heading::Heading;
 use latency::Histogram;
 use serde::Deserialize;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use stream::Streamer;
 use std::time::Instant;
 
 /// Pipeline settings (the `[pipeline]` table of the daemon's config).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
-    /// The ONNX network (f32 or int8).
+    /// The ONNX network (f32 or int8). When its streaming pair sits beside it (NAME.onnx ->
+    /// NAME.encoder.onnx and NAME.head.onnx, from `export --split`), that pair runs instead.
     pub model: PathBuf,
+    /// Use the streaming pair when present (false: always the one-file model).
+    pub streaming: bool,
+    /// Streaming: how far (degrees) a window's heading may turn from the one its cached frames
+    /// were encoded in before the track encodes its window again (0: every scan, exact).
+    pub heading_tolerance_deg: f32,
+    /// Streaming with NAME.posehead.onnx present: a track's shape is estimated every this
+    /// many scans (1: every scan), the pose head runs in between.
+    pub betas_every: usize,
     /// An SMPL-layout body model (.npz): the shipped open model, or a licensed SMPL file.
     pub body_model: PathBuf,
     /// Most people estimated per scan (at most 32, the HumanFrame capacity).
@@ -40,6 +52,9 @@ impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             model: PathBuf::from("models/livehps-edge-f32.onnx"),
+            streaming: true,
+            heading_tolerance_deg: 3.0,
+            betas_every: 4,
             body_model: PathBuf::from("models/body/open-body.npz"),
             max_people: 16,
             max_batch: 8,
@@ -80,9 +95,25 @@ struct FusedBetas {
     betas: [f32; NUM_BETAS],
 }
 
+/// The streaming files of a one-file model path NAME.onnx (training's export `--stream`):
+/// NAME.encoder.onnx and NAME.head.onnx when both exist, and NAME.posehead.onnx if present.
+pub fn split_pair(model: &Path) -> Option<(PathBuf, PathBuf, Option<PathBuf>)> {
+    let stem = model.file_stem()?.to_str()?;
+    let file = |k: &str| model.with_file_name(format!("{stem}.{k}.onnx"));
+    let (enc, head, pose) = (file("encoder"), file("head"), file("posehead"));
+    let pose = pose.exists().then_some(pose);
+    (enc.exists() && head.exists()).then_some((enc, head, pose))
+}
+
+/// The network as it runs: one file over whole windows, or the streaming pair.
+enum Engine {
+    Whole(Network),
+    Split(Box<Streamer>),
+}
+
 pub struct Pipeline {
     perception: Perception,
-    network: Network,
+    engine: Engine,
     body: BodyModel,
     body_out: BodyOutput,
     scratch: FpsScratch,
@@ -104,18 +135,35 @@ impl Pipeline {
         if cfg.max_people == 0 || cfg.max_people > MAX_PERSONS {
             return Err(PipelineError::MaxPeople(cfg.max_people));
         }
-        let network = Network::load(&cfg.model, cfg.max_batch.min(cfg.max_people))?;
+        let batch = cfg.max_batch.min(cfg.max_people);
+        let engine = match split_pair(&cfg.model).filter(|_| cfg.streaming) {
+            Some((enc, head, pose)) => {
+                // Encoder runs of up to 32 frames: one new frame per track, more on a re-encode.
+                let net = SplitNetwork::load(&enc, &head, pose.as_deref(), 32, batch)?;
+                let (tol, every) = (cfg.heading_tolerance_deg, cfg.betas_every);
+                let s = Streamer::new(net, cfg.max_people, tol, every);
+                Engine::Split(Box::new(s))
+            }
+            None => Engine::Whole(Network::load(&cfg.model, batch)?),
+        };
         let body = BodyModel::load(&cfg.body_model)?;
         let body_out = body.new_output(false);
         let perception = Perception::new(info, cfg.perception.clone())?;
-        let t = network.window();
+        let t = match &engine {
+            Engine::Whole(n) => n.window(),
+            Engine::Split(s) => s.window(),
+        };
         let n = cfg.max_people;
         Ok(Pipeline {
             perception,
             scratch: FpsScratch::new(cfg.window_points.max(NUM_FPS) * 4),
             window: t,
             max_people: n,
-            input: vec![[0.0; 3]; n * t * NUM_FPS],
+            // Whole windows are only assembled for the one-file model.
+            input: match engine {
+                Engine::Whole(_) => vec![[0.0; 3]; n * t * NUM_FPS],
+                Engine::Split(_) => Vec::new(),
+            },
             loc: vec![[0.0; 3]; n * t],
             estimates: vec![TrackEstimate::ZERO; n],
             headings: vec![Heading::IDENTITY; n],
@@ -123,7 +171,7 @@ impl Pipeline {
             fused: heapless::Vec::new(),
             frame: HumanFrame::EMPTY,
             sensor_id: info.prod_sn,
-            network,
+            engine,
             body,
             body_out,
             latency: StageLatency::default(),
@@ -142,6 +190,23 @@ impl Pipeline {
 
     pub fn window(&self) -> usize {
         self.window
+    }
+
+    /// Frames the streaming encoder ran on in the last scan (None: the one-file model runs).
+    pub fn encoded_frames(&self) -> Option<usize> {
+        match &self.engine {
+            Engine::Whole(_) => None,
+            Engine::Split(s) => Some(s.encoded_last),
+        }
+    }
+
+    /// Tracks whose shape the streaming head estimated in the last scan (None: one-file model,
+    /// which estimates every track's shape every scan).
+    pub fn shape_estimates(&self) -> Option<usize> {
+        match &self.engine {
+            Engine::Whole(_) => None,
+            Engine::Split(s) => Some(s.shapes_last),
+        }
     }
 
     /// Runs one scan through every stage and returns the frame to publish.
@@ -163,27 +228,36 @@ impl Pipeline {
                 .push((w.track_id, latest, filled.min(1.0), w.len() as u32));
         }
         let n = self.ids.len();
-        for (k, &(id, ..)) in self.ids.iter().enumerate() {
-            let Some(w) = self.perception.windows().find(|w| w.track_id == id) else {
-                continue;
-            };
-            // A young track has fewer than T frames: its oldest frame stands in for the rest.
-            let len = w.len();
-            let frames =
-                (0..t).filter_map(|i| w.frame((i + len).saturating_sub(t)).map(|f| f.points));
-            let pts = &mut self.input[k * t * NUM_FPS..(k + 1) * t * NUM_FPS];
-            let loc = &mut self.loc[k * t..(k + 1) * t];
-            sample_window(frames, &mut self.scratch, pts, loc);
-            // Into the window's canonical heading frame, as in training.
-            let h = Heading::of_window(loc);
-            for p in pts.iter_mut() {
-                *p = h.to_canonical(*p);
+        match &mut self.engine {
+            Engine::Whole(net) => {
+                Self::whole_windows(
+                    &self.perception,
+                    &self.ids,
+                    t,
+                    &mut self.scratch,
+                    &mut self.input,
+                    &mut self.loc,
+                    &mut self.headings,
+                );
+                if n > 0 {
+                    net.run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
+                }
             }
-            self.headings[k] = h;
-        }
-        if n > 0 {
-            self.network
-                .run(&self.input[..n * t * NUM_FPS], n, &mut self.estimates[..n])?;
+            Engine::Split(s) => {
+                let perception = &self.perception;
+                let windows = self
+                    .ids
+                    .iter()
+                    .filter_map(|&(id, ..)| perception.windows().find(|w| w.track_id == id));
+                let done = s.run(
+                    windows,
+                    &mut self.scratch,
+                    &mut self.loc,
+                    &mut self.headings,
+                    &mut self.estimates,
+                )?;
+                debug_assert_eq!(done, n, "every selected window has a cache");
+            }
         }
         let t2 = Instant::now();
 
@@ -205,11 +279,10 @@ impl Pipeline {
             let mut est = self.estimates[k];
             let rest_pelvis = self.body.rest_joints(&est.betas)[0];
             self.headings[k].to_sensor(&mut est, rest_pelvis);
-            let betas = self.fuse_betas(
-                id,
-                &est.betas,
-                num_points.max(1) as f32 * confidence.max(0.05),
-            );
+            // A repeated (not fresh) shape adds no weight: it was fused when estimated.
+            let weight = num_points.max(1) as f32 * confidence.max(0.05);
+            let weight = if est.betas_fresh { weight } else { 0.0 };
+            let betas = self.fuse_betas(id, &est.betas, weight);
             let mut pose: [Mat3; NUM_JOINTS] = [[[0.0; 3]; 3]; NUM_JOINTS];
             for j in 0..NUM_JOINTS {
                 pose[j] = sixd_to_matrix(&est.pose6d[j]);
@@ -245,6 +318,36 @@ impl Pipeline {
         Ok(&self.frame)
     }
 
+    /// The one-file path: every window sampled in full and turned into its own heading.
+    fn whole_windows(
+        perception: &Perception,
+        ids: &[(u32, u32, f32, u32)],
+        t: usize,
+        scratch: &mut FpsScratch,
+        input: &mut [[f32; 3]],
+        loc_all: &mut [[f32; 3]],
+        headings: &mut [Heading],
+    ) {
+        for (k, &(id, ..)) in ids.iter().enumerate() {
+            let Some(w) = perception.windows().find(|w| w.track_id == id) else {
+                continue;
+            };
+            // A young track has fewer than T frames: its oldest frame stands in for the rest.
+            let len = w.len();
+            let frames =
+                (0..t).filter_map(|i| w.frame((i + len).saturating_sub(t)).map(|f| f.points));
+            let pts = &mut input[k * t * NUM_FPS..(k + 1) * t * NUM_FPS];
+            let loc = &mut loc_all[k * t..(k + 1) * t];
+            sample_window(frames, scratch, pts, loc);
+            // Into the window's canonical heading frame, as in training.
+            let h = Heading::of_window(loc);
+            for p in pts.iter_mut() {
+                *p = h.to_canonical(*p);
+            }
+            headings[k] = h;
+        }
+    }
+
     fn fuse_betas(&mut self, id: u32, betas: &[f32; NUM_BETAS], weight: f32) -> [f32; NUM_BETAS] {
         let pos = self.fused.iter().position(|f| f.track_id == id);
         let f = match pos {
@@ -263,6 +366,9 @@ impl Pipeline {
             }
         };
         let total = f.weight + weight;
+        if total <= 0.0 {
+            return *betas;
+        }
         for (a, b) in f.betas.iter_mut().zip(betas) {
             *a = (*a * f.weight + b * weight) / total;
         }

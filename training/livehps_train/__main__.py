@@ -79,6 +79,7 @@ def main(argv=None) -> int:
     cd.add_argument("--int8-eval", help="final.json of `evaluate --onnx` on the int8 file")
     cd.add_argument("--other", nargs="*", default=[], help="NAME=RUN_DIR rows (baselines, ablations)")
     cd.add_argument("--file", nargs="*", default=[], help="NAME=DESCRIPTION of shipped files")
+    cd.add_argument("--status", help="a short status paragraph shown first (what the numbers mean for a user)")
 
     a = ap.parse_args(argv)
     import torch
@@ -163,7 +164,7 @@ def main(argv=None) -> int:
             opt = lambda v: Path(v) if v else None  # noqa: E731
             others = {k: Path(v) for k, _, v in (o.partition("=") for o in a.other)}
             files = {k: v for k, _, v in (f.partition("=") for f in a.file)}
-            print(write_card(Path(a.run), Path(a.out), opt(a.f32_eval), opt(a.int8_eval), others, files))
+            print(write_card(Path(a.run), Path(a.out), opt(a.f32_eval), opt(a.int8_eval), others, files, a.status))
         elif a.cmd == "fixture":
             from .fixtures import write_fixture
 

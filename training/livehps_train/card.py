@@ -25,7 +25,8 @@ def _load(p: Path) -> dict:
 
 
 def write_card(run: Path, out: Path, f32_eval: Path | None = None, int8_eval: Path | None = None,
-               others: dict[str, Path] | None = None, files: dict[str, str] | None = None) -> str:
+               others: dict[str, Path] | None = None, files: dict[str, str] | None = None,
+               status: str | None = None) -> str:
     cfg = _load(run / "config.json")
     final = _load(run / "final.json")
     model_cfg = ModelConfig.from_dict(cfg["model"])
@@ -41,15 +42,17 @@ def write_card(run: Path, out: Path, f32_eval: Path | None = None, int8_eval: Pa
     lines = [
         "# livehps models", "",
         "Written by `python -m livehps_train card` from measured runs.", "",
-        "## Files", "",
     ]
+    if status:  # the one hand-written part: what the numbers below mean for a user
+        lines += [f"**Status:** {status}", ""]
+    lines += ["## Files", ""]
     for name, what in (files or {}).items():
         lines.append(f"- `{name}`: {what}")
     lines += [
         "", "Interface (SYSTEM.md, Files: Model): input `points [B,T,256,3]` f32, each frame centred on",
         "its point mean (training/README.md, Preprocessing); outputs `joints [B,T,24,3]`",
         "root-relative, `pose6d [B,T,24,6]` (first two rows of each local rotation), `betas [B,10]`,",
-        "`trans_bias [B,T,3]` (SMPL translation = bias + the frame's point mean). One model, not split.",
+        "`trans_bias [B,T,3]` (SMPL translation = bias + the frame's point mean); the streaming files split the same weights.",
         "", "## Model", "",
         f"- preset `{t['preset']}`, variant `{t['variant']}`, T = {model_cfg.T}, {params} parameters",
         f"- widths: `{json.dumps(cfg['model'])}`",

@@ -50,7 +50,11 @@ fn main() -> TractResult<()> {
     }
     let t0 = cpu_s();
     let typed = model.into_optimized()?;
-    println!("optimise: {:.1} s, {} nodes", cpu_s() - t0, typed.nodes().len());
+    println!(
+        "optimise: {:.1} s, {} nodes",
+        cpu_s() - t0,
+        typed.nodes().len()
+    );
     let plan = typed.into_runnable()?;
     let mut state = plan.spawn()?;
     let runs = 10;
@@ -79,7 +83,10 @@ fn main() -> TractResult<()> {
         e.0 += t;
         e.1 += 1;
     }
-    println!("total {:.2} ms per run (batch {batch})", total * 1e3 / runs as f64);
+    println!(
+        "total {:.2} ms per run (batch {batch})",
+        total * 1e3 / runs as f64
+    );
     let mut ops: Vec<_> = by_op.into_iter().collect();
     ops.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
     for (op, (t, n)) in ops.iter().take(20) {

@@ -124,4 +124,3 @@ fn pipeline_allocations_are_zero_or_constant() {
         "memory grew from {live_after_warmup} to {live} bytes"
     );
 }
-

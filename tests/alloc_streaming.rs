@@ -100,12 +100,21 @@ fn streaming_allocations_are_zero_or_constant() {
     for (i, &(key, allocs)) in a.iter().chain(&b).enumerate() {
         assert_ne!(key.1, usize::MAX, "scan {i}: the streaming path runs");
         if key.0 == 0 {
-            assert_eq!(allocs, 0, "scan {i} without people allocated {allocs} times");
+            assert_eq!(
+                allocs, 0,
+                "scan {i} without people allocated {allocs} times"
+            );
         } else {
-            assert!(allocs > 0, "scan {i}: tract allocates per run; counting works");
+            assert!(
+                allocs > 0,
+                "scan {i}: tract allocates per run; counting works"
+            );
         }
         let c = *cost.entry(key).or_insert(allocs);
-        assert_eq!(c, allocs, "scan {i} {key:?}: {allocs} allocations, before {c}");
+        assert_eq!(
+            c, allocs,
+            "scan {i} {key:?}: {allocs} allocations, before {c}"
+        );
     }
     assert!(
         a.iter().any(|x| x.0.2 < x.0.0 as usize),

@@ -166,7 +166,11 @@ fn split_pair_in_tract_matches_the_one_file_model_on_the_newest_frame() {
     net.head(&feat, &newest, b, false, &mut pose_only).unwrap();
     for (p, o) in pose_only.iter().zip(&out) {
         assert!(!p.betas_fresh && p.betas == [7.0; 10]);
-        let d = p.joints.iter().flatten().zip(o.joints.iter().flatten())
+        let d = p
+            .joints
+            .iter()
+            .flatten()
+            .zip(o.joints.iter().flatten())
             .chain(p.pose6d.iter().flatten().zip(o.pose6d.iter().flatten()))
             .chain(p.trans_bias.iter().zip(&o.trans_bias))
             .map(|(x, y)| (x - y).abs())
@@ -195,6 +199,9 @@ fn split_pair_in_tract_matches_the_one_file_model_on_the_newest_frame() {
             worst = worst.max((out[w].trans_bias[x] - bias[last * 3 + x]).abs());
         }
     }
-    assert!(worst <= 1e-4, "split pair in tract and the one-file model differ by {worst}");
+    assert!(
+        worst <= 1e-4,
+        "split pair in tract and the one-file model differ by {worst}"
+    );
     eprintln!("split pair vs one-file onnxruntime: max abs difference {worst:.2e}");
 }

@@ -78,10 +78,19 @@ fn streaming_equals_the_one_file_model_and_encodes_fewer_frames() {
     let mut persons = 0;
     for (fa, fb) in a.iter().zip(&b) {
         assert_eq!(fa.n_persons, fb.n_persons);
-        for (pa, pb) in fa.persons.iter().zip(&fb.persons).take(fa.n_persons as usize) {
+        for (pa, pb) in fa
+            .persons
+            .iter()
+            .zip(&fb.persons)
+            .take(fa.n_persons as usize)
+        {
             assert_eq!(pa.track_id, pb.track_id);
             persons += 1;
-            let pairs = pa.joints.iter().flatten().zip(pb.joints.iter().flatten())
+            let pairs = pa
+                .joints
+                .iter()
+                .flatten()
+                .zip(pb.joints.iter().flatten())
                 .chain(pa.rotmats.iter().flatten().zip(pb.rotmats.iter().flatten()))
                 .chain(pa.betas.iter().zip(&pb.betas))
                 .chain(pa.translation.iter().zip(&pb.translation));
@@ -90,8 +99,14 @@ fn streaming_equals_the_one_file_model_and_encodes_fewer_frames() {
             }
         }
     }
-    assert!(persons > 50, "the demo has people ({persons} person-frames)");
-    assert!(worst <= 1e-4, "streaming (tolerance 0) and one-file differ by {worst}");
+    assert!(
+        persons > 50,
+        "the demo has people ({persons} person-frames)"
+    );
+    assert!(
+        worst <= 1e-4,
+        "streaming (tolerance 0) and one-file differ by {worst}"
+    );
     // The default tolerance keeps cached frames: fewer encodes than the one-file model's T per
     // person-frame (walkers near the sensor turn the heading by degrees per scan, and a young
     // track's heading moves fast, so not one per person-frame).

@@ -275,7 +275,11 @@ impl Slot {
         (b0 / 64..=last).filter(move |_| b0 < b1).map(move |wi| {
             let lo = if wi == b0 / 64 { b0 % 64 } else { 0 };
             let hi = if wi == last { (b1 - 1) % 64 + 1 } else { 64 };
-            let mask = if hi - lo == 64 { !0 } else { ((1u64 << (hi - lo)) - 1) << lo };
+            let mask = if hi - lo == 64 {
+                !0
+            } else {
+                ((1u64 << (hi - lo)) - 1) << lo
+            };
             (wi, mask)
         })
     }
@@ -603,7 +607,15 @@ mod tests {
     fn block_ranges_set_and_test_the_same_bits_as_single_blocks() {
         let mut r = Reassembler::new(1, Reassembler::DEFAULT_TIMEOUT_NS);
         let s = &mut r.slots[0];
-        for (b0, b1) in [(0, 1), (3, 64), (60, 70), (64, 128), (0, 8190), (5, 5), (127, 200)] {
+        for (b0, b1) in [
+            (0, 1),
+            (3, 64),
+            (60, 70),
+            (64, 128),
+            (0, 8190),
+            (5, 5),
+            (127, 200),
+        ] {
             s.have.fill(0);
             s.mark_all(b0, b1);
             for b in 0..8190 {

@@ -163,7 +163,11 @@ impl Network {
             let left = n - done;
             // The largest plan that what is left fills: tract's time grows linearly with the
             // batch (measured), so 6 windows run as 4 + 2 rather than as 8 with 2 of padding.
-            let pi = self.plans.iter().rposition(|p| p.batch <= left).unwrap_or(0);
+            let pi = self
+                .plans
+                .iter()
+                .rposition(|p| p.batch <= left)
+                .unwrap_or(0);
             let b = self.plans[pi].batch;
             let take = left.min(b);
             self.run_plan(

@@ -77,7 +77,10 @@ impl Graph {
         if let Some(k) = outputs.iter().position(|o| *o == usize::MAX) {
             return Err(err(
                 &name,
-                format!("missing output {:?} (need {output_names:?})", output_names[k]),
+                format!(
+                    "missing output {:?} (need {output_names:?})",
+                    output_names[k]
+                ),
             ));
         }
         let mut plans = Vec::new();
@@ -99,9 +102,7 @@ impl Graph {
                 .map_err(|x| err(&name, format!("cannot prepare batch {b}: {x}")))?;
             let mut inputs = Vec::new();
             for s in &shapes {
-                inputs.push(Arc::new(
-                    Tensor::zero::<f32>(s).map_err(|x| err(&name, x))?,
-                ));
+                inputs.push(Arc::new(Tensor::zero::<f32>(s).map_err(|x| err(&name, x))?));
             }
             plans.push(Plan {
                 batch: b,
@@ -121,7 +122,10 @@ impl Graph {
     /// (measured: the head costs the same per window at batch 1 and 8), so 6 windows run as
     /// 4 + 2 rather than as 8 with 2 of padding.
     fn plan_for(&self, n: usize) -> usize {
-        self.plans.iter().rposition(|p| p.batch <= n.max(1)).unwrap_or(0)
+        self.plans
+            .iter()
+            .rposition(|p| p.batch <= n.max(1))
+            .unwrap_or(0)
     }
 
     /// Runs plan `pi` with input i filled from `data[i]` (zero-padded to the batch), and hands
@@ -211,7 +215,11 @@ impl SplitNetwork {
         let bad = |d: String| err(&hname, d);
         let (f, k) = match (input_dims(&hm, 0), input_dims(&hm, 1)) {
             (Ok(f), Ok(k)) => (f, k),
-            _ => return Err(bad("the head needs inputs frame_feature and point_tokens".into())),
+            _ => {
+                return Err(bad(
+                    "the head needs inputs frame_feature and point_tokens".into()
+                ));
+            }
         };
         let (window, feature_dim, token_dim) = match (f.as_slice(), k.as_slice()) {
             ([_, Some(t), Some(c)], [_, Some(1), Some(p), Some(d)])
@@ -308,7 +316,10 @@ impl SplitNetwork {
             );
             self.encoder.run(pi, &[flat], |o| {
                 if o[0].len() < f.len() || o[1].len() < t.len() {
-                    return Err(err(&path, "encoder outputs are smaller than its inputs say"));
+                    return Err(err(
+                        &path,
+                        "encoder outputs are smaller than its inputs say",
+                    ));
                 }
                 f.copy_from_slice(&o[0][..f.len()]);
                 t.copy_from_slice(&o[1][..t.len()]);
@@ -361,7 +372,10 @@ impl SplitNetwork {
                     || bias.len() < take * 3
                     || (with_betas && betas.len() < take * NUM_BETAS);
                 if short {
-                    return Err(err(&path, "head outputs are smaller than the interface says"));
+                    return Err(err(
+                        &path,
+                        "head outputs are smaller than the interface says",
+                    ));
                 }
                 for (i, e) in out.iter_mut().enumerate() {
                     for j in 0..NUM_JOINTS {

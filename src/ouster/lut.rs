@@ -126,7 +126,13 @@ mod tests {
         let n = lut.w * lut.h;
         // Zeros (no return) among ranges from 1 mm to ~1000 m.
         let range: Vec<u32> = (0..n as u32)
-            .map(|i| if i % 7 == 3 { 0 } else { 1 + i.wrapping_mul(2_654_435_761) % 1_000_000 })
+            .map(|i| {
+                if i % 7 == 3 {
+                    0
+                } else {
+                    1 + i.wrapping_mul(2_654_435_761) % 1_000_000
+                }
+            })
             .collect();
         let mut pts = vec![[1f32; 3]; n];
         lut.project(&range, &mut pts);

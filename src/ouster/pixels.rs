@@ -71,7 +71,9 @@ pub(super) fn write_block(
             (LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL, Fields::Range) => {
                 rows::<Dual, false>(bytes, g, &run, s)
             }
-            (LidarProfile::RNG15_RFL8_NIR8, Fields::All) => rows::<LowRate, true>(bytes, g, &run, s),
+            (LidarProfile::RNG15_RFL8_NIR8, Fields::All) => {
+                rows::<LowRate, true>(bytes, g, &run, s)
+            }
             (LidarProfile::RNG15_RFL8_NIR8, Fields::Range) => {
                 rows::<LowRate, false>(bytes, g, &run, s)
             }
@@ -135,7 +137,9 @@ fn read(px: &[u8], l: ChannelLayout) -> u32 {
     let at = px.get(l.offset..).unwrap_or(&[]);
     let raw = match l.bytes {
         1 => at.first().map_or(0, |b| *b as u32),
-        2 => at.first_chunk::<2>().map_or(0, |b| u16::from_le_bytes(*b) as u32),
+        2 => at
+            .first_chunk::<2>()
+            .map_or(0, |b| u16::from_le_bytes(*b) as u32),
         _ => at.first_chunk::<4>().map_or(0, |b| u32::from_le_bytes(*b)),
     };
     (raw & l.mask) << l.shift
@@ -171,7 +175,13 @@ fn rows<L: Layout, const ALL: bool>(bytes: &[u8], g: &BlockGeometry, run: &Run, 
             prefetch_run(&s.range, o + first, o + last);
             prefetch_run(&s.range2, o + first, o + last);
             if ALL {
-                for img in [&s.signal, &s.signal2, &s.reflectivity, &s.reflectivity2, &s.near_ir] {
+                for img in [
+                    &s.signal,
+                    &s.signal2,
+                    &s.reflectivity,
+                    &s.reflectivity2,
+                    &s.near_ir,
+                ] {
                     prefetch_run(img, o + first, o + last);
                 }
             }

@@ -19,8 +19,8 @@ use heading::Heading;
 use latency::Histogram;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
-use stream::Streamer;
 use std::time::Instant;
+use stream::Streamer;
 
 /// Pipeline settings (the `[pipeline]` table of the daemon's config).
 #[derive(Debug, Clone, Deserialize)]

@@ -79,7 +79,13 @@ impl TrackCache {
     fn reset(&mut self, id: u32) {
         self.track_id = Some(id);
         self.heading = None;
-        self.slots.iter_mut().for_each(|s| *s = Slot { key: None, mean: None, encoded: false });
+        self.slots.iter_mut().for_each(|s| {
+            *s = Slot {
+                key: None,
+                mean: None,
+                encoded: false,
+            }
+        });
         self.tokens_slot = NONE;
         self.window.clear();
         self.betas_age = NONE;
@@ -106,8 +112,12 @@ impl TrackCache {
             if self.window[i] != NONE {
                 continue;
             }
-            let Some(f) = w.frame(first + i) else { continue };
-            let Some(s) = self.live.iter().position(|l| !l) else { continue };
+            let Some(f) = w.frame(first + i) else {
+                continue;
+            };
+            let Some(s) = self.live.iter().position(|l| !l) else {
+                continue;
+            };
             self.live[s] = true;
             self.window[i] = s;
             let out = &mut self.points[s * NUM_FPS..(s + 1) * NUM_FPS];
@@ -169,7 +179,11 @@ impl Streamer {
             caches: (0..max_people).map(|_| TrackCache::new(t, c, d)).collect(),
             assigned: Vec::with_capacity(max_people),
             min_cos: tolerance_deg.max(0.0).to_radians().cos(),
-            betas_every: if net.has_pose_head() { betas_every.max(1) } else { 1 },
+            betas_every: if net.has_pose_head() {
+                betas_every.max(1)
+            } else {
+                1
+            },
             order: Vec::with_capacity(max_people),
             head_out: vec![TrackEstimate::ZERO; max_people],
             have: vec![false; t],
@@ -215,7 +229,11 @@ impl Streamer {
             if k == self.caches.len() {
                 break;
             }
-            let ci = match self.caches.iter().position(|c| c.track_id == Some(w.track_id)) {
+            let ci = match self
+                .caches
+                .iter()
+                .position(|c| c.track_id == Some(w.track_id))
+            {
                 Some(ci) => ci,
                 None => {
                     let Some(ci) = self.caches.iter().position(|c| c.track_id.is_none()) else {
@@ -314,7 +332,10 @@ impl Streamer {
                 let c = &self.caches[ci];
                 let h = c.heading.unwrap_or(Heading::IDENTITY);
                 let src = &c.points[s * NUM_FPS..(s + 1) * NUM_FPS];
-                for (d, p) in self.enc_points[j * NUM_FPS..(j + 1) * NUM_FPS].iter_mut().zip(src) {
+                for (d, p) in self.enc_points[j * NUM_FPS..(j + 1) * NUM_FPS]
+                    .iter_mut()
+                    .zip(src)
+                {
                     *d = h.to_canonical(*p);
                 }
             }
@@ -331,7 +352,8 @@ impl Streamer {
                     .copy_from_slice(&self.enc_features[j * c_dim..(j + 1) * c_dim]);
                 c.slots[s].encoded = true;
                 if c.window.last() == Some(&s) {
-                    c.tokens.copy_from_slice(&self.enc_tokens[j * td..(j + 1) * td]);
+                    c.tokens
+                        .copy_from_slice(&self.enc_tokens[j * td..(j + 1) * td]);
                     c.tokens_slot = s;
                 }
             }

@@ -7,9 +7,12 @@
 //! Run: cargo bench --features ipc,inference --bench pipeline
 //! Scenes are simulated into target/bench-scenes on first use (`livehps simulate`).
 
+use livehps::body::BodyModel;
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::{DatagramSource, Next};
+use livehps::eval::pose::{Frames, evaluate, read_frames};
 use livehps::ipc::HumanPublisher;
+use livehps::ipc::json::frame_json;
 use livehps::ouster::decoder::DecodeOptions;
 use livehps::ouster::metadata::SensorInfo;
 use livehps::ouster::scan::LidarScan;
@@ -71,6 +74,18 @@ fn decode(pcap: &Path, info: &SensorInfo) -> Vec<(LidarScan, u64)> {
         }
     }
     out
+}
+
+/// J Err(PST) in mm and Ang Err in degrees of one row's frames against the scene's truth,
+/// with `livehps eval`'s defaults (1 m match distance, people with >= 10 points, 10 fps).
+fn accuracy(results: &Frames, truth: &Frames, body: &BodyModel) -> (String, String) {
+    match evaluate(results, truth, body, 1.0, 10, 10.0) {
+        Ok(r) if r.matched > 0 => (
+            format!("{:.1}", r.j_err_pst_mm),
+            format!("{:.1}", r.ang_err_deg),
+        ),
+        _ => ("-".into(), "-".into()),
+    }
 }
 
 fn ms(h: &Histogram, q: f64) -> f64 {
@@ -144,8 +159,9 @@ fn main() {
         eprintln!("no shipped model under models/: nothing to measure");
         return;
     }
+    let body = BodyModel::load(&root().join("models/body/open-body.npz")).expect("body model");
     println!(
-        "{:<8} {:<9} {:>5} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+        "{:<8} {:<9} {:>5} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>6}",
         "scene",
         "model",
         "scans",
@@ -159,7 +175,9 @@ fn main() {
         "cpu50",
         "cpu99",
         "scans/s",
-        "enc/pf"
+        "enc/pf",
+        "PST mm",
+        "Ang"
     );
     for scene in ["walkway", "court", "crowd"] {
         let Some(pcap) = scene_capture(scene) else {
@@ -167,6 +185,7 @@ fn main() {
         };
         let info = SensorInfo::from_file(&pcap.with_file_name("metadata.json")).expect("metadata");
         let scans = decode(&pcap, &info);
+        let truth = read_frames(&pcap.with_file_name("truth.jsonl")).ok();
         for row in &rows {
             let cfg = PipelineConfig {
                 model: row.model.clone(),
@@ -191,6 +210,7 @@ fn main() {
             let mut busy = 0f64;
             let mut cpu = Histogram::default();
             let (mut encoded, mut person_frames) = (0usize, 0usize);
+            let mut results = Frames::default();
             for (s, decode_ns) in &scans {
                 let c0 = cpu_s();
                 let t = Instant::now();
@@ -209,7 +229,14 @@ fn main() {
                 people = people.max(frame.n_persons);
                 encoded += p.encoded_frames().unwrap_or(0);
                 person_frames += frame.n_persons as usize;
+                let v = frame_json(&frame);
+                let persons = v["persons"].as_array().cloned().unwrap_or_default();
+                results.frames.insert(frame.frame_id, persons);
             }
+            let (pst, ang) = match &truth {
+                Some(t) => accuracy(&results, t, &body),
+                None => ("-".into(), "-".into()),
+            };
             let l = &p.latency;
             let rate = scans.len() as f64 / busy;
             let enc = if row.streaming {
@@ -218,7 +245,7 @@ fn main() {
                 format!("{}", p.window())
             };
             println!(
-                "{:<8} {:<9} {:>5} {:>6} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>8}",
+                "{:<8} {:<9} {:>5} {:>6} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>8} {:>7} {:>6}",
                 scene,
                 label,
                 scans.len(),
@@ -233,12 +260,15 @@ fn main() {
                 ms(&cpu, 0.99),
                 rate,
                 enc,
+                pst,
+                ang,
             );
         }
     }
     println!(
         "ms per scan (p50/p99): stages and total in wall time, cpu = the scan's thread CPU time \
          (decode included); scans/s = scans per CPU second; enc/pf = frames encoded per \
-         person-frame (the one-file model runs all T)"
+         person-frame (the one-file model runs all T); PST mm / Ang = J Err(PST) and Ang Err \
+         against the scene's truth (livehps eval's defaults)"
     );
 }

@@ -97,6 +97,17 @@ pub struct PerceptionConfig {
     /// The cluster's bottom must be at most this far above the local ground (people stand;
     /// leaves and signs float).
     pub person_max_bottom_m: f32,
+    /// ... or, when something nearer covers the cluster's lower edge (a bench, a car,
+    /// another person in front: see `detect::bottom_hidden`), at most this far: a person
+    /// whose legs are out of view shows the upper body only.
+    pub person_max_hidden_bottom_m: f32,
+    /// Clusters that fail the person test but lie, whole, within this distance (ground
+    /// plane) of a person detection's centroid, between its ground and top, and within
+    /// `attach_gap_m` (plus `cluster_dist_per_m` per metre of range) of one of its points
+    /// join it: a limb the clusterer cut off the body (a swinging arm, a runner's trailing
+    /// leg). 0 disables.
+    pub attach_radius_m: f32,
+    pub attach_gap_m: f32,
     /// Footprint: the long side of the cluster on the ground plane, after splitting. A
     /// runner's stride with swinging arms reaches about 1.5 m.
     pub person_max_length_m: f32,
@@ -207,6 +218,9 @@ impl Default for PerceptionConfig {
             person_min_height_m: 0.9,
             person_max_height_m: 2.3,
             person_max_bottom_m: 0.6,
+            person_max_hidden_bottom_m: 1.0,
+            attach_radius_m: 1.0,
+            attach_gap_m: 0.4,
             person_max_length_m: 1.8,
             person_max_width_m: 1.0,
             split_length_m: 1.1,

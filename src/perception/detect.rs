@@ -29,6 +29,17 @@ const DIP_BAND_M: f32 = 0.08;
 const MIN_SEPARATION_M: f32 = 0.4;
 /// Fewest returns in the head slice and in the shoulder slice for the head test.
 const HEAD_MIN_POINTS: u32 = 3;
+/// Marks a leftover cluster that joins no detection.
+const NO_OWNER: u16 = u16::MAX;
+/// How far below a detection's ground and above its top a fragment may reach and still be
+/// one of its limbs (a foot's lowest returns, a hand raised above the head).
+const ATTACH_Z_TOLERANCE_M: f32 = 0.15;
+/// A shape's bottom is hidden when, under at least this fraction of its columns, the first
+/// return within `OCCLUDER_ROWS` beams below its lowest pixel is nearer than that pixel by
+/// `OCCLUDER_MARGIN_M`: something in front (a bench, a car, another person) hides the legs.
+const HIDDEN_BOTTOM_FRACTION: f32 = 0.5;
+const OCCLUDER_ROWS: usize = 3;
+const OCCLUDER_MARGIN_M: f32 = 0.3;
 /// Legs (shins and thighs, below the hanging hands) and trunk (hips to chest, arms beside it) as
 /// fractions of a person's height, for the trunk-wider-than-legs test.
 const LEGS_SLICE: [f32; 2] = [0.1, 0.35];
@@ -130,6 +141,15 @@ pub struct PersonDetector {
     spare_members: Vec<u32>,
     spare_detections: Vec<Detection>,
     group: Vec<u16>,
+    /// Clusters that failed the person test this scan (indices into the clusterer's list):
+    /// candidates for limbs cut off a person (see `attach_fragments`).
+    leftover: Vec<u32>,
+    /// Per leftover cluster: the detection it joins (`NO_OWNER` for none).
+    owner: Vec<u16>,
+    /// Per image column: the lowest row of the shape being checked for a hidden bottom (see
+    /// `bottom_hidden`), `u32::MAX` where none; and the columns set, to reset them.
+    col_low: Vec<u32>,
+    cols_used: Vec<u32>,
     max_detections: usize,
     /// Candidates rejected this scan, and detections that did not fit (stats).
     pub rejected: u32,
@@ -146,22 +166,29 @@ struct Test<'a> {
 
 impl Test<'_> {
     /// Whether a shape looks like a person; returns (ground z, height) when it does.
-    fn person(&self, s: &Shape, ground: &GroundModel) -> Option<(f32, f32)> {
+    /// `bottom_hidden`: something nearer covers the shape's lower edge (see
+    /// `bottom_hidden`), so a bottom up to `person_max_hidden_bottom_m` is a person's legs
+    /// out of view rather than a thing floating.
+    fn person(&self, s: &Shape, ground: &GroundModel, bottom_hidden: bool) -> Option<(f32, f32)> {
         let c = self.cfg;
         let gz = ground.height_at(s.mean[0], s.mean[1]).unwrap_or(s.min_z);
         let height = s.max_z - gz;
         let bottom = s.min_z - gz;
+        let hidden = bottom_hidden && bottom > c.person_max_bottom_m;
         let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
         // Near the sensor the lowest beam passes over the feet: a bottom at the edge of
         // the field of view is as low as could be seen, and only the part of the body above
         // it returns points.
         let view_floor =
             (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt() * self.lowest_beam_tan;
-        let visible = ((s.max_z - gz.max(view_floor)) / height.max(1e-3)).clamp(0.0, 1.0);
+        // With the legs hidden only what shows above the occluder returns points.
+        let floor = if hidden { s.min_z } else { gz.max(view_floor) };
+        let visible = ((s.max_z - floor) / height.max(1e-3)).clamp(0.0, 1.0);
         let expected = visible * c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
         let min_points = (c.person_min_point_fraction * expected).max(c.person_min_points as f32);
-        let stands =
-            bottom <= c.person_max_bottom_m || s.min_z <= view_floor + VIEW_FLOOR_TOLERANCE_M;
+        let stands = bottom <= c.person_max_bottom_m
+            || s.min_z <= view_floor + VIEW_FLOOR_TOLERANCE_M
+            || (hidden && bottom <= c.person_max_hidden_bottom_m);
         let ok = (s.n as f32) >= min_points
             && height >= c.person_min_height_m
             && height <= c.person_max_height_m
@@ -262,8 +289,13 @@ impl Test<'_> {
 }
 
 impl PersonDetector {
-    pub fn new(pixels: usize, cfg: &PerceptionConfig) -> PersonDetector {
+    /// `pixels` of the scan, `w` of them per row.
+    pub fn new(pixels: usize, w: usize, cfg: &PerceptionConfig) -> PersonDetector {
         PersonDetector {
+            leftover: Vec::with_capacity(cfg.max_clusters),
+            owner: Vec::with_capacity(cfg.max_clusters),
+            col_low: vec![u32::MAX; w],
+            cols_used: Vec::with_capacity(w),
             detections: Vec::with_capacity(cfg.max_detections),
             members: Vec::with_capacity(pixels),
             part: Vec::with_capacity(pixels),
@@ -290,13 +322,14 @@ impl PersonDetector {
         self.members.clear();
         self.rejected = 0;
         self.overflow = 0;
+        self.leftover.clear();
         let test = Test {
             cfg,
             pixel_sr: g.beam_step_rad * g.col_step_rad,
             beam_step_rad: g.beam_step_rad,
             lowest_beam_tan: g.lowest_beam_tan,
         };
-        for c in &clusters.clusters {
+        for (k, c) in clusters.clusters.iter().enumerate() {
             // A person's top is at least min_height above the ground and the bottom at most
             // max_bottom: a cluster (or any part of it) shorter than the difference cannot
             // pass, so skip the shape work (most clusters of a scene are clutter). Unless
@@ -307,12 +340,147 @@ impl PersonDetector {
                 let view_floor = (p[0] * p[0] + p[1] * p[1]).sqrt() * test.lowest_beam_tan;
                 if c.min_z > view_floor + VIEW_FLOOR_TOLERANCE_M {
                     self.rejected += 1;
+                    self.leftover.push(k as u32);
                     continue;
                 }
             }
-            self.one_cluster(g, clusters, c, ground, predicted, &test);
+            if !self.one_cluster(g, clusters, c, ground, predicted, &test) {
+                self.leftover.push(k as u32);
+            }
         }
         self.merge_pieces();
+        self.attach_fragments(g, clusters, cfg);
+    }
+
+    /// Joins leftover clusters to the detection they are limbs of. The clusterer cuts a
+    /// swinging arm or a runner's trailing leg off the body where the gap between them
+    /// spans more than its reach in the image (measured on the scenes: up to a tenth of a
+    /// runner's points at 10 m, in pieces of 10-60 returns, a few scans in ten, 0.1-0.45 m
+    /// from the nearest point of the body). A leftover joins a detection with more points
+    /// than itself when it lies between the detection's ground and top, wholly within
+    /// `attach_radius_m` of its centroid on the ground plane (the reach of a body's limbs),
+    /// and within `attach_gap_m` (plus `cluster_dist_per_m` per metre of range) of one of
+    /// its points; of several such detections, the nearest. Static clutter is background
+    /// and never a leftover once the background is learned; what moves beside a person
+    /// within their limbs' reach is another person, whose own detection is nearer.
+    fn attach_fragments(&mut self, g: &ScanGeometry, clusters: &Clusterer, cfg: &PerceptionConfig) {
+        if self.detections.is_empty() || self.leftover.is_empty() || cfg.attach_radius_m <= 0.0 {
+            return;
+        }
+        let r2 = cfg.attach_radius_m * cfg.attach_radius_m;
+        self.owner.clear();
+        let mut any = false;
+        for &k in &self.leftover {
+            let c = &clusters.clusters[k as usize];
+            let px = clusters.pixels(c);
+            let mut own = (f32::INFINITY, NO_OWNER);
+            for (di, d) in self.detections.iter().enumerate() {
+                if c.len >= d.len
+                    || c.min_z < d.ground_z - ATTACH_Z_TOLERANCE_M
+                    || c.max_z > d.ground_z + d.height + ATTACH_Z_TOLERANCE_M
+                {
+                    continue;
+                }
+                let within = px.iter().all(|&i| {
+                    let p = g.points[i as usize];
+                    (p[0] - d.centroid[0]).powi(2) + (p[1] - d.centroid[1]).powi(2) <= r2
+                });
+                if !within {
+                    continue;
+                }
+                let range = (d.centroid[0].powi(2) + d.centroid[1].powi(2)).sqrt();
+                let thr = cfg.attach_gap_m + cfg.cluster_dist_per_m * range;
+                let gap2 = min_gap2(
+                    &g.points,
+                    px,
+                    &self.members[d.start as usize..(d.start + d.len) as usize],
+                    thr * thr,
+                );
+                if gap2 <= thr * thr && gap2 < own.0 {
+                    own = (gap2, di as u16);
+                }
+            }
+            any |= own.1 != NO_OWNER;
+            self.owner.push(own.1);
+        }
+        if !any {
+            return;
+        }
+        self.spare_members.clear();
+        for (di, d) in self.detections.iter_mut().enumerate() {
+            let start = self.spare_members.len();
+            self.spare_members
+                .extend_from_slice(&self.members[d.start as usize..(d.start + d.len) as usize]);
+            for (&k, _) in self
+                .leftover
+                .iter()
+                .zip(&self.owner)
+                .filter(|(_, o)| **o as usize == di)
+            {
+                self.spare_members
+                    .extend_from_slice(clusters.pixels(&clusters.clusters[k as usize]));
+            }
+            let added = &self.spare_members[start + d.len as usize..];
+            if added.is_empty() {
+                d.start = start as u32;
+                continue;
+            }
+            let mut sum = d.centroid.map(|v| v as f64 * d.len as f64);
+            let mut top = d.ground_z + d.height;
+            for &i in added {
+                let p = g.points[i as usize];
+                for k in 0..3 {
+                    sum[k] += p[k] as f64;
+                }
+                top = top.max(p[2]);
+            }
+            let len = self.spare_members.len() - start;
+            d.start = start as u32;
+            d.len = len as u32;
+            d.centroid = sum.map(|v| (v / len as f64) as f32);
+            d.height = top - d.ground_z;
+        }
+        std::mem::swap(&mut self.members, &mut self.spare_members);
+    }
+
+    /// Whether the lower edge of a shape is covered by something nearer: under at least
+    /// `HIDDEN_BOTTOM_FRACTION` of its columns, the first return within `OCCLUDER_ROWS`
+    /// beams below its lowest pixel is `OCCLUDER_MARGIN_M` nearer than that pixel. A person
+    /// behind a bench, a car or another person shows only the upper body, whose bottom
+    /// floats above the ground like a sign's; a sign's lower edge has the ground or a
+    /// wall behind it below, farther away, never something in front.
+    fn bottom_hidden(&mut self, g: &ScanGeometry, pixels: impl Iterator<Item = u32>) -> bool {
+        let w = g.w;
+        if self.col_low.len() != w {
+            return false;
+        }
+        for i in pixels {
+            let (r, c) = (i as usize / w, i as usize % w);
+            let low = &mut self.col_low[c];
+            if *low == u32::MAX {
+                self.cols_used.push(c as u32);
+                *low = r as u32;
+            } else {
+                *low = (*low).max(r as u32);
+            }
+        }
+        let (mut cols, mut hidden) = (0u32, 0u32);
+        for &c in &self.cols_used {
+            let c = c as usize;
+            let r = self.col_low[c] as usize;
+            self.col_low[c] = u32::MAX;
+            cols += 1;
+            let own = g.range[r * w + c];
+            for rr in r + 1..(r + 1 + OCCLUDER_ROWS).min(g.h) {
+                let q = g.range[rr * w + c];
+                if q > 0.0 {
+                    hidden += u32::from(q < own - OCCLUDER_MARGIN_M);
+                    break;
+                }
+            }
+        }
+        self.cols_used.clear();
+        cols > 0 && hidden as f32 >= HIDDEN_BOTTOM_FRACTION * cols as f32
     }
 
     /// Joins detections whose centroids are closer on the ground plane than two people's
@@ -383,7 +551,7 @@ impl PersonDetector {
         ground: &GroundModel,
         predicted: &[[f32; 2]],
         test: &Test<'_>,
-    ) {
+    ) -> bool {
         let px = clusters.pixels(c);
         let whole = shape(&g.points, px.iter().copied());
         let mut seeds = [[0.0f32; 2]; MAX_SPLIT];
@@ -427,11 +595,18 @@ impl PersonDetector {
                 need_dip.then_some(&whole),
             )
         {
-            return;
+            return true;
         }
-        match test.person(&whole, ground) {
-            Some((gz, h)) => self.push(g, test, px.iter().copied(), &whole, gz, h),
-            None => self.rejected += 1,
+        let hidden = self.bottom_hidden(g, px.iter().copied());
+        match test.person(&whole, ground, hidden) {
+            Some((gz, h)) => {
+                self.push(g, test, px.iter().copied(), &whole, gz, h);
+                true
+            }
+            None => {
+                self.rejected += 1;
+                false
+            }
         }
     }
 
@@ -477,7 +652,7 @@ impl PersonDetector {
                     .map(|(i, _)| *i),
             );
             if s.n > 0 {
-                ok[q] = test.person(&s, ground);
+                ok[q] = test.person(&s, ground, false);
                 shapes[q] = Some(s);
             }
         }
@@ -609,6 +784,26 @@ fn heads_apart(g: &ScanGeometry, px: &[u32], parts: &[Option<Shape>], whole: &Sh
     (0..n.saturating_sub(1)).all(|j| band_top[j] <= along[j].1.min(along[j + 1].1) - HEAD_DIP_M)
 }
 
+/// Smallest squared 3D distance between a point of `a` and a point of `b` (pixels into
+/// `points`), stopping early once one is at most `enough`.
+fn min_gap2(points: &[[f32; 3]], a: &[u32], b: &[u32], enough: f32) -> f32 {
+    let mut best = f32::INFINITY;
+    for &i in a {
+        let p = points[i as usize];
+        for &j in b {
+            let q = points[j as usize];
+            let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+            if d2 < best {
+                best = d2;
+                if best <= enough {
+                    return best;
+                }
+            }
+        }
+    }
+    best
+}
+
 fn nearest(seeds: &[[f32; 2]], p: [f32; 2]) -> usize {
     let mut best = (f32::INFINITY, 0);
     for (j, s) in seeds.iter().enumerate() {
@@ -618,4 +813,146 @@ fn nearest(seeds: &[[f32; 2]], p: [f32; 2]) -> usize {
         }
     }
     best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ouster::metadata::synthetic_sensor;
+    use crate::ouster::packet::LidarProfile;
+
+    /// An upright board facing the sensor: the plane x = `x`, |y - y0| <= half, z0..z1.
+    struct Board {
+        x: f32,
+        y0: f32,
+        half: f32,
+        z0: f32,
+        z1: f32,
+    }
+
+    const GROUND_Z: f32 = -1.5;
+
+    /// Ray-casts boards over flat ground at `GROUND_Z` (sensor at the origin) and runs
+    /// ground labelling, clustering and the detector on the boards' returns.
+    fn detect(boards: &[Board]) -> (ScanGeometry, PersonDetector) {
+        let info = synthetic_sensor("OS-1-128", 128, "2048x10", LidarProfile::Legacy).unwrap();
+        let mut g = ScanGeometry::new(&info);
+        let n = g.w * g.h;
+        let cfg = PerceptionConfig::default();
+        let mut range = vec![0u32; n];
+        let mut fg = vec![false; n];
+        for i in 0..n {
+            let (d, o) = (g.direction(i), g.origin(i));
+            let mut best = (f32::INFINITY, false);
+            if d[2] < -1e-3 {
+                best = ((GROUND_Z - o[2]) / d[2], false);
+            }
+            for b in boards {
+                if d[0] <= 1e-3 {
+                    continue;
+                }
+                let t = (b.x - o[0]) / d[0];
+                let (y, z) = (o[1] + t * d[1], o[2] + t * d[2]);
+                if t > 0.0 && t < best.0 && (y - b.y0).abs() <= b.half && z >= b.z0 && z <= b.z1 {
+                    best = (t, true);
+                }
+            }
+            if best.0 < 60.0 {
+                range[g.staggered[i] as usize] = (best.0 * 1000.0) as u32;
+                fg[i] = best.1;
+            }
+        }
+        g.project(&range);
+        let mid = g.h / 2;
+        let mut ground = GroundModel::new(
+            g.w,
+            |c| {
+                let d = g.direction(mid * g.w + c);
+                d[1].atan2(d[0])
+            },
+            &cfg,
+        );
+        let mut is_ground = vec![false; n];
+        ground.label(g.w, g.h, &g.points, None, &mut is_ground);
+        for (f, gr) in fg.iter_mut().zip(&is_ground) {
+            *f &= !*gr;
+        }
+        let mut clusters = Clusterer::new(n, &cfg);
+        clusters.run(&g, &fg);
+        let mut det = PersonDetector::new(n, g.w, &cfg);
+        det.run(&g, &clusters, &ground, &[], &cfg);
+        (g, det)
+    }
+
+    fn body(x: f32, y0: f32, bottom: f32) -> Board {
+        Board {
+            x,
+            y0,
+            half: 0.2,
+            z0: GROUND_Z + bottom,
+            z1: GROUND_Z + 1.75,
+        }
+    }
+
+    #[test]
+    fn a_limb_cut_off_the_body_joins_it() {
+        // A forearm-sized piece 12 cm beside the body (5 columns at 8 m: beyond the
+        // clusterer's reach), at hip height.
+        let arm = Board {
+            x: 8.0,
+            y0: 0.3,
+            half: 0.04,
+            z0: GROUND_Z + 0.8,
+            z1: GROUND_Z + 1.1,
+        };
+        let (_, alone) = detect(&[body(8.0, 0.0, 0.0)]);
+        let (_, with_arm) = detect(&[body(8.0, 0.0, 0.0), arm]);
+        assert_eq!(alone.detections.len(), 1);
+        assert_eq!(with_arm.detections.len(), 1);
+        let (a, b) = (alone.detections[0].len, with_arm.detections[0].len);
+        assert!(b > a + 10, "the arm's returns were not joined: {a} -> {b}");
+        // A post 1.5 m beside the person stays out of them.
+        let post = Board {
+            x: 8.0,
+            y0: 1.5,
+            half: 0.05,
+            z0: GROUND_Z,
+            z1: GROUND_Z + 0.8,
+        };
+        let (_, with_post) = detect(&[body(8.0, 0.0, 0.0), post]);
+        assert_eq!(with_post.detections[0].len, a);
+    }
+
+    #[test]
+    fn an_upper_body_behind_something_nearer_is_a_person_a_floating_one_is_not() {
+        // The legs below 0.7 m hidden by a 2 m wide box 2 m in front of the person; a
+        // board of the same shape in the open is a sign.
+        let (_, floating) = detect(&[body(8.0, 0.0, 0.7)]);
+        assert!(
+            floating.detections.is_empty(),
+            "a floating board is a person"
+        );
+        let occluder = Board {
+            x: 6.0,
+            y0: 0.0,
+            half: 1.0,
+            z0: GROUND_Z,
+            z1: GROUND_Z + 1.0,
+        };
+        let (g, hidden) = detect(&[body(8.0, 0.0, 0.0), occluder]);
+        assert_eq!(
+            hidden.detections.len(),
+            1,
+            "the person behind the box is lost"
+        );
+        let d = &hidden.detections[0];
+        // Only the upper body is in view: nothing below the box's shadow (0.83 m up).
+        let low = hidden
+            .pixels(d)
+            .iter()
+            .map(|&i| g.points[i as usize][2])
+            .fold(f32::INFINITY, f32::min);
+        assert!(low > GROUND_Z + 0.8, "{low}");
+        assert!((d.centroid[0] - 8.0).abs() < 0.1, "{:?}", d.centroid);
+    }
 }

@@ -122,7 +122,7 @@ impl Perception {
             background: BackgroundModel::new(n, &cfg),
             ground,
             clusterer: Clusterer::new(n, &cfg),
-            detector: PersonDetector::new(n, &cfg),
+            detector: PersonDetector::new(n, geom.w, &cfg),
             tracker: Tracker::new(&cfg),
             windows: WindowPool::new(
                 cfg.max_tracks,

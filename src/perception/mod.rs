@@ -100,6 +100,8 @@ pub struct Perception {
     predicted: Vec<[f32; 2]>,
     /// Consecutive scans whose view changed by at most `learn_steady_fraction`.
     steady_scans: u32,
+    /// Scans since the background started learning (from the first scan, or a relearn).
+    learn_scan: u32,
     stats: ScanStats,
 }
 
@@ -137,6 +139,7 @@ impl Perception {
             tracked: vec![false; n],
             predicted: Vec::with_capacity(cfg.max_tracks),
             steady_scans: 0,
+            learn_scan: 0,
             stats: ScanStats::default(),
             geom,
             cfg,
@@ -207,6 +210,7 @@ impl Perception {
         if relearn {
             // The whole view changed: no detection can be trusted this scan.
             self.background.relearn();
+            self.learn_scan = 0;
             self.fg.fill(false);
             self.backed.fill(false);
         }
@@ -261,7 +265,15 @@ impl Perception {
             &self.predicted,
             &self.cfg,
         );
-        if learning && self.cfg.bg_learn_scans > 0 {
+        // The first `LEARN_STEADY_SCANS` scans of learning cannot tell a steady view from
+        // a moving one yet (there is nothing, or one scan, to compare with): their
+        // detections start and feed tentative tracks, which confirm no one until a steady
+        // scan believes a detection of theirs (below). Someone in view from the first scan
+        // is then reported from the first steady scan instead of `birth_hits` scans later;
+        // a moving sensor's clutter is never believed and its tracks die tentative.
+        let undecided =
+            learning && self.cfg.bg_learn_scans > 0 && self.learn_scan < LEARN_STEADY_SCANS;
+        if learning && self.cfg.bg_learn_scans > 0 && !undecided {
             // No settled background yet behind most pixels: a cluster is believed when its
             // shape alone is convincing, or when it stands nearer than what its pixels
             // returned before (something moved into view). Loose person-shaped clutter of the first
@@ -278,9 +290,12 @@ impl Perception {
                             >= BACKED_FRACTION * px.len() as f32)
             });
         }
+        self.learn_scan = self.learn_scan.saturating_add(1);
         let (detector, geom, windows) = (&self.detector, &self.geom, &mut self.windows);
         self.tracker
-            .update(&detector.detections, &self.cfg, |slot| windows.reset(slot));
+            .update(&detector.detections, &self.cfg, !undecided, |slot| {
+                windows.reset(slot)
+            });
         // Windows, and the pixels the background must not absorb quickly.
         self.tracked.fill(false);
         for t in &self.tracker.tracks {

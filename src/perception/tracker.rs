@@ -110,11 +110,13 @@ impl Tracker {
 
     /// Associates this scan's detections, updates, confirms, ages and deletes tracks, and
     /// starts tentative tracks from what is left. Calls `on_slot_reset` for each window slot
-    /// handed to a new track.
+    /// handed to a new track. With `may_confirm` false, tracks gather hits but none is
+    /// confirmed this scan (the evidence cannot be judged yet: see `Perception::process`).
     pub fn update(
         &mut self,
         dets: &[Detection],
         cfg: &PerceptionConfig,
+        may_confirm: bool,
         mut on_slot_reset: impl FnMut(usize),
     ) {
         self.taken.clear();
@@ -175,7 +177,7 @@ impl Tracker {
                     } else {
                         cfg.birth_hits
                     };
-                    if t.state == TrackState::Tentative && t.hits >= need as u32 {
+                    if may_confirm && t.state == TrackState::Tentative && t.hits >= need as u32 {
                         t.state = TrackState::Confirmed;
                         t.id = self.next_id;
                         self.next_id = self.next_id.wrapping_add(1).max(1);
@@ -214,10 +216,11 @@ impl Tracker {
             } else {
                 cfg.birth_hits
             };
+            let confirm = may_confirm && need <= 1;
             self.tracks.push(Track {
                 id: 0,
                 all_strong: d.strong,
-                state: if need <= 1 {
+                state: if confirm {
                     TrackState::Confirmed
                 } else {
                     TrackState::Tentative
@@ -232,7 +235,7 @@ impl Tracker {
                 age: 0,
                 slot,
             });
-            if need <= 1 {
+            if confirm {
                 if let Some(t) = self.tracks.last_mut() {
                     t.id = self.next_id;
                     self.next_id = self.next_id.wrapping_add(1).max(1);
@@ -266,7 +269,7 @@ mod tests {
 
     fn step(tr: &mut Tracker, k: u64, dets: &[Detection], cfg: &PerceptionConfig) {
         tr.predict(k * 100_000_000, cfg);
-        tr.update(dets, cfg, |_| {});
+        tr.update(dets, cfg, true, |_| {});
     }
 
     fn confirmed(tr: &Tracker) -> Vec<(u32, f32)> {

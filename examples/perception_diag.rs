@@ -207,7 +207,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
                 cls[c] += 1;
             }
-            if verbose && cls[4] > 0 && best.is_some() {
+            if verbose && cls[4] > 0 {
                 // The rejected clusters holding the person's pixels: their extent.
                 let mut seen: Vec<u32> = Vec::new();
                 for &st in px {
@@ -223,6 +223,46 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         .iter()
                         .filter(|&&j| px.binary_search(&g.staggered[j as usize]).is_ok())
                         .count();
+                    let others = cp
+                        .iter()
+                        .filter(|&&j| {
+                            let l = lab.map(|l| l[g.staggered[j as usize] as usize]).unwrap_or(-1);
+                            (1000..2000).contains(&l) && l != 999 + *id as i32
+                        })
+                        .count();
+                    print!("  [others' px {others}]");
+                    {
+                        // PCA footprint, as the person test measures it.
+                        let n = cp.len() as f32;
+                        let (mut mx, mut my) = (0.0f32, 0.0f32);
+                        for &j in cp {
+                            mx += g.points[j as usize][0] / n;
+                            my += g.points[j as usize][1] / n;
+                        }
+                        let (mut sxx, mut sxy, mut syy) = (0.0f32, 0.0f32, 0.0f32);
+                        for &j in cp {
+                            let p = g.points[j as usize];
+                            sxx += (p[0] - mx).powi(2);
+                            sxy += (p[0] - mx) * (p[1] - my);
+                            syy += (p[1] - my).powi(2);
+                        }
+                        let th = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+                        let (c, s_) = (th.cos(), th.sin());
+                        let (mut a0, mut a1, mut b0, mut b1) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+                        for &j in cp {
+                            let p = g.points[j as usize];
+                            let a = p[0] * c + p[1] * s_;
+                            let b = -p[0] * s_ + p[1] * c;
+                            a0 = a0.min(a);
+                            a1 = a1.max(a);
+                            b0 = b0.min(b);
+                            b1 = b1.max(b);
+                        }
+                        let gzc = perception.ground_model().height_at(mx, my).unwrap_or(f32::NAN);
+                        let zmax = cp.iter().map(|&j| g.points[j as usize][2]).fold(f32::NEG_INFINITY, f32::max);
+                        let zmin = cp.iter().map(|&j| g.points[j as usize][2]).fold(f32::INFINITY, f32::min);
+                        print!("  [pca {:.2} x {:.2}, h {:.2} bottom {:.2}]", a1 - a0, b1 - b0, zmax - gzc, zmin - gzc);
+                    }
                     let (mut lo, mut hi) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
                     for &j in cp {
                         let p = g.points[j as usize];
@@ -289,6 +329,57 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         Some(l) if l >= 1000 => fpp += 1,
                         _ => fpo += 1,
                     }
+                }
+            }
+            if verbose && fpc > 0 {
+                if let Some(b) = best {
+                    // The carried object's returns against the person's, across the line
+                    // of sight (u), along it (v) and up, from the person's mean.
+                    let tp: std::collections::HashSet<u32> = px.iter().copied().collect();
+                    let pts = |carried: bool| -> Vec<[f32; 3]> {
+                        track_px[&b]
+                            .iter()
+                            .filter(|st| {
+                                let l = lab.map(|l| l[**st as usize]).unwrap_or(-1);
+                                if carried { l >= 2000 } else { tp.contains(st) }
+                            })
+                            .map(|&st| g.points[img[st as usize] as usize])
+                            .collect()
+                    };
+                    let (body, bag) = (pts(false), pts(true));
+                    let m = body.iter().fold([0.0f32; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
+                    let m = m.map(|v| v / body.len().max(1) as f32);
+                    let r = (m[0] * m[0] + m[1] * m[1]).sqrt().max(1e-3);
+                    let (u, v) = ([-m[1] / r, m[0] / r], [m[0] / r, m[1] / r]);
+                    let gz = perception.ground_model().height_at(m[0], m[1]).unwrap_or(f32::NAN);
+                    let ext = |ps: &Vec<[f32; 3]>| {
+                        let mut lo = [f32::INFINITY; 3];
+                        let mut hi = [f32::NEG_INFINITY; 3];
+                        for p in ps {
+                            let q = [
+                                (p[0] - m[0]) * u[0] + (p[1] - m[1]) * u[1],
+                                (p[0] - m[0]) * v[0] + (p[1] - m[1]) * v[1],
+                                p[2] - gz,
+                            ];
+                            for a in 0..3 {
+                                lo[a] = lo[a].min(q[a]);
+                                hi[a] = hi[a].max(q[a]);
+                            }
+                        }
+                        format!(
+                            "u {:.2}..{:.2} v {:.2}..{:.2} z {:.2}..{:.2}",
+                            lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]
+                        )
+                    };
+                    println!(
+                        "  f{} {} carried {} px: {} | body {} px: {}",
+                        s.frame_id,
+                        name,
+                        bag.len(),
+                        ext(&bag),
+                        body.len(),
+                        ext(&body)
+                    );
                 }
             }
             let state = if best.is_some() {

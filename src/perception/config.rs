@@ -218,7 +218,7 @@ impl Default for PerceptionConfig {
             person_min_height_m: 0.9,
             person_max_height_m: 2.3,
             person_max_bottom_m: 0.6,
-            person_max_hidden_bottom_m: 1.0,
+            person_max_hidden_bottom_m: 1.2,
             attach_radius_m: 1.0,
             attach_gap_m: 0.4,
             person_max_length_m: 1.8,

@@ -193,8 +193,10 @@ impl Test<'_> {
             && height >= c.person_min_height_m
             && height <= c.person_max_height_m
             && stands
-            && s.length <= c.person_max_length_m
-            && s.width <= c.person_max_width_m;
+            // The principal axis is that of the points' spread, which a runner's limbs can
+            // leave across the longer extent: the footprint's long side is the larger one.
+            && s.length.max(s.width) <= c.person_max_length_m
+            && s.length.min(s.width) <= c.person_max_width_m;
         ok.then_some((gz, height))
     }
 
@@ -652,7 +654,16 @@ impl PersonDetector {
                     .map(|(i, _)| *i),
             );
             if s.n > 0 {
-                ok[q] = test.person(&s, ground, false);
+                let part = std::mem::take(&mut self.part);
+                let hidden = self.bottom_hidden(
+                    g,
+                    px.iter()
+                        .zip(&part)
+                        .filter(|(_, p)| **p as usize == q)
+                        .map(|(i, _)| *i),
+                );
+                self.part = part;
+                ok[q] = test.person(&s, ground, hidden);
                 shapes[q] = Some(s);
             }
         }

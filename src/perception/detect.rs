@@ -29,6 +29,9 @@ const DIP_BAND_M: f32 = 0.08;
 const MIN_SEPARATION_M: f32 = 0.4;
 /// Fewest returns in the head slice and in the shoulder slice for the head test.
 const HEAD_MIN_POINTS: u32 = 3;
+/// Leftover clusters whose means are this close on the ground plane are tried as one
+/// person (see `pair_pieces`): an upper body and the legs below it.
+const PAIR_RADIUS_M: f32 = 0.5;
 /// Marks a leftover cluster that joins no detection.
 const NO_OWNER: u16 = u16::MAX;
 /// How far below a detection's ground and above its top a fragment may reach and still be
@@ -146,6 +149,10 @@ pub struct PersonDetector {
     leftover: Vec<u32>,
     /// Per leftover cluster: the detection it joins (`NO_OWNER` for none).
     owner: Vec<u16>,
+    /// Per leftover cluster: the mean of its points on the ground plane, and whether a pair
+    /// test used it (see `pair_pieces`).
+    leftover_xy: Vec<[f32; 2]>,
+    leftover_used: Vec<bool>,
     /// Per image column: the lowest row of the shape being checked for a hidden bottom (see
     /// `bottom_hidden`), `u32::MAX` where none; and the columns set, to reset them.
     col_low: Vec<u32>,
@@ -295,6 +302,8 @@ impl PersonDetector {
     pub fn new(pixels: usize, w: usize, cfg: &PerceptionConfig) -> PersonDetector {
         PersonDetector {
             leftover: Vec::with_capacity(cfg.max_clusters),
+            leftover_xy: Vec::with_capacity(cfg.max_clusters),
+            leftover_used: Vec::with_capacity(cfg.max_clusters),
             owner: Vec::with_capacity(cfg.max_clusters),
             col_low: vec![u32::MAX; w],
             cols_used: Vec::with_capacity(w),
@@ -350,8 +359,96 @@ impl PersonDetector {
                 self.leftover.push(k as u32);
             }
         }
+        self.pair_pieces(g, clusters, ground, &test);
         self.merge_pieces();
         self.attach_fragments(g, clusters, cfg);
+    }
+
+    /// Tests pairs of leftover clusters as one person: a body the clusterer cut in two
+    /// (the upper body and a runner's legs, or two halves of a body behind a thin
+    /// occluder), where neither piece alone passes. A pair is tried when the pieces' means
+    /// are within `PAIR_RADIUS_M` on the ground plane and they touch within `attach_gap_m`
+    /// (plus `cluster_dist_per_m` per metre of range); it counts when the union passes the
+    /// person test, and no detection's centroid is within `attach_radius_m` of the pair.
+    /// Pieces of clutter that together make a person-shaped thing are what any single
+    /// cluster could be too: the same evidence rules apply to them afterwards.
+    fn pair_pieces(
+        &mut self,
+        g: &ScanGeometry,
+        clusters: &Clusterer,
+        ground: &GroundModel,
+        test: &Test<'_>,
+    ) {
+        let cfg = test.cfg;
+        if self.leftover.len() < 2 || cfg.attach_radius_m <= 0.0 {
+            return;
+        }
+        self.leftover_xy.clear();
+        self.leftover_used.clear();
+        for &k in &self.leftover {
+            let px = clusters.pixels(&clusters.clusters[k as usize]);
+            let mut m = [0.0f32; 2];
+            for &i in px {
+                let p = g.points[i as usize];
+                m[0] += p[0];
+                m[1] += p[1];
+            }
+            let n = px.len().max(1) as f32;
+            self.leftover_xy.push([m[0] / n, m[1] / n]);
+            self.leftover_used.push(false);
+        }
+        let lift =
+            cfg.person_min_height_m - cfg.person_max_hidden_bottom_m.max(cfg.person_max_bottom_m);
+        let mut any = false;
+        for a in 0..self.leftover.len() {
+            for b in a + 1..self.leftover.len() {
+                if self.leftover_used[a] || self.leftover_used[b] {
+                    continue;
+                }
+                let (ka, kb) = (self.leftover[a] as usize, self.leftover[b] as usize);
+                let (ca, cb) = (&clusters.clusters[ka], &clusters.clusters[kb]);
+                let (xa, xb) = (self.leftover_xy[a], self.leftover_xy[b]);
+                if (xa[0] - xb[0]).powi(2) + (xa[1] - xb[1]).powi(2) > PAIR_RADIUS_M * PAIR_RADIUS_M
+                    || ca.max_z.max(cb.max_z) - ca.min_z.min(cb.min_z) < lift
+                {
+                    continue;
+                }
+                // Pieces within reach of a person found whole are that person's limbs, or a
+                // half of them cut off by a post in front: `attach_fragments` and
+                // `merge_pieces` decide those (a pair here would be a second track).
+                let mid = [0.5 * (xa[0] + xb[0]), 0.5 * (xa[1] + xb[1])];
+                let r2 = cfg.attach_radius_m * cfg.attach_radius_m;
+                if self.detections.iter().any(|d| {
+                    (d.centroid[0] - mid[0]).powi(2) + (d.centroid[1] - mid[1]).powi(2) <= r2
+                }) {
+                    continue;
+                }
+                let (pa, pb) = (clusters.pixels(ca), clusters.pixels(cb));
+                let union = pa.iter().chain(pb).copied();
+                let s = shape(&g.points, union.clone());
+                let hidden = self.bottom_hidden(g, union.clone());
+                let Some((gz, h)) = test.person(&s, ground, hidden) else {
+                    continue;
+                };
+                let range = (s.mean[0].powi(2) + s.mean[1].powi(2)).sqrt();
+                let thr = cfg.attach_gap_m + cfg.cluster_dist_per_m * range;
+                if min_gap2(&g.points, pa, pb, thr * thr) > thr * thr {
+                    continue;
+                }
+                self.push(g, test, union, &s, gz, h);
+                self.leftover_used[a] = true;
+                self.leftover_used[b] = true;
+                any = true;
+            }
+        }
+        if any {
+            let used = &self.leftover_used;
+            let mut j = 0;
+            self.leftover.retain(|_| {
+                j += 1;
+                !used[j - 1]
+            });
+        }
     }
 
     /// Joins leftover clusters to the detection they are limbs of. The clusterer cuts a
@@ -932,6 +1029,24 @@ mod tests {
         };
         let (_, with_post) = detect(&[body(8.0, 0.0, 0.0), post]);
         assert_eq!(with_post.detections[0].len, a);
+    }
+
+    #[test]
+    fn a_body_cut_in_two_is_one_person() {
+        // Legs up to 0.8 m and the upper body from 1.0 m, 20 cm apart (3 beams at 8 m:
+        // beyond the clusterer's reach): the legs are too short for a person, the upper
+        // body floats. Together they are one.
+        let legs = Board {
+            z1: GROUND_Z + 0.8,
+            ..body(8.0, 0.0, 0.0)
+        };
+        let upper = body(8.0, 0.0, 1.0);
+        let (_, alone) = detect(&[upper]);
+        assert!(alone.detections.is_empty());
+        let (_, both) = detect(&[legs, body(8.0, 0.0, 1.0)]);
+        assert_eq!(both.detections.len(), 1);
+        let d = &both.detections[0];
+        assert!((d.height - 1.75).abs() < 0.1, "{}", d.height);
     }
 
     #[test]

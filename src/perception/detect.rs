@@ -570,13 +570,11 @@ impl PersonDetector {
             self.col_low[c] = u32::MAX;
             cols += 1;
             let own = g.range[r * w + c];
-            for rr in r + 1..(r + 1 + OCCLUDER_ROWS).min(g.h) {
+            let nearer = (r + 1..(r + 1 + OCCLUDER_ROWS).min(g.h)).any(|rr| {
                 let q = g.range[rr * w + c];
-                if q > 0.0 {
-                    hidden += u32::from(q < own - OCCLUDER_MARGIN_M);
-                    break;
-                }
-            }
+                q > 0.0 && q < own - OCCLUDER_MARGIN_M
+            });
+            hidden += u32::from(nearer);
         }
         self.cols_used.clear();
         cols > 0 && hidden as f32 >= HIDDEN_BOTTOM_FRACTION * cols as f32

@@ -32,6 +32,8 @@ const HEAD_MIN_POINTS: u32 = 3;
 /// Leftover clusters whose means are this close on the ground plane are tried as one
 /// person (see `pair_pieces`): an upper body and the legs below it.
 const PAIR_RADIUS_M: f32 = 0.5;
+/// ... and when together they span at least this from bottom to top.
+const MIN_PAIR_SPAN_M: f32 = 0.4;
 /// Marks a leftover cluster that joins no detection.
 const NO_OWNER: u16 = u16::MAX;
 /// How far below a detection's ground and above its top a fragment may reach and still be
@@ -397,8 +399,11 @@ impl PersonDetector {
             self.leftover_xy.push([m[0] / n, m[1] / n]);
             self.leftover_used.push(false);
         }
-        let lift =
-            cfg.person_min_height_m - cfg.person_max_hidden_bottom_m.max(cfg.person_max_bottom_m);
+        // The least a person shows from bottom to top: the minimum height over the highest
+        // bottom allowed (legs hidden), and never under a head and shoulders.
+        let lift = (cfg.person_min_height_m
+            - cfg.person_max_hidden_bottom_m.max(cfg.person_max_bottom_m))
+        .max(MIN_PAIR_SPAN_M);
         let mut any = false;
         for a in 0..self.leftover.len() {
             for b in a + 1..self.leftover.len() {

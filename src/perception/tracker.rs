@@ -333,6 +333,20 @@ mod tests {
     }
 
     #[test]
+    fn hits_gathered_while_undecided_confirm_at_the_first_decided_scan() {
+        let cfg = PerceptionConfig::default();
+        let mut tr = Tracker::new(&cfg);
+        for k in 0..5u64 {
+            tr.predict(k * 100_000_000, &cfg);
+            tr.update(&[det(5.0 + 0.1 * k as f32, 0.0)], &cfg, false, |_| {});
+            assert!(confirmed(&tr).is_empty(), "confirmed while undecided");
+        }
+        assert_eq!(tr.tracks.len(), 1);
+        step(&mut tr, 5, &[det(5.5, 0.0)], &cfg);
+        assert_eq!(confirmed(&tr).len(), 1);
+    }
+
+    #[test]
     fn a_one_scan_blip_never_becomes_a_person() {
         let cfg = PerceptionConfig::default();
         let mut tr = Tracker::new(&cfg);

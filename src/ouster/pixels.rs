@@ -57,31 +57,35 @@ pub(super) fn write_block(
         }
         let run = Run { ci, m, n };
         match (profile, fields) {
-            (LidarProfile::Legacy, Fields::All) => rows::<Legacy, true>(bytes, g, &run, s),
-            (LidarProfile::Legacy, Fields::Range) => rows::<Legacy, false>(bytes, g, &run, s),
+            (LidarProfile::Legacy, Fields::All) => {
+                rows::<Legacy, { Legacy::SIZE }, true>(bytes, g, &run, s)
+            }
+            (LidarProfile::Legacy, Fields::Range) => {
+                rows::<Legacy, { Legacy::SIZE }, false>(bytes, g, &run, s)
+            }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16, Fields::All) => {
-                rows::<Single, true>(bytes, g, &run, s)
+                rows::<Single, { Single::SIZE }, true>(bytes, g, &run, s)
             }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16, Fields::Range) => {
-                rows::<Single, false>(bytes, g, &run, s)
+                rows::<Single, { Single::SIZE }, false>(bytes, g, &run, s)
             }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL, Fields::All) => {
-                rows::<Dual, true>(bytes, g, &run, s)
+                rows::<Dual, { Dual::SIZE }, true>(bytes, g, &run, s)
             }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL, Fields::Range) => {
-                rows::<Dual, false>(bytes, g, &run, s)
+                rows::<Dual, { Dual::SIZE }, false>(bytes, g, &run, s)
             }
             (LidarProfile::RNG15_RFL8_NIR8, Fields::All) => {
-                rows::<LowRate, true>(bytes, g, &run, s)
+                rows::<LowRate, { LowRate::SIZE }, true>(bytes, g, &run, s)
             }
             (LidarProfile::RNG15_RFL8_NIR8, Fields::Range) => {
-                rows::<LowRate, false>(bytes, g, &run, s)
+                rows::<LowRate, { LowRate::SIZE }, false>(bytes, g, &run, s)
             }
             (LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL, Fields::All) => {
-                rows::<FusaDual, true>(bytes, g, &run, s)
+                rows::<FusaDual, { FusaDual::SIZE }, true>(bytes, g, &run, s)
             }
             (LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL, Fields::Range) => {
-                rows::<FusaDual, false>(bytes, g, &run, s)
+                rows::<FusaDual, { FusaDual::SIZE }, false>(bytes, g, &run, s)
             }
         }
         i += n;
@@ -128,12 +132,12 @@ impl Layout for FusaDual {
     const P: LidarProfile = LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL;
 }
 
-/// A channel's value from a pixel slice of the profile's pixel size: with `l` constant and
-/// `px.len()` known, the index checks fold away. Whole-width loads (`first_chunk`) on
-/// purpose: assembling the value from single bytes lets the mask eliminate the top byte
-/// before the loads are merged, leaving three byte loads and shifts instead of one load.
+/// A channel's value from a pixel of the profile's pixel size. With `l` a constant the
+/// offsets are known at compile time, so there is no index check: one load, mask and shift.
+/// Whole-width loads on purpose: assembling the value from single bytes lets the mask
+/// eliminate the top byte before the loads are merged, leaving three byte loads and shifts.
 #[inline(always)]
-fn read(px: &[u8], l: ChannelLayout) -> u32 {
+fn read<const SIZE: usize>(px: &[u8; SIZE], l: ChannelLayout) -> u32 {
     let at = px.get(l.offset..).unwrap_or(&[]);
     let raw = match l.bytes {
         1 => at.first().map_or(0, |b| *b as u32),
@@ -145,31 +149,64 @@ fn read(px: &[u8], l: ChannelLayout) -> u32 {
     (raw & l.mask) << l.shift
 }
 
-/// This row's run of an image, or an empty slice for a channel not copied.
+/// Copies a run, in blocks of 16 columns (what every Ouster sensor sends in a packet), then
+/// of 4 and 1 for what is left (packets with invalid or out-of-window columns).
 #[inline(always)]
-fn run_of<T>(img: &mut [T], copy: bool, o: usize, n: usize) -> &mut [T] {
-    if copy {
-        img.get_mut(o..o + n).unwrap_or(&mut [])
-    } else {
-        &mut []
+fn rows<L: Layout, const SIZE: usize, const ALL: bool>(
+    bytes: &[u8],
+    g: &BlockGeometry,
+    run: &Run,
+    s: &mut LidarScan,
+) {
+    let w = g.w;
+    if run.m + run.n > w || s.range.len() < s.h * w {
+        return;
+    }
+    // The next packet's run in each row: columns `m + n..m + 2n`, none at the frame's end.
+    let (m, n) = (run.m, run.n);
+    let mut ahead = (m + n < w).then(|| (m + n, (m + 2 * n).min(w) - 1));
+    let mut k = 0;
+    while k < n {
+        let (ci, mk) = (run.ci + k, m + k);
+        k += match n - k {
+            16.. => block::<L, SIZE, ALL, 16>(bytes, g, ci, mk, ahead.take(), s),
+            4.. => block::<L, SIZE, ALL, 4>(bytes, g, ci, mk, ahead.take(), s),
+            _ => block::<L, SIZE, ALL, 1>(bytes, g, ci, mk, ahead.take(), s),
+        };
     }
 }
 
+/// Copies `N` consecutive columns (packet columns `ci..`, measurement ids `m..`) into columns
+/// `m..m + N` of the images, row by row. The slices are checked before the loops (each
+/// column's pixels, then each row's `N` pixels and each image's run), so that with `N` and
+/// the pixel size constants the compiler drops every index check and unrolls the channel
+/// loops: per pixel and channel a load, mask and store (generic over the run length, the
+/// same loop was 2-3 times the instructions). Returns `N`.
 #[inline(always)]
-fn rows<L: Layout, const ALL: bool>(bytes: &[u8], g: &BlockGeometry, run: &Run, s: &mut LidarScan) {
-    let (h, w, n) = (s.h, g.w, run.n);
-    let start = g.first_pixel + run.ci * g.col_size;
-    // The run's bytes, checked once: the last column's last pixel ends inside them.
-    let Some(src) = bytes.get(start..start + (n - 1) * g.col_size + h * L::SIZE) else {
-        return;
-    };
-    if run.m + n > w || s.range.len() < h * w {
-        return;
+fn block<L: Layout, const SIZE: usize, const ALL: bool, const N: usize>(
+    bytes: &[u8],
+    g: &BlockGeometry,
+    ci: usize,
+    m: usize,
+    ahead: Option<(usize, usize)>,
+    s: &mut LidarScan,
+) -> usize {
+    const { assert!(SIZE == L::SIZE) };
+    let (h, w) = (s.h, g.w);
+    // Each column's pixels as `h` pixel-sized arrays; all `h` long, so `row < h` indexes any.
+    let mut cols: [&[[u8; SIZE]]; N] = [&[]; N];
+    for (k, c) in cols.iter_mut().enumerate() {
+        let start = g.first_pixel + (ci + k) * g.col_size;
+        let Some(px) = bytes.get(start..start + h * SIZE) else {
+            return N;
+        };
+        *c = px.as_chunks::<SIZE>().0;
+        if c.len() != h {
+            return N;
+        }
     }
-    // The next packet's run in this row: columns `m + n..m + 2n`, none at the frame's end.
-    let ahead = (run.m + n < w).then(|| (n, (2 * n).min(w - run.m) - 1));
     for row in 0..h {
-        let o = row * w + run.m;
+        let o = row * w;
         if let Some((first, last)) = ahead {
             // Prefetched now, the lines arrive while the next packet is received and checked.
             prefetch_run(&s.range, o + first, o + last);
@@ -186,37 +223,41 @@ fn rows<L: Layout, const ALL: bool>(bytes: &[u8], g: &BlockGeometry, run: &Run, 
                 }
             }
         }
-        let range = &mut s.range[o..o + n];
-        let range2 = run_of(&mut s.range2, L::RANGE2.is_some(), o, n);
-        let signal = run_of(&mut s.signal, ALL && L::SIGNAL.is_some(), o, n);
-        let signal2 = run_of(&mut s.signal2, ALL && L::SIGNAL2.is_some(), o, n);
-        let refl = run_of(&mut s.reflectivity, ALL && L::REFL.is_some(), o, n);
-        let refl2 = run_of(&mut s.reflectivity2, ALL && L::REFL2.is_some(), o, n);
-        let nir = run_of(&mut s.near_ir, ALL && L::NIR.is_some(), o, n);
-        let mut at = row * L::SIZE;
-        for k in 0..n {
-            let Some(px) = src.get(at..at + L::SIZE) else {
-                break;
-            };
-            at += g.col_size;
-            if let Some(l) = L::RANGE {
-                range[k] = read(px, l);
-            }
+        let o = o + m;
+        // The row's pixel in each column: checked here, so the channel loops below have none.
+        let mut px: [&[u8; SIZE]; N] = [&[0; SIZE]; N];
+        for (p, c) in px.iter_mut().zip(&cols) {
+            let Some(v) = c.get(row) else { return N };
+            *p = v;
+        }
+        if let Some(l) = L::RANGE {
+            put::<_, N>(&mut s.range, o, |k| read(px[k], l));
+        }
+        if let Some(l) = L::RANGE2 {
+            put::<_, N>(&mut s.range2, o, |k| read(px[k], l));
+        }
+        if ALL {
             let put16 = |img: &mut [u16], l: Option<ChannelLayout>| {
-                if let (Some(l), Some(d)) = (l, img.get_mut(k)) {
-                    *d = read(px, l) as u16;
+                if let Some(l) = l {
+                    put::<_, N>(img, o, |k| read(px[k], l) as u16);
                 }
             };
-            if let (Some(l), Some(d)) = (L::RANGE2, range2.get_mut(k)) {
-                *d = read(px, l);
-            }
-            if ALL {
-                put16(signal, L::SIGNAL);
-                put16(signal2, L::SIGNAL2);
-                put16(refl, L::REFL);
-                put16(refl2, L::REFL2);
-                put16(nir, L::NIR);
-            }
+            put16(&mut s.signal, L::SIGNAL);
+            put16(&mut s.signal2, L::SIGNAL2);
+            put16(&mut s.reflectivity, L::REFL);
+            put16(&mut s.reflectivity2, L::REFL2);
+            put16(&mut s.near_ir, L::NIR);
+        }
+    }
+    N
+}
+
+/// Writes `img[o + k] = v(k)` for the `N` pixels of a row's run (one check for the run).
+#[inline(always)]
+fn put<T, const N: usize>(img: &mut [T], o: usize, v: impl Fn(usize) -> T) {
+    if let Some(d) = img.get_mut(o..o + N) {
+        for (k, d) in d.iter_mut().enumerate() {
+            *d = v(k);
         }
     }
 }
@@ -242,4 +283,70 @@ fn prefetch<T>(v: &T) {
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = v;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every profile and field choice, runs of 1 to 17 columns with gaps between them: each pixel equals its channel read straight from the packet bytes.
+    #[test]
+    fn blocks_of_any_length_copy_every_channel() {
+        let (w, h, cpp) = (128, 8, MAX_COLUMNS_PER_PACKET);
+        for profile in LidarProfile::ALL {
+            let size = profile.pixel_size();
+            let col_size = 16 + h * size;
+            let first_pixel = 32 + 16;
+            let bytes: Vec<u8> = (0..first_pixel + cpp * col_size + 32)
+                .map(|i: usize| (i.wrapping_mul(2_654_435_761) >> 7) as u8)
+                .collect();
+            // Packet columns 0..64 to ids in runs of these lengths, one id skipped after each.
+            let (mut cols, mut m) = (Vec::new(), 0);
+            for len in [16, 1, 3, 4, 7, 17, 5, 2, 9] {
+                for k in 0..len {
+                    cols.push((cols.len(), m + k));
+                }
+                m += len + 1;
+            }
+            let g = BlockGeometry {
+                first_pixel,
+                col_size,
+                w,
+            };
+            for fields in [Fields::All, Fields::Range] {
+                let mut s = LidarScan::new(w, h, profile);
+                write_block(profile, fields, &bytes, &g, &cols, &mut s);
+                for &(ci, m) in &cols {
+                    for row in 0..h {
+                        let at = first_pixel + ci * col_size + row * size;
+                        let px = &bytes[at..at + size];
+                        let want = |c: Channel, copied: bool| match profile.channel(c) {
+                            Some(l) if copied => l.read(px),
+                            _ => 0,
+                        };
+                        let all = fields == Fields::All;
+                        let i = row * w + m;
+                        let at16 = |v: &Vec<u16>| v.get(i).map_or(0, |x| *x as u32);
+                        assert_eq!(s.range[i], want(Channel::Range, true), "{profile:?}");
+                        let r2 = s.range2.get(i).copied().unwrap_or(0);
+                        assert_eq!(r2, want(Channel::Range2, true), "{profile:?}");
+                        assert_eq!(at16(&s.signal), want(Channel::Signal, all));
+                        assert_eq!(at16(&s.signal2), want(Channel::Signal2, all));
+                        assert_eq!(at16(&s.reflectivity), want(Channel::Reflectivity, all));
+                        let rf2 = at16(&s.reflectivity2);
+                        assert_eq!(rf2, want(Channel::Reflectivity2, all), "{profile:?}");
+                        assert_eq!(at16(&s.near_ir), want(Channel::NearIr, all));
+                    }
+                }
+                // Ids no run covers are left alone (zero).
+                let covered: Vec<usize> = cols.iter().map(|c| c.1).collect();
+                for m in (0..w).filter(|m| !covered.contains(m)) {
+                    assert!(
+                        (0..h).all(|r| s.range[r * w + m] == 0),
+                        "{profile:?} id {m}"
+                    );
+                }
+            }
+        }
+    }
 }

@@ -3,17 +3,20 @@
 //! This is the decoder's inner loop (2048 pixels per OS1-128 packet). The columns of a packet
 //! normally carry consecutive measurement ids, so for each beam row the packet's pixels land
 //! in one contiguous run of each image: the loop goes row by row, and within a row over the
-//! run's columns. With the profile's channel layouts as compile-time constants each channel
-//! read is a single load, mask and shift; the only per-pixel check is the pixel slice.
+//! run's columns, in blocks of 16 (see [`block`]). With the profile's channel layouts as
+//! compile-time constants each channel read is a single load, mask and shift, and there are
+//! no per-pixel checks left.
 //!
-//! What limits it is not the arithmetic but the destination: a packet writes one or two
-//! cache lines in each of H rows of every image, rows 8 KiB apart at 2048 columns (other
-//! pages, the same few cache sets), and a scan (2.5 MB for single return, all channels) does
-//! not stay in L2 from one frame to the next. Every line would be a read-for-ownership miss,
-//! serialised behind the stores. So as each row is written, the lines the next packet will
-//! write in it (the same row, the next columns) are prefetched, and they arrive while the
-//! next packet is received and checked. Measured in the decode bench (same binary, prefetch
-//! switched off by hand): about twice the packet rate with it.
+//! Besides the stores themselves (one per pixel and channel), what limits it is the
+//! destination: a packet writes one or two cache lines in each of H rows of every image, rows
+//! 8 KiB apart at 2048 columns (other pages, the same few cache sets), and a scan (2.5 MB for
+//! single return, all channels) does not stay in L2 from one frame to the next. Every line
+//! would be a read-for-ownership miss, serialised behind the stores. So as each row is
+//! written, the lines the next packet will write in it (the same row, the next columns) are
+//! prefetched, and they arrive while the next packet is received and checked. Measured in the
+//! decode bench (same binary, prefetch switched off by hand): about twice the packet rate
+//! with it. With the prefetch, the stores are the larger part: DUAL packets decode only ~25%
+//! faster into a scan small enough for L2 (512x10) than into a 2048x10 one.
 
 use super::packet::{Channel, ChannelLayout, LidarProfile};
 use super::scan::LidarScan;

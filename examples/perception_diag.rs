@@ -72,15 +72,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 q["joints"][0][0].as_f64().unwrap_or(0.0) as f32,
                 q["joints"][0][1].as_f64().unwrap_or(0.0) as f32,
             ];
-            let px: Vec<u32> = q["pixels"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|x| x.as_u64())
-                        .map(|x| x as u32)
-                        .collect()
-                })
-                .unwrap_or_default();
+            let px = livehps::cli::eval::pixel_ids(&q["pixels"]);
             ps.push((id, name, pos, px));
         }
         truth.insert(f, ps);

@@ -129,21 +129,26 @@ fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
             let pos = xy(&q["centroid"])
                 .or_else(|| xy(&q["translation"]))
                 .ok_or_else(|| bad("person without centroid or translation"))?;
-            let mut pixels: Vec<u32> = q["pixels"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|x| x.as_u64())
-                        .map(|x| x as u32)
-                        .collect()
-                })
-                .unwrap_or_default();
+            let mut pixels = pixel_ids(&q["pixels"]);
             pixels.sort_unstable();
             persons.push(HypPerson { id, pos, pixels });
         }
         out.insert(frame, HypFrame { learning, persons });
     }
     Ok(out)
+}
+
+/// A person's `pixels` list (staggered pixel indices) from a results or truth line; an absent
+/// list is empty.
+pub fn pixel_ids(v: &Value) -> Vec<u32> {
+    v.as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|x| x.as_u64())
+                .map(|x| x as u32)
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// Streams frames of a labels.npy (int32, frames x H x W).

@@ -30,8 +30,9 @@ fi
 "$VENV/bin/python" training/tools/inference_reference.py --out target/inference-ref
 
 export LIVEHPS_PYTHON="$PWD/$VENV/bin/python"
-# Unit, integration and doc tests (benchmarks are run separately: cargo bench).
-cargo test --all-features
+# Unit, integration and doc tests (benchmarks are run separately: cargo bench). One build, so
+# no incremental cache (it would add ~0.6 GB to a CI machine's disk for nothing).
+CARGO_INCREMENTAL=0 cargo test --all-features
 
 if [ -d training/tests ]; then
     "$VENV/bin/python" -m pytest -q training/tests

@@ -32,13 +32,7 @@ struct Instant(f64);
 
 impl Instant {
     fn now() -> Instant {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: a valid timespec pointer for the duration of the call.
-        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-        Instant(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
+        Instant(livehps::cputime::thread_cpu_s())
     }
     fn elapsed(&self) -> Elapsed {
         Elapsed(Instant::now().0 - self.0)

@@ -25,12 +25,7 @@ use std::path::Path;
 
 /// CPU time of this thread (ms): the box is shared, so wall time measures the neighbours.
 fn thread_cpu_ms() -> f64 {
-    // SAFETY: clock_gettime writes into the timespec owned by this frame.
-    unsafe {
-        let mut ts: libc::timespec = std::mem::zeroed();
-        libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts);
-        ts.tv_sec as f64 * 1e3 + ts.tv_nsec as f64 * 1e-6
-    }
+    livehps::cputime::thread_cpu_s() * 1e3
 }
 
 fn pin_to_one_cpu() -> Option<usize> {

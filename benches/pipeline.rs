@@ -10,6 +10,7 @@
 use livehps::body::BodyModel;
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::{DatagramSource, Next};
+use livehps::cputime::thread_cpu_s;
 use livehps::eval::pose::{Frames, evaluate, read_frames};
 use livehps::ipc::HumanPublisher;
 use livehps::ipc::json::frame_json;
@@ -90,17 +91,6 @@ fn accuracy(results: &Frames, truth: &Frames, body: &BodyModel) -> (String, Stri
 
 fn ms(h: &Histogram, q: f64) -> f64 {
     h.quantile_ns(q) / 1e6
-}
-
-/// Thread CPU seconds: the box is shared, so wall time would count other processes.
-fn cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid timespec pointer for the duration of the call.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
 /// One row: a label, the model path, and whether its streaming pair may run.
@@ -212,13 +202,13 @@ fn main() {
             let (mut encoded, mut person_frames) = (0usize, 0usize);
             let mut results = Frames::default();
             for (s, decode_ns) in &scans {
-                let c0 = cpu_s();
+                let c0 = thread_cpu_s();
                 let t = Instant::now();
                 let frame = *p.process(s).expect("process");
                 let t1 = Instant::now();
                 publisher.publish_humans(&frame);
                 let t2 = Instant::now();
-                let c = cpu_s() - c0 + *decode_ns as f64 / 1e9;
+                let c = thread_cpu_s() - c0 + *decode_ns as f64 / 1e9;
                 p.latency.decode.record(*decode_ns);
                 p.latency.publish.record((t2 - t1).as_nanos() as u64);
                 p.latency

@@ -2,18 +2,9 @@
 //! network_latency -- MODEL.onnx`. Prints CPU milliseconds per run (thread CPU time, so
 //! other processes on the machine do not inflate it).
 
+use livehps::cputime::thread_cpu_s;
 use livehps::inference::fps::NUM_FPS;
 use livehps::inference::model::{Network, TrackEstimate};
-
-fn cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid timespec pointer for the duration of the call.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
 
 fn main() {
     let Some(path) = std::env::args().nth(1) else {
@@ -46,11 +37,11 @@ fn main() {
         let mut out = vec![TrackEstimate::ZERO; b];
         net.run(&pts, b, &mut out).expect("run");
         let runs = 5;
-        let t0 = cpu_s();
+        let t0 = thread_cpu_s();
         for _ in 0..runs {
             net.run(&pts, b, &mut out).expect("run");
         }
-        let ms = (cpu_s() - t0) * 1e3 / runs as f64;
+        let ms = (thread_cpu_s() - t0) * 1e3 / runs as f64;
         println!("{b:>5} {ms:>12.2} {:>14.2}", ms / b as f64);
     }
 }

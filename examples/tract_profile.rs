@@ -2,19 +2,10 @@
 //! [BATCH]`. Pins every input to its concrete shape (dynamic axes get BATCH), optimises, runs
 //! a few times, and prints thread CPU time per op kind and the slowest nodes.
 
+use livehps::cputime::thread_cpu_s;
 use std::collections::HashMap;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
-
-fn cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: a valid timespec pointer for the duration of the call.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
-}
 
 fn main() -> TractResult<()> {
     let mut args = std::env::args().skip(1);
@@ -48,11 +39,11 @@ fn main() -> TractResult<()> {
         )?;
         inputs.push(t.into_tvalue());
     }
-    let t0 = cpu_s();
+    let t0 = thread_cpu_s();
     let typed = model.into_optimized()?;
     println!(
         "optimise: {:.1} s, {} nodes",
-        cpu_s() - t0,
+        thread_cpu_s() - t0,
         typed.nodes().len()
     );
     let plan = typed.into_runnable()?;
@@ -61,16 +52,16 @@ fn main() -> TractResult<()> {
     let mut per_node: HashMap<usize, f64> = HashMap::new();
     let mut total = 0.0;
     for r in 0..runs + 2 {
-        let t0 = cpu_s();
+        let t0 = thread_cpu_s();
         let mut times: Vec<(usize, f64)> = Vec::new();
         state.run_plan_with_eval(inputs.clone(), |ctx, st, node, inp| {
-            let t = cpu_s();
+            let t = thread_cpu_s();
             let out = tract_onnx::tract_core::plan::eval(ctx, st, node, inp);
-            times.push((node.id, cpu_s() - t));
+            times.push((node.id, thread_cpu_s() - t));
             out
         })?;
         if r >= 2 {
-            total += cpu_s() - t0;
+            total += thread_cpu_s() - t0;
             for (id, t) in times {
                 *per_node.entry(id).or_default() += t;
             }

@@ -7,6 +7,7 @@
 pub mod body;
 pub mod capture;
 pub mod cli;
+pub mod cputime;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod daemon;
 pub mod eval;

@@ -37,6 +37,9 @@ def main(argv=None) -> int:
     t.add_argument("--eval-limit", type=int, default=64,
                    help="test sequences in the final tables (0: all; full-mesh metrics cost ~3 ms per frame and variant)")
     t.add_argument("--resume", action="store_true")
+    t.add_argument("--init", default="",
+                   help="warm start: weights (and the frozen vertex tracker) from this run's checkpoint.pt; "
+                        "stages 0 and 1 are skipped, parameters the run lacks start as the model's init")
     t.add_argument("--device", default="cpu", help="cpu, or cuda for the paper preset")
 
     e = sub.add_parser("evaluate", help="the paper's tables for a run on the test subjects")
@@ -95,7 +98,8 @@ def main(argv=None) -> int:
             tc = TrainConfig(data=a.data, out=a.out, preset=a.preset, variant=a.variant, epochs=a.epochs, steps=a.steps,
                              vad_epochs=a.vad_epochs, epoch_steps=a.epoch_steps, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
                              max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T, device=a.device,
-                             encoder_steps=a.encoder_steps, encoder_batch=a.encoder_batch, encoder_lr=a.encoder_lr)
+                             encoder_steps=a.encoder_steps, encoder_batch=a.encoder_batch, encoder_lr=a.encoder_lr,
+                             init=a.init)
             out = train(tc, resume=a.resume)
             if not a.no_eval:
                 res = evaluate_run(load_model(out), load_body(), a.data, limit=a.eval_limit or None)

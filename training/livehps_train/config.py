@@ -36,6 +36,14 @@ class ModelConfig:
     # LayerNorm inside the tracker's PointNet and joint decoder (layers.MLP): not in the
     # released code (its PointNet has none), on in `edge`, where the CPU budget needs it.
     point_norm: bool = False
+    # Hidden width of the pose solver's frame-level path (0: off, as in the released code): an
+    # MLP on [F_p, refined joints] of the frame -> 24 x 6D, added to the joint-token head.
+    # At `edge` widths every joint token is only spatial_dim (32) wide, and the whole-body
+    # facing (joint 0) must be read across tokens by the spatial attention; at an equal CPU
+    # training budget the LIP baseline's frame-wide decoder learned it faster (root error
+    # 54 vs 83 deg). This path gives the solver the same frame-wide view; its cost is one
+    # small MLP per frame (~50k multiply-adds).
+    pose_mlp: int = 0
     arch: str = "livehps"  # or "lip": the LIP LiDAR-branch baseline (baselines.py)
     # Ablations of the paper's table (the model is otherwise identical):
     use_cpo: bool = True  # False: "w/o CPO", the tracker joints go straight to the solver
@@ -69,6 +77,7 @@ PRESETS: dict[str, ModelConfig] = {
         trans_dim=32,
         trans_heads=2,
         point_norm=True,
+        pose_mlp=128,
     ),
     "tiny": ModelConfig(
         T=8,
@@ -85,6 +94,7 @@ PRESETS: dict[str, ModelConfig] = {
         trans_dim=16,
         trans_heads=2,
         point_norm=True,
+        pose_mlp=16,
     ),
 }
 

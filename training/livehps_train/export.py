@@ -182,7 +182,7 @@ class _NewestHead(nn.Module):
         m = self.model
         feat, j_track = m.tracker.from_frames(frame_feature)
         j_ref = j_track + m.cpo_head(m.cpo(feat, j_track)) if m.cpo is not None else j_track
-        pose6d = m.pose_head(_st_block_newest(m.pose_block, feat, j_ref)) + m.identity6d
+        pose6d = m.pose6d(_st_block_newest(m.pose_block, feat, j_ref), feat[:, -1:], j_ref[:, -1:])
         bias = m.trans.attend(point_tokens, j_ref[:, -1:])
         if not self.betas:  # the pose head: no shape block (a third of the head's work)
             return j_ref[:, -1:], pose6d, bias

@@ -132,14 +132,27 @@ class LiveHPS(nn.Module):
         self.cpo_head = nn.Linear(cfg.spatial_dim, 3) if cfg.use_cpo else None
         self.pose_block = STBlock(cfg, f)
         self.pose_head = nn.Linear(cfg.spatial_dim, 6)
+        self.pose_frame = (MLP([f + NUM_JOINTS * 3, cfg.pose_mlp, NUM_JOINTS * 6], last_act=False)
+                           if cfg.pose_mlp else None)
         self.shape_block = STBlock(cfg, f)
         self.shape_head = MLP([cfg.spatial_dim, cfg.spatial_dim, NUM_BETAS], last_act=False)
         self.trans = TranslationSolver(cfg) if cfg.translation == "solver" else None
         self.register_buffer("identity6d", start_pose_6d(), persistent=False)
-        for head in (self.cpo_head, self.pose_head):
+        last = self.pose_frame.net[-1] if self.pose_frame is not None else None
+        for head in (self.cpo_head, self.pose_head, last):
             if head is not None:  # start from "no correction" / identity rotations
                 nn.init.zeros_(head.weight)
                 nn.init.zeros_(head.bias)
+
+    def pose6d(self, tokens: torch.Tensor, feat: torch.Tensor, j_ref: torch.Tensor) -> torch.Tensor:
+        """The pose solver's output from the pose block's joint tokens [B,t,24,d] and the same
+        frames' tracker feature [B,t,C] and refined joints [B,t,24,3] -> [B,t,24,6]."""
+        pose6d = self.pose_head(tokens) + self.identity6d
+        if self.pose_frame is not None:
+            b, t = feat.shape[:2]
+            x = torch.cat([feat, j_ref.reshape(b, t, NUM_JOINTS * 3)], dim=-1)
+            pose6d = pose6d + self.pose_frame(x).reshape(b, t, NUM_JOINTS, 6)
+        return pose6d
 
     def encode_frames(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Everything that depends on one frame only: [..., 256, 3] -> (PointNet feature
@@ -154,7 +167,7 @@ class LiveHPS(nn.Module):
             j_ref = j_track + self.cpo_head(self.cpo(feat, j_track))
         else:
             j_ref = j_track
-        pose6d = self.pose_head(self.pose_block(feat, j_ref)) + self.identity6d
+        pose6d = self.pose6d(self.pose_block(feat, j_ref), feat, j_ref)
         betas = self.shape_head(self.shape_block(feat, j_ref).amax(dim=(1, 2)))
         if self.trans is not None:
             bias = self.trans.attend(tokens, j_ref)

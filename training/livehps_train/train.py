@@ -56,6 +56,10 @@ class TrainConfig:
     augment: bool = True
     T: int = 0  # 0: the preset's
     device: str = "cpu"  # "cuda" for the paper preset (untested here: no GPU was lent)
+    # Warm start from another run's checkpoint.pt (a fine-tune, e.g. after adding a head):
+    # its model weights where names and shapes match, its frozen vertex tracker; stages 0
+    # and 1 are then done. The new parameters keep their init (heads start at zero).
+    init: str = ""
 
     def model_config(self) -> ModelConfig:
         over, _ = VARIANTS[self.variant]
@@ -74,6 +78,26 @@ def _save(path: Path, obj) -> None:
 def _log(out: Path, rec: dict) -> None:
     with open(out / "metrics.jsonl", "a") as f:
         f.write(json.dumps(rec) + "\n")
+
+
+def warm_start(model: torch.nn.Module, vtrack: torch.nn.Module | None, run: Path) -> list[str]:
+    """Loads RUN/checkpoint.pt's weights into `model` where name and shape match and its vertex
+    tracker into `vtrack`; returns the names of the model's tensors it did not have."""
+    path = run / "checkpoint.pt"
+    if not path.exists():
+        raise FileNotFoundError(f"--init {run}: no checkpoint.pt there")
+    st = torch.load(path, weights_only=False, map_location="cpu")
+    own = model.state_dict()
+    take = {k: v for k, v in st["model"].items() if k in own and own[k].shape == v.shape}
+    unused = sorted(set(st["model"]) - set(take))
+    if unused:
+        raise ValueError(f"--init {run}: its tensors {unused[:5]} do not fit this model (other preset or variant?)")
+    model.load_state_dict(take, strict=False)
+    if vtrack is not None:
+        if st.get("vtrack") is None:
+            raise ValueError(f"--init {run}: its checkpoint has no vertex tracker (a run without VAD)")
+        vtrack.load_state_dict(st["vtrack"])
+    return sorted(set(own) - set(take))
 
 
 def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | None = None) -> Path:
@@ -153,6 +177,10 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
             eopt.load_state_dict(state["eopt"])
             esched.load_state_dict(state["esched"])
         log(f"resumed at encoder step {estep}, vertex epoch {vepoch}, epoch {epoch}, step {step}")
+    elif tc.init:
+        new = warm_start(model, vtrack, Path(tc.init))
+        log(f"warm start from {tc.init}: {len(new)} new tensors ({', '.join(new) or 'none'})")
+        estep, vepoch = tc.encoder_steps, tc.vad_epochs
 
     def checkpoint():
         _save(ckpt_path, {

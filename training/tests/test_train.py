@@ -15,7 +15,7 @@ from livehps_train.losses import LossWeights, livehps_loss
 from livehps_train.model import BodyTracker
 from livehps_train.pretrain import FrameJointHead, frame_joint_loss
 from livehps_train.smpl import SubsetBody, load_body, template_fps
-from livehps_train.train import TrainConfig, train
+from livehps_train.train import TrainConfig, train, warm_start
 from livehps_train.vad import vertex_features
 
 torch.set_num_threads(1)
@@ -88,3 +88,27 @@ def test_resume_continues_the_same_run(fixture_dir, tmp_path, epoch_steps, encod
         [("encoder", encoder_steps)] if encoder_steps else []) + [("vertex", 1), ("main", 1), ("main", 2)]
     cfg = json.loads((b / "config.json").read_text())
     assert cfg["model"]["T"] == 8 and cfg["loss"]["l8"] == 1e3
+
+
+def test_warm_start_keeps_the_model_and_adds_the_new_head(tmp_path):
+    """--init: a model with the frame-level pose path, warm-started from a run without it,
+    starts out computing exactly what that run computed (the new path starts at zero)."""
+    torch.manual_seed(0)
+    old = build_model(preset("tiny", pose_mlp=0)).eval()
+    vt = BodyTracker(preset("tiny"))
+    run = tmp_path / "old"
+    run.mkdir()
+    torch.save({"model": old.state_dict(), "vtrack": vt.state_dict()}, run / "checkpoint.pt")
+    new = build_model(preset("tiny", pose_mlp=16)).eval()
+    vt2 = BodyTracker(preset("tiny"))
+    added = warm_start(new, vt2, run)
+    assert added and all(k.startswith("pose_frame.") for k in added)
+    assert torch.equal(vt2.pointnet.net[0].weight, vt.pointnet.net[0].weight)
+    x = torch.randn(2, 8, 256, 3) * 0.3
+    with torch.no_grad():
+        a, b = old(x), new(x)
+    for k in ("joints", "pose6d", "betas", "trans_bias"):
+        torch.testing.assert_close(a[k], b[k])
+    # A checkpoint of another preset is refused with the run named, not half-loaded.
+    with pytest.raises(ValueError, match="old"):
+        warm_start(build_model(preset("tiny", gru_hidden=8)), None, run)

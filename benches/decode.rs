@@ -11,6 +11,8 @@
 //! - ouster-sdk (Python API, C++ core) over the same files, when `.venv` has it.
 //!
 //! Run: cargo bench --bench decode
+//! Options (environment): LIVEHPS_BENCH_NO_SDK=1 skips ouster-sdk; LIVEHPS_BENCH_PROFILE=NAME
+//! measures only the profiles whose name contains NAME (e.g. DUAL).
 
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::pcap_write::{PcapWriter, WriterOptions};
@@ -142,12 +144,10 @@ fn decode_rate(p: &Prepared, fields: Fields) -> f64 {
         };
         let mut dec = SensorDecoder::new(p.info.clone(), opts);
         let n: usize = p.frames.iter().map(Vec::len).sum();
-        // As after a socket read: each packet is copied into one receive buffer, then decoded.
-        let mut buf = vec![0u8; p.frames[0][0].len()];
+        // Decoded where they lie, as the SDK's ScanBatcher is given them.
         let t = Instant::now();
         for pk in p.frames.iter().flatten() {
-            buf.copy_from_slice(pk);
-            let _ = dec.lidar(&buf, |s| {
+            let _ = dec.lidar(pk, |s| {
                 black_box(s.valid_columns);
             });
         }
@@ -260,7 +260,11 @@ fn main() {
         "sdk rng",
         "ratio"
     );
+    let only = std::env::var("LIVEHPS_BENCH_PROFILE").unwrap_or_default();
     for profile in LidarProfile::ALL {
+        if !profile.name().contains(only.as_str()) {
+            continue;
+        }
         let p = prepare(profile, &dir);
         let dec = decode_rate(&p, Fields::All);
         let dec_range = decode_rate(&p, Fields::Range);

@@ -21,6 +21,9 @@
 use super::packet::{Channel, ChannelLayout, LidarProfile};
 use super::scan::LidarScan;
 
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
 /// Most columns a packet may carry (the metadata validation enforces it).
 pub const MAX_COLUMNS_PER_PACKET: usize = 64;
 
@@ -51,6 +54,29 @@ pub(super) fn write_block(
     cols: &[(usize, usize)],
     s: &mut LidarScan,
 ) {
+    write_block_with(true, profile, fields, bytes, g, cols, s)
+}
+
+/// Whether the vector kernel runs on this CPU (x86_64 with AVX-512 F and BW).
+pub(super) fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return avx512::available();
+    #[cfg(not(target_arch = "x86_64"))]
+    return false;
+}
+
+/// [`write_block`] on the vector kernel where `allow_simd` and the CPU has it, else on the
+/// scalar one, which stays the reference the tests hold the other to.
+pub(super) fn write_block_with(
+    allow_simd: bool,
+    profile: LidarProfile,
+    fields: Fields,
+    bytes: &[u8],
+    g: &BlockGeometry,
+    cols: &[(usize, usize)],
+    s: &mut LidarScan,
+) {
+    let simd = allow_simd && simd_available();
     let mut i = 0;
     while i < cols.len() {
         let (ci, m) = cols[i];
@@ -61,34 +87,34 @@ pub(super) fn write_block(
         let run = Run { ci, m, n };
         match (profile, fields) {
             (LidarProfile::Legacy, Fields::All) => {
-                rows::<Legacy, { Legacy::SIZE }, true>(bytes, g, &run, s)
+                rows::<Legacy, { Legacy::SIZE }, true>(bytes, g, &run, simd, s)
             }
             (LidarProfile::Legacy, Fields::Range) => {
-                rows::<Legacy, { Legacy::SIZE }, false>(bytes, g, &run, s)
+                rows::<Legacy, { Legacy::SIZE }, false>(bytes, g, &run, simd, s)
             }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16, Fields::All) => {
-                rows::<Single, { Single::SIZE }, true>(bytes, g, &run, s)
+                rows::<Single, { Single::SIZE }, true>(bytes, g, &run, simd, s)
             }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16, Fields::Range) => {
-                rows::<Single, { Single::SIZE }, false>(bytes, g, &run, s)
+                rows::<Single, { Single::SIZE }, false>(bytes, g, &run, simd, s)
             }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL, Fields::All) => {
-                rows::<Dual, { Dual::SIZE }, true>(bytes, g, &run, s)
+                rows::<Dual, { Dual::SIZE }, true>(bytes, g, &run, simd, s)
             }
             (LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL, Fields::Range) => {
-                rows::<Dual, { Dual::SIZE }, false>(bytes, g, &run, s)
+                rows::<Dual, { Dual::SIZE }, false>(bytes, g, &run, simd, s)
             }
             (LidarProfile::RNG15_RFL8_NIR8, Fields::All) => {
-                rows::<LowRate, { LowRate::SIZE }, true>(bytes, g, &run, s)
+                rows::<LowRate, { LowRate::SIZE }, true>(bytes, g, &run, simd, s)
             }
             (LidarProfile::RNG15_RFL8_NIR8, Fields::Range) => {
-                rows::<LowRate, { LowRate::SIZE }, false>(bytes, g, &run, s)
+                rows::<LowRate, { LowRate::SIZE }, false>(bytes, g, &run, simd, s)
             }
             (LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL, Fields::All) => {
-                rows::<FusaDual, { FusaDual::SIZE }, true>(bytes, g, &run, s)
+                rows::<FusaDual, { FusaDual::SIZE }, true>(bytes, g, &run, simd, s)
             }
             (LidarProfile::FUSA_RNG15_RFL8_NIR8_DUAL, Fields::Range) => {
-                rows::<FusaDual, { FusaDual::SIZE }, false>(bytes, g, &run, s)
+                rows::<FusaDual, { FusaDual::SIZE }, false>(bytes, g, &run, simd, s)
             }
         }
         i += n;
@@ -159,6 +185,7 @@ fn rows<L: Layout, const SIZE: usize, const ALL: bool>(
     bytes: &[u8],
     g: &BlockGeometry,
     run: &Run,
+    simd: bool,
     s: &mut LidarScan,
 ) {
     let w = g.w;
@@ -170,11 +197,11 @@ fn rows<L: Layout, const SIZE: usize, const ALL: bool>(
     let mut ahead = (m + n < w).then(|| (m + n, (m + 2 * n).min(w) - 1));
     let mut k = 0;
     while k < n {
-        let (ci, mk) = (run.ci + k, m + k);
+        let at = (run.ci + k, m + k);
         k += match n - k {
-            16.. => block::<L, SIZE, ALL, 16>(bytes, g, ci, mk, ahead.take(), s),
-            4.. => block::<L, SIZE, ALL, 4>(bytes, g, ci, mk, ahead.take(), s),
-            _ => block::<L, SIZE, ALL, 1>(bytes, g, ci, mk, ahead.take(), s),
+            16.. => block::<L, SIZE, ALL, 16>(bytes, g, at, ahead.take(), simd, s),
+            4.. => block::<L, SIZE, ALL, 4>(bytes, g, at, ahead.take(), simd, s),
+            _ => block::<L, SIZE, ALL, 1>(bytes, g, at, ahead.take(), simd, s),
         };
     }
 }
@@ -184,14 +211,15 @@ fn rows<L: Layout, const SIZE: usize, const ALL: bool>(
 /// column's pixels, then each row's `N` pixels and each image's run), so that with `N` and
 /// the pixel size constants the compiler drops every index check and unrolls the channel
 /// loops: per pixel and channel a load, mask and store (generic over the run length, the
-/// same loop was 2-3 times the instructions). Returns `N`.
+/// same loop was 2-3 times the instructions). With `simd` (the CPU has it), blocks of 16
+/// go through the vector kernel, and only the rows it leaves come here. Returns `N`.
 #[inline(always)]
 fn block<L: Layout, const SIZE: usize, const ALL: bool, const N: usize>(
     bytes: &[u8],
     g: &BlockGeometry,
-    ci: usize,
-    m: usize,
+    (ci, m): (usize, usize),
     ahead: Option<(usize, usize)>,
+    simd: bool,
     s: &mut LidarScan,
 ) -> usize {
     const { assert!(SIZE == L::SIZE) };
@@ -208,24 +236,15 @@ fn block<L: Layout, const SIZE: usize, const ALL: bool, const N: usize>(
             return N;
         }
     }
-    for row in 0..h {
+    let first = match <&[_; 16]>::try_from(cols.as_slice()) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `simd` is only set where `avx512::available()` said the CPU has it.
+        Ok(cols16) if simd => unsafe { avx512::rows16::<L, SIZE, ALL>(cols16, g, m, ahead, s) },
+        _ => 0,
+    };
+    for row in first..h {
         let o = row * w;
-        if let Some((first, last)) = ahead {
-            // Prefetched now, the lines arrive while the next packet is received and checked.
-            prefetch_run(&s.range, o + first, o + last);
-            prefetch_run(&s.range2, o + first, o + last);
-            if ALL {
-                for img in [
-                    &s.signal,
-                    &s.signal2,
-                    &s.reflectivity,
-                    &s.reflectivity2,
-                    &s.near_ir,
-                ] {
-                    prefetch_run(img, o + first, o + last);
-                }
-            }
-        }
+        prefetch_row(s, o, ahead, ALL);
         let o = o + m;
         // The row's pixel in each column: checked here, so the channel loops below have none.
         let mut px: [&[u8; SIZE]; N] = [&[0; SIZE]; N];
@@ -253,6 +272,26 @@ fn block<L: Layout, const SIZE: usize, const ALL: bool, const N: usize>(
         }
     }
     N
+}
+
+/// Prefetches, in the row starting at image index `o`, the run `ahead` the next packet will
+/// write (nothing for the frame's last packet): the lines arrive while it is received.
+#[inline(always)]
+fn prefetch_row(s: &LidarScan, o: usize, ahead: Option<(usize, usize)>, all: bool) {
+    let Some((first, last)) = ahead else { return };
+    prefetch_run(&s.range, o + first, o + last);
+    prefetch_run(&s.range2, o + first, o + last);
+    if all {
+        for img in [
+            &s.signal,
+            &s.signal2,
+            &s.reflectivity,
+            &s.reflectivity2,
+            &s.near_ir,
+        ] {
+            prefetch_run(img, o + first, o + last);
+        }
+    }
 }
 
 /// Writes `img[o + k] = v(k)` for the `N` pixels of a row's run (one check for the run).
@@ -292,62 +331,128 @@ fn prefetch<T>(v: &T) {
 mod tests {
     use super::*;
 
-    /// Every profile and field choice, runs of 1 to 17 columns with gaps between them: each pixel equals its channel read straight from the packet bytes.
+    /// A packet-like buffer of pseudo-random bytes (xorshift from `seed`) for `cpp` columns
+    /// of `h` pixels, and its geometry for a scan `w` wide.
+    fn random_packet(
+        profile: LidarProfile,
+        (w, h, cpp): (usize, usize, usize),
+        seed: u64,
+    ) -> (Vec<u8>, BlockGeometry) {
+        let col_size = 16 + h * profile.pixel_size();
+        let first_pixel = 32 + 16;
+        let mut x = seed | 1;
+        let bytes = (0..first_pixel + cpp * col_size + 32)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 24) as u8
+            })
+            .collect();
+        let g = BlockGeometry {
+            first_pixel,
+            col_size,
+            w,
+        };
+        (bytes, g)
+    }
+
+    /// Packet columns 0.. to ids in runs of these lengths, one id skipped after each.
+    fn runs(lens: &[usize]) -> Vec<(usize, usize)> {
+        let (mut cols, mut m) = (Vec::new(), 0);
+        for &len in lens {
+            for k in 0..len {
+                cols.push((cols.len(), m + k));
+            }
+            m += len + 1;
+        }
+        cols
+    }
+
+    /// Every profile and field choice, on both kernels, runs of 1 to 17 columns with gaps
+    /// between them, heights that leave the vector kernel whole tiles or a remainder: each
+    /// pixel equals its channel read straight from the packet bytes.
     #[test]
     fn blocks_of_any_length_copy_every_channel() {
-        let (w, h, cpp) = (128, 8, MAX_COLUMNS_PER_PACKET);
-        for profile in LidarProfile::ALL {
-            let size = profile.pixel_size();
-            let col_size = 16 + h * size;
-            let first_pixel = 32 + 16;
-            let bytes: Vec<u8> = (0..first_pixel + cpp * col_size + 32)
-                .map(|i: usize| (i.wrapping_mul(2_654_435_761) >> 7) as u8)
-                .collect();
-            // Packet columns 0..64 to ids in runs of these lengths, one id skipped after each.
-            let (mut cols, mut m) = (Vec::new(), 0);
-            for len in [16, 1, 3, 4, 7, 17, 5, 2, 9] {
-                for k in 0..len {
-                    cols.push((cols.len(), m + k));
-                }
-                m += len + 1;
-            }
-            let g = BlockGeometry {
-                first_pixel,
-                col_size,
-                w,
-            };
-            for fields in [Fields::All, Fields::Range] {
-                let mut s = LidarScan::new(w, h, profile);
-                write_block(profile, fields, &bytes, &g, &cols, &mut s);
-                for &(ci, m) in &cols {
-                    for row in 0..h {
-                        let at = first_pixel + ci * col_size + row * size;
-                        let px = &bytes[at..at + size];
-                        let want = |c: Channel, copied: bool| match profile.channel(c) {
-                            Some(l) if copied => l.read(px),
-                            _ => 0,
-                        };
-                        let all = fields == Fields::All;
-                        let i = row * w + m;
-                        let at16 = |v: &Vec<u16>| v.get(i).map_or(0, |x| *x as u32);
-                        assert_eq!(s.range[i], want(Channel::Range, true), "{profile:?}");
-                        let r2 = s.range2.get(i).copied().unwrap_or(0);
-                        assert_eq!(r2, want(Channel::Range2, true), "{profile:?}");
-                        assert_eq!(at16(&s.signal), want(Channel::Signal, all));
-                        assert_eq!(at16(&s.signal2), want(Channel::Signal2, all));
-                        assert_eq!(at16(&s.reflectivity), want(Channel::Reflectivity, all));
-                        let rf2 = at16(&s.reflectivity2);
-                        assert_eq!(rf2, want(Channel::Reflectivity2, all), "{profile:?}");
-                        assert_eq!(at16(&s.near_ir), want(Channel::NearIr, all));
+        let cols = runs(&[16, 1, 3, 4, 7, 17, 5, 2, 9]);
+        for (h, simd) in [(8, false), (8, true), (37, false), (37, true), (64, true)] {
+            let w = 128;
+            for profile in LidarProfile::ALL {
+                let size = profile.pixel_size();
+                let (bytes, g) = random_packet(profile, (w, h, MAX_COLUMNS_PER_PACKET), 7);
+                for fields in [Fields::All, Fields::Range] {
+                    let mut s = LidarScan::new(w, h, profile);
+                    write_block_with(simd, profile, fields, &bytes, &g, &cols, &mut s);
+                    for &(ci, m) in &cols {
+                        for row in 0..h {
+                            let at = g.first_pixel + ci * g.col_size + row * size;
+                            let px = &bytes[at..at + size];
+                            let want = |c: Channel, copied: bool| match profile.channel(c) {
+                                Some(l) if copied => l.read(px),
+                                _ => 0,
+                            };
+                            let all = fields == Fields::All;
+                            let i = row * w + m;
+                            let at16 = |v: &Vec<u16>| v.get(i).map_or(0, |x| *x as u32);
+                            let ctx = format!("{profile:?} h {h} simd {simd} row {row} id {m}");
+                            assert_eq!(s.range[i], want(Channel::Range, true), "{ctx}");
+                            let r2 = s.range2.get(i).copied().unwrap_or(0);
+                            assert_eq!(r2, want(Channel::Range2, true), "{ctx}");
+                            assert_eq!(at16(&s.signal), want(Channel::Signal, all), "{ctx}");
+                            assert_eq!(at16(&s.signal2), want(Channel::Signal2, all), "{ctx}");
+                            let rf = at16(&s.reflectivity);
+                            assert_eq!(rf, want(Channel::Reflectivity, all), "{ctx}");
+                            let rf2 = at16(&s.reflectivity2);
+                            assert_eq!(rf2, want(Channel::Reflectivity2, all), "{ctx}");
+                            assert_eq!(at16(&s.near_ir), want(Channel::NearIr, all), "{ctx}");
+                        }
+                    }
+                    // Ids no run covers are left alone (zero).
+                    let covered: Vec<usize> = cols.iter().map(|c| c.1).collect();
+                    for m in (0..w).filter(|m| !covered.contains(m)) {
+                        assert!(
+                            (0..h).all(|r| s.range[r * w + m] == 0),
+                            "{profile:?} id {m}"
+                        );
                     }
                 }
-                // Ids no run covers are left alone (zero).
-                let covered: Vec<usize> = cols.iter().map(|c| c.1).collect();
-                for m in (0..w).filter(|m| !covered.contains(m)) {
-                    assert!(
-                        (0..h).all(|r| s.range[r * w + m] == 0),
-                        "{profile:?} id {m}"
-                    );
+            }
+        }
+    }
+
+    /// The vector kernel gives the scalar one's scans, image for image, on random packets of
+    /// every profile: whole packets of 16 columns at 128 beams (what sensors send), and split
+    /// runs at heights with a remainder of rows. Where the CPU lacks AVX-512 both sides run
+    /// the scalar kernel (said on stderr; CI on such a machine only checks the fallback).
+    #[test]
+    fn vector_kernel_matches_the_scalar_one_on_random_packets() {
+        if !simd_available() {
+            eprintln!("no AVX-512 on this CPU: the vector kernel is not exercised");
+        }
+        let shapes = [(2048, 128, 16), (1024, 64, 16), (512, 33, 16), (256, 17, 64)];
+        for (seed, &(w, h, cpp)) in (1u64..).zip(&shapes) {
+            let split = runs(&[16, 15, 17, 16]);
+            let whole: Vec<(usize, usize)> = (0..cpp).map(|c| (c, w - cpp + c)).collect();
+            for cols in [whole, split.into_iter().filter(|c| c.0 < cpp).collect()] {
+                for profile in LidarProfile::ALL {
+                    let (bytes, g) = random_packet(profile, (w, h, cpp), seed * 7919);
+                    for fields in [Fields::All, Fields::Range] {
+                        let scan = |simd| {
+                            let mut s = LidarScan::new(w, h, profile);
+                            write_block_with(simd, profile, fields, &bytes, &g, &cols, &mut s);
+                            s
+                        };
+                        let (a, b) = (scan(false), scan(true));
+                        let ctx = format!("{profile:?} {fields:?} {w}x{h}");
+                        assert!(a.range.iter().any(|r| *r != 0), "{ctx}: something copied");
+                        assert_eq!(a.range, b.range, "{ctx}");
+                        assert_eq!(a.range2, b.range2, "{ctx}");
+                        assert_eq!(a.signal, b.signal, "{ctx}");
+                        assert_eq!(a.signal2, b.signal2, "{ctx}");
+                        assert_eq!(a.reflectivity, b.reflectivity, "{ctx}");
+                        assert_eq!(a.reflectivity2, b.reflectivity2, "{ctx}");
+                        assert_eq!(a.near_ir, b.near_ir, "{ctx}");
+                    }
                 }
             }
         }

@@ -3,16 +3,18 @@
 //! For each profile an OS1-128 at 2048x10 is simulated (synthetic packets from the same
 //! emitter the simulator uses) and written as a real, IPv4-fragmented pcap with its metadata.
 //! Measured side by side in one run, pinned to one CPU:
-//! - decode: each packet copied into a receive buffer (as a socket read does), validated and
-//!   assembled into scans: the daemon's path after the socket; every channel, and range only
-//!   (what the daemon decodes);
+//! - decode: packets in memory (16 frames, 51 MB for DUAL: read from DRAM, as the SDK's
+//!   ScanBatcher reads its list of them) validated and assembled into scans by one long-lived
+//!   decoder: the daemon's path after the socket; every channel, and range only (what the
+//!   daemon decodes);
 //! - pcap: file -> datagrams (fragment reassembly) -> scans, the same path ouster-sdk takes;
 //! - xyz: range image -> points through the lookup table;
 //! - ouster-sdk (Python API, C++ core) over the same files, when `.venv` has it.
 //!
 //! Run: cargo bench --bench decode
 //! Options (environment): LIVEHPS_BENCH_NO_SDK=1 skips ouster-sdk; LIVEHPS_BENCH_PROFILE=NAME
-//! measures only the profiles whose name contains NAME (e.g. DUAL).
+//! measures only the profiles whose name contains NAME (e.g. DUAL); LIVEHPS_BENCH_MODE=512x10
+//! (or another lidar mode) simulates that mode instead of 2048x10 ("x line" stays per 1280/s).
 
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::pcap_write::{PcapWriter, WriterOptions};
@@ -93,7 +95,8 @@ struct Prepared {
 }
 
 fn prepare(profile: LidarProfile, dir: &Path) -> Prepared {
-    let info = synthetic_sensor("OS-1-128", 128, "2048x10", profile).expect("sensor");
+    let mode = std::env::var("LIVEHPS_BENCH_MODE").unwrap_or_else(|_| "2048x10".into());
+    let info = synthetic_sensor("OS-1-128", 128, &mode, profile).expect("sensor");
     let mut em = PacketEmitter::new(&info);
     let frames: Vec<Vec<Vec<u8>>> = (0..FRAMES)
         .map(|f| {
@@ -137,21 +140,28 @@ fn best_of(runs: usize, mut f: impl FnMut() -> f64) -> f64 {
 }
 
 fn decode_rate(p: &Prepared, fields: Fields) -> f64 {
+    let opts = DecodeOptions {
+        fields,
+        ..DecodeOptions::default()
+    };
+    // One decoder for every run, as a daemon has: the first run also pays for the first
+    // touch of the scan buffers (page faults), the best one is the steady state. The
+    // capture starts over at frame 1, which the assembler takes as a restarted counter.
+    let mut dec = SensorDecoder::new(p.info.clone(), opts);
     best_of(5, || {
-        let opts = DecodeOptions {
-            fields,
-            ..DecodeOptions::default()
-        };
-        let mut dec = SensorDecoder::new(p.info.clone(), opts);
         let n: usize = p.frames.iter().map(Vec::len).sum();
         // Decoded where they lie, as the SDK's ScanBatcher is given them.
+        let mut scans = 0;
         let t = Instant::now();
         for pk in p.frames.iter().flatten() {
             let _ = dec.lidar(pk, |s| {
+                scans += s.complete as u32;
                 black_box(s.valid_columns);
             });
         }
-        n as f64 / t.elapsed().as_secs_f64()
+        let rate = n as f64 / t.elapsed().as_secs_f64();
+        assert_eq!(scans, FRAMES, "every frame decodes, every run");
+        rate
     })
 }
 

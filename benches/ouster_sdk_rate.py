@@ -45,9 +45,9 @@ def scans_and_points(pcap, meta, xyz, fields=None):
     return scans, points
 
 
-def batch(info, packets):
+def batch(info, scan, packets):
+    # A fresh batcher each pass (one kept across passes drops the repeated frames as old).
     batcher = core.ScanBatcher(info)
-    scan = core.LidarScan(info)
     for p in packets:
         batcher(p, scan)
 
@@ -62,7 +62,10 @@ def main():
     warnings.simplefilter("ignore")
     info = core.SensorInfo(open(a.json).read())
     packets = [p for _, p in opcap.PcapPacketSource(a.pcap, sensor_info=[info])]
-    t_dec, _ = best_time(lambda: batch(info, packets), a.min_seconds)
+    # One scan for every pass, as the Rust side keeps one decoder: the first pass pays for
+    # the first touch of the scan's memory, the best pass is the steady state.
+    scan = core.LidarScan(info)
+    t_dec, _ = best_time(lambda: batch(info, scan, packets), a.min_seconds)
     t_scan, (scans, _) = best_time(lambda: scans_and_points(a.pcap, a.json, False), a.min_seconds)
     t_xyz, (_, points) = best_time(lambda: scans_and_points(a.pcap, a.json, True), a.min_seconds)
     t_xyz_r, (_, points_r) = best_time(

@@ -5,6 +5,9 @@
 
 use super::metadata::SensorInfo;
 
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+
 /// Precomputed directions and offsets for every pixel (staggered, row-major H x W).
 #[derive(Debug, Clone)]
 pub struct XyzLut {
@@ -72,19 +75,32 @@ impl XyzLut {
     /// Points for a staggered range image (mm). Pixels with no return (range 0) give the
     /// origin, as Ouster's SDK does.
     pub fn project(&self, range_mm: &[u32], out: &mut [[f32; 3]]) {
+        self.project_with(true, range_mm, out);
+    }
+
+    /// [`project`](Self::project), 16 points at a time on AVX-512 where `allow_simd` and the
+    /// CPU has it; the rest (and every point elsewhere) by [`point_at`](Self::point_at)'s
+    /// formula, which the vector path reproduces bit for bit.
+    fn project_with(&self, allow_simd: bool, range_mm: &[u32], out: &mut [[f32; 3]]) {
         let n = self.w * self.h;
-        for (((p, &r), d), o) in out[..n]
-            .iter_mut()
-            .zip(&range_mm[..n])
-            .zip(&self.direction)
-            .zip(&self.offset)
-        {
-            if r == 0 {
-                *p = [0.0; 3];
-            } else {
-                let m = r as f32 * 1e-3;
-                *p = [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]];
+        let (out, range) = (&mut out[..n], &range_mm[..n]);
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if allow_simd && super::pixels::simd_available() {
+            let dir = self.direction.as_flattened().as_chunks::<48>().0;
+            let off = self.offset.as_flattened().as_chunks::<48>().0;
+            let ranges = range.as_chunks::<16>().0;
+            let pts = out.as_flattened_mut().as_chunks_mut::<48>().0;
+            for (((p, r), d), o) in pts.iter_mut().zip(ranges).zip(dir).zip(off) {
+                // SAFETY: `simd_available` said the CPU has AVX-512 F.
+                unsafe { avx512::project16(r, d, o, p) };
+                done += 16;
             }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = allow_simd;
+        for (i, (p, &r)) in out.iter_mut().zip(range).enumerate().skip(done) {
+            *p = self.point_at(i, r);
         }
     }
 
@@ -134,12 +150,27 @@ mod tests {
                 }
             })
             .collect();
-        let mut pts = vec![[1f32; 3]; n];
-        lut.project(&range, &mut pts);
-        for (i, p) in pts.iter().enumerate() {
-            let q = lut.point(i / lut.w, i % lut.w, range[i]);
-            assert_eq!(p.map(f32::to_bits), q.map(f32::to_bits), "pixel {i}");
+        // Both paths (the vector one where the CPU has AVX-512), and a 13 x 7 table (the
+        // first 91 pixels'): not a multiple of 16 pixels, so the scalar tail too.
+        let small = XyzLut {
+            w: 13,
+            h: 7,
+            direction: lut.direction[..91].to_vec(),
+            offset: lut.offset[..91].to_vec(),
+        };
+        for (simd, lut) in [(false, &lut), (true, &lut), (true, &small), (false, &small)] {
+            let n = lut.w * lut.h;
+            let mut pts = vec![[1f32; 3]; n];
+            lut.project_with(simd, &range[..n], &mut pts);
+            for (i, p) in pts.iter().enumerate() {
+                let q = lut.point(i / lut.w, i % lut.w, range[i]);
+                assert_eq!(
+                    p.map(f32::to_bits),
+                    q.map(f32::to_bits),
+                    "pixel {i} simd {simd}"
+                );
+            }
+            assert_eq!(pts[3], [0.0; 3]);
         }
-        assert_eq!(pts[3], [0.0; 3]);
     }
 }

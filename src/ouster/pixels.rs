@@ -429,7 +429,12 @@ mod tests {
         if !simd_available() {
             eprintln!("no AVX-512 on this CPU: the vector kernel is not exercised");
         }
-        let shapes = [(2048, 128, 16), (1024, 64, 16), (512, 33, 16), (256, 17, 64)];
+        let shapes = [
+            (2048, 128, 16),
+            (1024, 64, 16),
+            (512, 33, 16),
+            (256, 17, 64),
+        ];
         for (seed, &(w, h, cpp)) in (1u64..).zip(&shapes) {
             let split = runs(&[16, 15, 17, 16]);
             let whole: Vec<(usize, usize)> = (0..cpp).map(|c| (c, w - cpp + c)).collect();

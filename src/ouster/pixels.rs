@@ -5,7 +5,9 @@
 //! in one contiguous run of each image: the loop goes row by row, and within a row over the
 //! run's columns, in blocks of 16 (see [`block`]). With the profile's channel layouts as
 //! compile-time constants each channel read is a single load, mask and shift, and there are
-//! no per-pixel checks left.
+//! no per-pixel checks left. Where the CPU has AVX-512, blocks of 16 columns go through the
+//! vector kernel instead (`avx512`: whole rows of a channel per store); this scalar copy stays
+//! the reference the tests hold it to, and the path everywhere else.
 //!
 //! Besides the stores themselves (one per pixel and channel), what limits it is the
 //! destination: a packet writes one or two cache lines in each of H rows of every image, rows
@@ -15,8 +17,9 @@
 //! written, the lines the next packet will write in it (the same row, the next columns) are
 //! prefetched, and they arrive while the next packet is received and checked. Measured in the
 //! decode bench (same binary, prefetch switched off by hand): about twice the packet rate
-//! with it. With the prefetch, the stores are the larger part: DUAL packets decode only ~25%
-//! faster into a scan small enough for L2 (512x10) than into a 2048x10 one.
+//! with it (on the scalar path; the vector kernel's fewer, wider stores gain little from it).
+//! What is left on the vector path is memory traffic: reading the packet, and the stores'
+//! destinations (see README, Performance).
 
 use super::packet::{Channel, ChannelLayout, LidarProfile};
 use super::scan::LidarScan;

@@ -239,11 +239,17 @@ fn block<L: Layout, const SIZE: usize, const ALL: bool, const N: usize>(
             return N;
         }
     }
+    // The rows the vector kernel copied (whole tiles of them); the loop below does the rest.
+    #[cfg(target_arch = "x86_64")]
     let first = match <&[_; 16]>::try_from(cols.as_slice()) {
-        #[cfg(target_arch = "x86_64")]
         // SAFETY: `simd` is only set where `avx512::available()` said the CPU has it.
         Ok(cols16) if simd => unsafe { avx512::rows16::<L, SIZE, ALL>(cols16, g, m, ahead, s) },
         _ => 0,
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let first = {
+        let _ = simd;
+        0
     };
     for row in first..h {
         let o = row * w;

@@ -44,6 +44,12 @@ class ModelConfig:
     # 54 vs 83 deg). This path gives the solver the same frame-wide view; its cost is one
     # small MLP per frame (~50k multiply-adds).
     pose_mlp: int = 0
+    # The global orientation (joint 0) as a residual on the refined skeleton's own torso frame
+    # (hip axis and hip-centre -> spine3, relative to the template's), instead of on a fixed
+    # upright pose: the joints already say which way the body faces (at an equal budget,
+    # the torso frame of the refined joints was 50 deg off the true root, the pose head's
+    # root 70 deg).
+    root_from_skeleton: bool = False
     arch: str = "livehps"  # or "lip": the LIP LiDAR-branch baseline (baselines.py)
     # Ablations of the paper's table (the model is otherwise identical):
     use_cpo: bool = True  # False: "w/o CPO", the tracker joints go straight to the solver
@@ -78,6 +84,7 @@ PRESETS: dict[str, ModelConfig] = {
         trans_heads=2,
         point_norm=True,
         pose_mlp=128,
+        root_from_skeleton=True,
     ),
     "tiny": ModelConfig(
         T=8,
@@ -95,6 +102,7 @@ PRESETS: dict[str, ModelConfig] = {
         trans_heads=2,
         point_norm=True,
         pose_mlp=16,
+        root_from_skeleton=True,
     ),
 }
 

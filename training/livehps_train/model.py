@@ -30,6 +30,35 @@ def start_pose_6d() -> torch.Tensor:
     return t
 
 
+# SMPL joint indices of the torso frame (torso_frame).
+L_HIP, R_HIP, SPINE3 = 1, 2, 9
+
+
+def _unit(v: torch.Tensor) -> torch.Tensor:
+    # Written out (no F.normalize / torch.cross) so the ONNX graph holds only basic ops.
+    return v / (v * v).sum(-1, keepdim=True).clamp_min(1e-12).sqrt()
+
+
+def torso_frame(joints: torch.Tensor) -> torch.Tensor:
+    """[..., 24, 3] joints -> [..., 3, 3] rotation whose columns are the body's left (hip axis),
+    up (hip centre -> spine3, made orthogonal to the hip axis) and forward (left x up): the
+    directions of SMPL's model axes x, y, z on this skeleton."""
+    a = _unit(joints[..., L_HIP, :] - joints[..., R_HIP, :])
+    up = joints[..., SPINE3, :] - 0.5 * (joints[..., L_HIP, :] + joints[..., R_HIP, :])
+    u = _unit(up - (up * a).sum(-1, keepdim=True) * a)
+    f = torch.stack([a[..., 1] * u[..., 2] - a[..., 2] * u[..., 1],
+                     a[..., 2] * u[..., 0] - a[..., 0] * u[..., 2],
+                     a[..., 0] * u[..., 1] - a[..., 1] * u[..., 0]], dim=-1)
+    return torch.stack([a, u, f], dim=-1)
+
+
+def template_joints() -> torch.Tensor:
+    """The body model's rest joints (mean shape), [24, 3]."""
+    from .smpl import load_body
+
+    return load_body().j_template.detach().clone().float()
+
+
 class BodyTracker(nn.Module):
     """PointNet (shared per-point MLP, max-pool) + bidirectional GRU + MLP -> joints.
 
@@ -138,6 +167,12 @@ class LiveHPS(nn.Module):
         self.shape_head = MLP([cfg.spatial_dim, cfg.spatial_dim, NUM_BETAS], last_act=False)
         self.trans = TranslationSolver(cfg) if cfg.translation == "solver" else None
         self.register_buffer("identity6d", start_pose_6d(), persistent=False)
+        if cfg.root_from_skeleton:
+            # R_root maps the template's torso frame onto the predicted one: A(j) A(rest)^T.
+            # From the body model file at construction (not a weight), like the start pose.
+            self.register_buffer("torso_rest_t", torso_frame(template_joints()).T.contiguous(), persistent=False)
+        else:
+            self.torso_rest_t = None
         last = self.pose_frame.net[-1] if self.pose_frame is not None else None
         for head in (self.cpo_head, self.pose_head, last):
             if head is not None:  # start from "no correction" / identity rotations
@@ -148,10 +183,15 @@ class LiveHPS(nn.Module):
         """The pose solver's output from the pose block's joint tokens [B,t,24,d] and the same
         frames' tracker feature [B,t,C] and refined joints [B,t,24,3] -> [B,t,24,6]."""
         pose6d = self.pose_head(tokens) + self.identity6d
+        b, t = feat.shape[:2]
         if self.pose_frame is not None:
-            b, t = feat.shape[:2]
             x = torch.cat([feat, j_ref.reshape(b, t, NUM_JOINTS * 3)], dim=-1)
             pose6d = pose6d + self.pose_frame(x).reshape(b, t, NUM_JOINTS, 6)
+        if self.torso_rest_t is not None:
+            # The root's start is the skeleton's torso turn instead of the fixed upright one.
+            base = (torso_frame(j_ref) @ self.torso_rest_t)[..., :2, :].reshape(b, t, 1, 6)
+            root = pose6d[:, :, :1] - self.identity6d[:1] + base
+            pose6d = torch.cat([root, pose6d[:, :, 1:]], dim=2)
         return pose6d
 
     def encode_frames(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:

@@ -63,6 +63,24 @@ pub struct PerceptionConfig {
     /// ../shared/captures a post 24 m out passes the strong test and is as wide at its
     /// base as at its top.
     pub trust_trunk_leg_ratio: f32,
+    /// A person standing still from before the first scan has no background evidence
+    /// behind them and, farther out, is too coarsely sampled for `trust_min_head_beams`.
+    /// Person-shaped clusters without evidence are kept as tentative tracks whose pixels the
+    /// background never learns (a person in view from the start is never absorbed, however
+    /// still). Such a track is reported once its detection has passed the static test on
+    /// each of `static_confirm_scans` consecutive scans: the strong test's size and point
+    /// count, the whole body in view, at least this many beams *and* columns across the
+    /// head slice (`strong_head_m`), a trunk `trust_trunk_leg_ratio` times as wide as the
+    /// legs and a head at most `strong_head_ratio` as wide as the trunk (widths across the
+    /// line of sight). Posts, bins and pillars are one width from foot to top, trees and
+    /// signs widest at the top; on the static captures of ../shared nothing is reported
+    /// (tests/perception_static_captures.rs), the only passes there being single scans of
+    /// the moving-sensor capture.
+    pub static_min_head_beams: f32,
+    /// Consecutive scans of the static test above before reporting (2 s at 10 Hz). 0 turns
+    /// the static path off: a person without background evidence is reported only by the
+    /// trusted shape test.
+    pub static_confirm_scans: u16,
 
     // ---- ground ----
     /// Largest slope between consecutive beams of a column still called ground (degrees).
@@ -205,6 +223,8 @@ impl Default for PerceptionConfig {
             trust_shape_while_learning: true,
             trust_min_head_beams: 4.0,
             trust_trunk_leg_ratio: 1.2,
+            static_min_head_beams: 2.5,
+            static_confirm_scans: 20,
             ground_max_slope_deg: 20.0,
             ground_clearance_m: 0.05,
             ground_sectors: 360,

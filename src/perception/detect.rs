@@ -68,6 +68,16 @@ pub struct Detection {
     /// its shape alone, without background evidence (someone standing still since the first
     /// scan).
     pub shape_trusted: bool,
+    /// Strong and body-shaped (trunk wider than the legs where they are in view) at the
+    /// coarser sampling `static_min_head_beams` allows: what a person standing still, with
+    /// no background evidence behind them, must show on every scan for
+    /// `static_confirm_scans` before they are reported (see `Tracker::update`).
+    pub static_plausible: bool,
+    /// Set by the stage before tracking: this detection is evidence for a person (it stands
+    /// in front of a known background, or its shape alone convinces). A tentative track is
+    /// confirmed only on a believed detection; unbelieved ones keep tentative tracks alive,
+    /// and their pixels out of the background.
+    pub believed: bool,
 }
 
 /// Shape of a set of points on the ground plane.
@@ -170,6 +180,7 @@ struct Test<'a> {
     /// Solid angle of one pixel (sr).
     pixel_sr: f32,
     beam_step_rad: f32,
+    col_step_rad: f32,
     lowest_beam_tan: f32,
 }
 
@@ -210,15 +221,15 @@ impl Test<'_> {
     }
 
     /// The strong person test on a shape that passed `person` (ground `gz`): see the
-    /// `strong_*` config. `pixels` are the shape's own. Returns (strong, shape trusted):
-    /// see `Detection`.
+    /// `strong_*` config. `pixels` are the shape's own. Returns (strong, shape trusted,
+    /// static plausible): see `Detection`.
     fn strong(
         &self,
         g: &ScanGeometry,
         pixels: impl Iterator<Item = u32> + Clone,
         s: &Shape,
         gz: f32,
-    ) -> (bool, bool) {
+    ) -> (bool, bool, bool) {
         let c = self.cfg;
         let height = s.max_z - gz;
         let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
@@ -237,11 +248,21 @@ impl Test<'_> {
         // Sensors with coarse beams are left out altogether: at the few metres where a
         // 32-beam OS1 puts three beams on a head, its static street capture still shows two
         // person-shaped things.
+        // The static test (`static_plausible`) allows somewhat coarser sampling
+        // (`static_min_head_beams`), only ever together with the trunk-wider-than-legs test
+        // and persistence over many scans.
         let beam_spacing = self.beam_step_rad * d2.sqrt();
-        if beam_spacing > c.strong_head_m / 3.0
+        let head_beams_ok = beam_spacing <= c.strong_head_m / 3.0;
+        // The static test compares widths, so it needs as many columns as beams across the
+        // head slice (a 1024-column sensor 30 m out puts 18 cm between columns: a post with
+        // a sign on it then shows "legs" one column wide under a wider "trunk").
+        let static_pitch = c.strong_head_m / c.static_min_head_beams.max(1.0);
+        let static_beams_ok = beam_spacing <= static_pitch
+            && self.col_step_rad * d2.sqrt() <= static_pitch;
+        if !(head_beams_ok || static_beams_ok)
             || self.beam_step_rad > c.strong_max_beam_step_deg.to_radians()
         {
-            return (false, false);
+            return (false, false, false);
         }
         if (s.n as f32) < c.strong_min_point_fraction * expected
             || height < c.strong_min_height_m
@@ -249,7 +270,7 @@ impl Test<'_> {
             || s.length > c.strong_max_length_m
             || s.width > c.strong_max_width_m
         {
-            return (false, false);
+            return (false, false, false);
         }
         // Widths across the line of sight (what the sensor resolves best) of the head
         // slice and of the shoulder slice below it. Posts, bins and trunks are as wide at
@@ -282,7 +303,7 @@ impl Test<'_> {
             }
         }
         // A head is several returns, and so are the shoulders.
-        let strong = hn >= HEAD_MIN_POINTS
+        let head_shape = hn >= HEAD_MIN_POINTS
             && sn >= HEAD_MIN_POINTS
             && (h1 - h0) <= c.strong_head_ratio * (s1 - s0);
         // Shape alone is trusted only where the body's parts are resolved: enough beams
@@ -295,7 +316,20 @@ impl Test<'_> {
         let legs_seen = floor <= legs_lo && ln >= HEAD_MIN_POINTS;
         let body = !legs_seen
             || (tn >= HEAD_MIN_POINTS && (t1 - t0) >= c.trust_trunk_leg_ratio * (l1 - l0));
-        (strong, strong && fine && body)
+        let strong = head_shape && head_beams_ok;
+        // The static test: the whole body in view (legs included), the trunk wider than
+        // the legs below it and the head narrower than the trunk. Against the trunk rather
+        // than the shoulder slice: a person seen side-on is as deep at the shoulders as at
+        // the head (measured: 0.19 and 0.18 m, 14.6 m out in the crowd scene), but the
+        // trunk with the arms beside it is twice the legs and the head. Posts, bins and
+        // pillars are one width from foot to top; a tree or a sign is widest at the top.
+        let plausible = static_beams_ok
+            && legs_seen
+            && hn >= HEAD_MIN_POINTS
+            && tn >= HEAD_MIN_POINTS
+            && (t1 - t0) >= c.trust_trunk_leg_ratio * (l1 - l0)
+            && (h1 - h0) <= c.strong_head_ratio * (t1 - t0);
+        (strong, strong && fine && body, plausible)
     }
 }
 
@@ -340,6 +374,7 @@ impl PersonDetector {
             cfg,
             pixel_sr: g.beam_step_rad * g.col_step_rad,
             beam_step_rad: g.beam_step_rad,
+            col_step_rad: g.col_step_rad,
             lowest_beam_tan: g.lowest_beam_tan,
         };
         for (k, c) in clusters.clusters.iter().enumerate() {
@@ -633,6 +668,7 @@ impl PersonDetector {
                 top = top.max(d.ground_z + d.height);
                 out.strong |= d.strong;
                 out.shape_trusted |= d.shape_trusted;
+                out.static_plausible |= d.static_plausible;
             }
             let len = self.spare_members.len() - start;
             out.start = start as u32;
@@ -835,7 +871,7 @@ impl PersonDetector {
             self.overflow += 1;
             return;
         }
-        let (strong, shape_trusted) = test.strong(g, px.clone(), s, ground_z);
+        let (strong, shape_trusted, static_plausible) = test.strong(g, px.clone(), s, ground_z);
         let start = self.members.len();
         self.members.extend(px);
         let len = self.members.len() - start;
@@ -847,6 +883,8 @@ impl PersonDetector {
             height,
             strong,
             shape_trusted,
+            static_plausible,
+            believed: true,
         });
     }
 

@@ -79,7 +79,12 @@ const BACKED_FRACTION: f32 = 0.5;
 /// Consecutive steady scans (see `learn_steady_fraction`) before detections count while
 /// learning. One is not enough: a view that jumps between a few poses (a sensor swinging,
 /// or a looped capture of a moving one) reads the same as a pose seen before now and then.
+/// On the second scan of learning there is only one pose before it to compare with, so its
+/// one comparison is all the steadiness there can be (a repeat needs two poses before).
 const LEARN_STEADY_SCANS: u32 = 2;
+/// Scans at the start of learning that may confirm no one: one scan alone cannot tell a
+/// fixed sensor from a moving one.
+const LEARN_UNDECIDED_SCANS: u32 = 1;
 
 pub struct Perception {
     cfg: PerceptionConfig,
@@ -220,7 +225,9 @@ impl Perception {
             }
             _ => 0,
         };
-        let detecting = !relearn && (!learning || self.cfg.detect_while_learning);
+        let detecting = !relearn
+            && (!learning || self.cfg.detect_while_learning)
+            && !(learning && self.cfg.bg_learn_scans > 0 && self.learn_scan < LEARN_UNDECIDED_SCANS);
         // Without a background model (no learning) nothing is known to be static, so every
         // ground point may feed the map. While learning, most pixels are unsettled (and so
         // foreground) at first: keeping all of them out would leave the map empty for the
@@ -265,30 +272,38 @@ impl Perception {
             &self.predicted,
             &self.cfg,
         );
-        // The first `LEARN_STEADY_SCANS` scans of learning cannot tell a steady view from
-        // a moving one yet (there is nothing, or one scan, to compare with): their
-        // detections start and feed tentative tracks, which confirm no one until a steady
-        // scan believes a detection of theirs (below). Someone in view from the first scan
-        // is then reported from the first steady scan instead of `birth_hits` scans later;
-        // a moving sensor's clutter is never believed and its tracks die tentative.
+        // The first scan of learning cannot tell a steady view from a moving one (there is
+        // nothing to compare it with): its detections start and feed tentative tracks,
+        // which confirm no one until a later scan believes a detection of theirs. Someone in
+        // view from the first scan is reported from the second, when that scan read like the
+        // first (see `LEARN_STEADY_SCANS`); a moving sensor's clutter is never believed and
+        // its tracks die tentative. Scan 0 is reported as not detecting (`ScanStats`), so
+        // evaluation leaves it out.
         let undecided =
-            learning && self.cfg.bg_learn_scans > 0 && self.learn_scan < LEARN_STEADY_SCANS;
-        if learning && self.cfg.bg_learn_scans > 0 && !undecided {
-            // No settled background yet behind most pixels: a cluster is believed when its
-            // shape alone is convincing, or when it stands nearer than what its pixels
-            // returned before (something moved into view). Loose person-shaped clutter of the first
-            // scans is neither and is learned into the background like any static thing.
-            // And only in a steady view: with nothing to compare yet (the first scan) or a
-            // view that keeps changing (a moving sensor) every post and bush of the scene is
-            // new each scan, and "nearer than before" means nothing either.
-            let steady = self.steady_scans >= LEARN_STEADY_SCANS;
+            learning && self.cfg.bg_learn_scans > 0 && self.learn_scan < LEARN_UNDECIDED_SCANS;
+        if self.cfg.bg_learn_scans > 0 {
+            // A detection is evidence for a person when its shape alone is convincing, or
+            // when it stands mostly nearer than what its pixels returned before (something
+            // moved into view); while learning, only in a steady view: with nothing to
+            // compare yet or a view that keeps changing (a moving sensor) every post and
+            // bush of the scene is new each scan, and "nearer than before" means nothing.
+            // Unbelieved person-shaped clusters (static clutter, or someone standing still
+            // since before the first scan) still feed tentative tracks: their pixels are
+            // kept out of the background, and a track is confirmed on a believed detection
+            // or on the static test passed scan after scan (`static_confirm_scans`). So the
+            // background never learns a person in view from the start, however still.
+            let steady = !learning
+                || self.steady_scans >= LEARN_STEADY_SCANS.min(self.learn_scan).max(1);
             let (backed, trust_shape) = (&self.backed, self.cfg.trust_shape_while_learning);
-            self.detector.retain(|d, px| {
-                steady
+            let det = &mut self.detector;
+            for d in det.detections.iter_mut() {
+                let px = &det.members[d.start as usize..(d.start + d.len) as usize];
+                let backed_px = px.iter().filter(|&&i| backed[i as usize]).count();
+                d.believed = !undecided
+                    && steady
                     && ((d.shape_trusted && trust_shape)
-                        || px.iter().filter(|&&i| backed[i as usize]).count() as f32
-                            >= BACKED_FRACTION * px.len() as f32)
-            });
+                        || backed_px as f32 >= BACKED_FRACTION * px.len() as f32);
+            }
         }
         self.learn_scan = self.learn_scan.saturating_add(1);
         let (detector, geom, windows) = (&self.detector, &self.geom, &mut self.windows);

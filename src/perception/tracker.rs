@@ -36,6 +36,8 @@ pub struct Track {
     /// Whether every detection so far passed the strong person test (such a track is
     /// confirmed after `strong_birth_hits`).
     pub all_strong: bool,
+    /// Consecutive hits whose detection passed the static test (`Detection::static_plausible`).
+    pub static_run: u16,
     /// Consecutive scans without a detection.
     pub misses: u16,
     /// Scans since birth.
@@ -172,12 +174,27 @@ impl Tracker {
                     t.hits += 1;
                     t.misses = 0;
                     t.all_strong &= d.strong;
-                    let need = if t.all_strong {
+                    t.static_run = if d.static_plausible {
+                        t.static_run.saturating_add(1)
+                    } else {
+                        0
+                    };
+                    // A detection whose shape alone convinces (see `Detection::shape_trusted`)
+                    // is as good as a track of strong ones.
+                    let need = if t.all_strong || d.shape_trusted {
                         cfg.strong_birth_hits.min(cfg.birth_hits)
                     } else {
                         cfg.birth_hits
                     };
-                    if may_confirm && t.state == TrackState::Tentative && t.hits >= need as u32 {
+                    // Confirmed on evidence only: a believed detection, or the static test
+                    // passed on every scan of the last `static_confirm_scans`.
+                    let evidence = d.believed
+                        || (cfg.static_confirm_scans > 0 && t.static_run >= cfg.static_confirm_scans);
+                    if may_confirm
+                        && evidence
+                        && t.state == TrackState::Tentative
+                        && t.hits >= need as u32
+                    {
                         t.state = TrackState::Confirmed;
                         t.id = self.next_id;
                         self.next_id = self.next_id.wrapping_add(1).max(1);
@@ -185,6 +202,7 @@ impl Tracker {
                 }
                 None => {
                     t.num_points = 0;
+                    t.static_run = 0;
                     t.misses = t.misses.saturating_add(1);
                     for v in &mut t.kf.vel {
                         *v *= cfg.coast_velocity_decay;
@@ -216,10 +234,11 @@ impl Tracker {
             } else {
                 cfg.birth_hits
             };
-            let confirm = may_confirm && need <= 1;
+            let confirm = may_confirm && d.believed && need <= 1;
             self.tracks.push(Track {
                 id: 0,
                 all_strong: d.strong,
+                static_run: u16::from(d.static_plausible),
                 state: if confirm {
                     TrackState::Confirmed
                 } else {
@@ -264,6 +283,8 @@ mod tests {
             height: 1.7,
             strong: false,
             shape_trusted: false,
+            static_plausible: false,
+            believed: true,
         }
     }
 

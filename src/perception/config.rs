@@ -77,7 +77,7 @@ pub struct PerceptionConfig {
     /// (tests/perception_static_captures.rs), the only passes there being single scans of
     /// the moving-sensor capture.
     pub static_min_head_beams: f32,
-    /// Consecutive scans of the static test above before reporting (2 s at 10 Hz). 0 turns
+    /// Consecutive scans of the static test above before reporting (1 s at 10 Hz). 0 turns
     /// the static path off: a person without background evidence is reported only by the
     /// trusted shape test.
     pub static_confirm_scans: u16,
@@ -224,7 +224,7 @@ impl Default for PerceptionConfig {
             trust_min_head_beams: 4.0,
             trust_trunk_leg_ratio: 1.2,
             static_min_head_beams: 2.5,
-            static_confirm_scans: 20,
+            static_confirm_scans: 10,
             ground_max_slope_deg: 20.0,
             ground_clearance_m: 0.05,
             ground_sectors: 360,

@@ -76,6 +76,11 @@ pub struct ScanStats {
 /// background (`BackgroundModel::foreground`'s `backed`) for it to count without its shape
 /// being trusted.
 const BACKED_FRACTION: f32 = 0.5;
+/// ... or this fraction for a detection that passes the strong test: on the second scan a
+/// runner has moved only part of their body onto pixels that returned farther before
+/// (measured: 0.49 of a runner 12 m out in the court scene), where static clutter, strong
+/// or not, shows none.
+const STRONG_BACKED_FRACTION: f32 = 0.25;
 /// Consecutive steady scans (see `learn_steady_fraction`) before detections count while
 /// learning. One is not enough: a view that jumps between a few poses (a sensor swinging,
 /// or a looped capture of a moving one) reads the same as a pose seen before now and then.
@@ -299,10 +304,12 @@ impl Perception {
             for d in det.detections.iter_mut() {
                 let px = &det.members[d.start as usize..(d.start + d.len) as usize];
                 let backed_px = px.iter().filter(|&&i| backed[i as usize]).count();
+                let backed_frac = backed_px as f32 / px.len().max(1) as f32;
                 d.believed = !undecided
                     && steady
                     && ((d.shape_trusted && trust_shape)
-                        || backed_px as f32 >= BACKED_FRACTION * px.len() as f32);
+                        || backed_frac >= BACKED_FRACTION
+                        || (d.strong && backed_frac >= STRONG_BACKED_FRACTION));
             }
         }
         self.learn_scan = self.learn_scan.saturating_add(1);

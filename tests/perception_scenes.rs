@@ -1,12 +1,12 @@
 //! The perception stage on the simulator's bundled scenes (issue 5's "must show"): each
 //! scene is simulated, segmented and scored with the `livehps` commands, every scan counted
-//! (the background's learning period included). The bounds are what the stage reaches
-//! (measured: walkway MOTA 0.964, recall 0.980, worst person 0.977; court MOTA 0.957,
-//! precision 0.998, recall 0.956, worst person 0.915; crowd 16 of 17 people found and mostly
-//! tracked, MOTA 0.873), a little under, so that a regression fails. Nobody is reported in
-//! the first two scans (the view cannot be told steady before), which caps a person in view
-//! from the start at about 0.97 of their points over a 6 s scene. The court scene plays a
-//! CMU clip from ../shared; without it the test skips court.
+//! (the background's learning period included) except the first: one scan alone cannot
+//! tell a fixed sensor from a moving one, so the stage reports nobody in it and says so
+//! (`stats.detecting` false), and `livehps eval` leaves it out and counts it. The bounds are
+//! what the stage reaches (measured: walkway MOTA 0.973, recall 0.983, worst person 0.977;
+//! court MOTA 0.990, precision 0.998, recall 0.987, worst person 0.950; crowd all 17 people
+//! found and mostly tracked, MOTA 0.938), a little under, so that a regression fails. The
+//! court scene plays a CMU clip from ../shared; without it the test skips court.
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -90,17 +90,18 @@ fn found(t: &Value) -> usize {
 #[test]
 fn walkway_people_and_their_points() {
     let t = score("walkway");
-    assert!(f(&t, "mota") >= 0.96, "MOTA {}", t["mota"]);
+    assert!(f(&t, "mota") >= 0.965, "MOTA {}", t["mota"]);
     assert_eq!(f(&t, "id_switches"), 0.0);
     assert_eq!(f(&t, "false_positives"), 0.0);
     assert_eq!(f(&t, "mostly_tracked"), 3.0);
-    assert!(f(&t, "point_recall") >= 0.97, "{}", t["point_recall"]);
+    assert!(f(&t, "point_recall") >= 0.975, "{}", t["point_recall"]);
     assert!(
         f(&t, "min_person_recall") >= 0.97,
         "{}",
         t["min_person_recall"]
     );
-    // The commuter's bag is counted as theirs (about 15% of their points).
+    // The commuter's bag is counted as theirs (about 15% of their points): not yet split
+    // off (it touches the hand and the thigh within 1-6 cm in 3D).
     assert!(f(&t, "point_precision") >= 0.93, "{}", t["point_precision"]);
     assert!(
         f(&t, "min_person_precision") >= 0.84,
@@ -116,21 +117,23 @@ fn court_mota_and_id_switches() {
         return;
     }
     let t = score("court");
-    assert!(f(&t, "mota") >= 0.95, "MOTA {}", t["mota"]);
+    assert!(f(&t, "mota") >= 0.98, "MOTA {}", t["mota"]);
     assert!(f(&t, "id_switches_per_100_track_frames") <= 1.0);
     assert_eq!(f(&t, "false_positives"), 0.0);
     // The coach stands still from the first scan: found by shape alone.
     assert_eq!(f(&t, "mostly_tracked"), 7.0);
     assert!(f(&t, "point_precision") >= 0.99, "{}", t["point_precision"]);
-    assert!(f(&t, "point_recall") >= 0.95, "{}", t["point_recall"]);
+    assert!(f(&t, "point_recall") >= 0.98, "{}", t["point_recall"]);
     assert!(
         f(&t, "min_person_precision") >= 0.98,
         "{}",
         t["min_person_precision"]
     );
-    // The dribbler is in view from the first scan and believed from the fourth.
+    // Everyone is in view from the first scan and reported from the second (runner-a,
+    // 12 m out, from the third: on the second its shape is strong but not trusted, and only
+    // 0.49 of its pixels had moved into view).
     assert!(
-        f(&t, "min_person_recall") >= 0.91,
+        f(&t, "min_person_recall") >= 0.94,
         "{}",
         t["min_person_recall"]
     );
@@ -139,13 +142,14 @@ fn court_mota_and_id_switches() {
 #[test]
 fn crowd_people_found_and_tracked() {
     let t = score("crowd");
-    // One of the 17 is not found: p01 stands still from the first scan 14.6 m out, too
-    // coarsely sampled (under three beams across the head) for the shape test, the only
-    // evidence for someone who never moves. p03, standing still behind a bench, is found by
-    // the upper body over it.
-    assert!(found(&t) >= 16, "found {}", found(&t));
-    assert!(f(&t, "mostly_tracked") >= 16.0, "{}", t["mostly_tracked"]);
-    assert!(f(&t, "mota") >= 0.86, "MOTA {}", t["mota"]);
+    // p01 stands still from the first scan 14.6 m out, side-on, too coarsely sampled for
+    // the trusted shape test and with no background evidence: found by the static test
+    // (whole body, trunk wider than legs, head narrower than trunk) held for a second, its
+    // pixels kept out of the background meanwhile. p03, standing still behind a bench, is
+    // found by the upper body over it.
+    assert_eq!(found(&t), 17, "found {}", found(&t));
+    assert_eq!(f(&t, "mostly_tracked"), 17.0, "{}", t["mostly_tracked"]);
+    assert!(f(&t, "mota") >= 0.93, "MOTA {}", t["mota"]);
     assert_eq!(f(&t, "false_positives"), 0.0);
     assert_eq!(f(&t, "id_switches"), 0.0);
 }

@@ -4,7 +4,11 @@
 //! Tracking (MOTA, MOTP, ID switches, mostly tracked) and, when per-pixel truth exists,
 //! per-person point precision/recall. People are matched per frame by ground-plane distance
 //! between the reported centroid (seg) or translation (results) and the true pelvis. Scans
-//! the segmenter spent learning its background are left out (it reports nobody by design).
+//! where the segmenter says it looked for nobody (`stats.detecting` false) are left out and
+//! counted: with the perception stage's defaults that is the first scan after a start or a
+//! relearn, which alone cannot tell a fixed sensor from a moving one (people are reported
+//! from the second scan on), and every scan of a learning period run with
+//! `detect_while_learning` off.
 //! The report is one JSON object with a section per metric family, so pose metrics can be
 //! added beside `tracking` without changing it.
 
@@ -344,7 +348,7 @@ fn write_report(out: &mut impl Write, r: &EvalReport, json: Option<&str>) -> std
         let opt = |x: Option<f64>| x.map_or("n/a".to_string(), |v| format!("{v:.4}"));
         writeln!(
             out,
-            "frames {} (learning skipped {})",
+            "frames {} (skipped {}: scans where the segmenter reports nobody by design, the first of learning or a relearn)",
             r.frames_evaluated, r.frames_learning_skipped
         )?;
         writeln!(

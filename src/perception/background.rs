@@ -147,6 +147,12 @@ impl BackgroundModel {
         (compared > 0).then(|| changed as f32 / compared as f32)
     }
 
+    /// Whether a pixel is held: covered by a track while learning, its background not yet
+    /// seen (learned once what is behind shows, see `update`).
+    pub fn held(&self, i: usize) -> bool {
+        self.held[i]
+    }
+
     /// Whether a pixel's background has read the same for `bg_settle_scans`.
     pub fn settled(&self, i: usize) -> bool {
         self.hits[i] >= self.settle

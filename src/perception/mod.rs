@@ -10,13 +10,18 @@
 //! 7. background update, with tracked pixels protected from absorption.
 //!
 //! Detection runs during the background's learning period too (`detect_while_learning`):
-//! people in view from the first scan are tracked from the first scan, and their pixels are
+//! people in view from the first scan are tracked from the second, and their pixels are
 //! kept out of the background, so someone standing still from t = 0 is never learned into
-//! it. During learning a detection counts only in a steady view and when it stands mostly
-//! nearer than what its pixels returned before (something moved into view), or
-//! (`trust_shape_while_learning`) its shape alone is convincing (strong, and resolved
-//! finely enough to show head, shoulders and legs), the only evidence for someone standing
-//! still since the first scan.
+//! it. A tentative track is confirmed only on a believed detection: one that stands mostly
+//! nearer than what its pixels returned before (something moved into view; while learning,
+//! in a steady view only), or whose shape alone is convincing (`trust_shape_while_learning`:
+//! strong, and resolved finely enough to show head, shoulders and legs). Person-shaped
+//! clusters without such evidence (static clutter, or a person standing still since before
+//! the first scan, too far out for the trusted shape) keep tentative tracks whose pixels the
+//! background does not learn; they are reported once the static test (`static_*`: whole
+//! body, trunk wider than legs, head narrower than trunk) has held on every scan for
+//! `static_confirm_scans`. The first scan alone cannot tell a fixed sensor from a moving
+//! one: nobody is reported in it, and its `ScanStats::detecting` is false.
 
 pub mod background;
 pub mod cluster;
@@ -52,8 +57,9 @@ pub struct ScanStats {
     pub timestamp_ns: u64,
     /// Still learning the background.
     pub learning: bool,
-    /// People were looked for this scan (false on a relearn scan, and while learning when
-    /// `detect_while_learning` is off): evaluation skips scans without.
+    /// People could be reported this scan (false on a relearn scan, on the first scan of
+    /// learning, and while learning when `detect_while_learning` is off): evaluation skips
+    /// scans without.
     pub detecting: bool,
     /// Fraction of the returns with a known background that read away from it (see
     /// `BackgroundModel::foreground`); negative when none had one.
@@ -319,14 +325,21 @@ impl Perception {
                 windows.reset(slot)
             });
         // Windows, and the pixels the background must not absorb quickly.
+        // Tentative tracks protect their pixels while learning, and afterwards those held
+        // since learning (a person standing still from the start, not yet reported): a new
+        // static thing that appears later and is never confirmed is absorbed at the
+        // untracked rate (`bg_absorb_untracked_scans`), as before.
         self.tracked.fill(false);
+        let background = &self.background;
         for t in &self.tracker.tracks {
             let px: &[u32] = match t.detection {
                 Some(d) => detector.pixels(&detector.detections[d as usize]),
                 None => &[],
             };
+            let confirmed = t.state == TrackState::Confirmed;
             for &i in px {
-                self.tracked[i as usize] = true;
+                self.tracked[i as usize] =
+                    confirmed || learning || background.held(i as usize);
             }
             windows.push(t.slot as usize, scan.frame_id, time_ns, px.len(), |k| {
                 geom.points[px[k] as usize]

@@ -377,4 +377,51 @@ mod tests {
         }
         assert!(tr.tracks.is_empty());
     }
+
+    #[test]
+    fn unbelieved_detections_keep_a_track_tentative_until_the_static_test_holds_long_enough() {
+        let cfg = PerceptionConfig::default();
+        let n = cfg.static_confirm_scans as u64;
+        assert!(n >= 2);
+        let still = |plausible: bool| Detection {
+            believed: false,
+            static_plausible: plausible,
+            ..det(12.0, 4.0)
+        };
+        // A post: person-shaped for the loose test only. It stays tentative for a minute,
+        // and alive (its pixels are kept out of the background).
+        let mut tr = Tracker::new(&cfg);
+        for k in 0..600u64 {
+            step(&mut tr, k, &[still(false)], &cfg);
+        }
+        assert!(confirmed(&tr).is_empty());
+        assert_eq!(tr.tracks.len(), 1);
+        // Someone standing still: the static test must hold on every one of n scans in a
+        // row; a scan that fails it starts the count again.
+        let mut tr = Tracker::new(&cfg);
+        let mut k = 0u64;
+        for _ in 0..n - 1 {
+            step(&mut tr, k, &[still(true)], &cfg);
+            k += 1;
+        }
+        step(&mut tr, k, &[still(false)], &cfg);
+        k += 1;
+        for _ in 0..n - 1 {
+            step(&mut tr, k, &[still(true)], &cfg);
+            k += 1;
+            assert!(confirmed(&tr).is_empty(), "confirmed after a broken run");
+        }
+        step(&mut tr, k, &[still(true)], &cfg);
+        assert_eq!(confirmed(&tr).len(), 1);
+        // With the static path off, never.
+        let off = PerceptionConfig {
+            static_confirm_scans: 0,
+            ..PerceptionConfig::default()
+        };
+        let mut tr = Tracker::new(&off);
+        for k in 0..100u64 {
+            step(&mut tr, k, &[still(true)], &off);
+        }
+        assert!(confirmed(&tr).is_empty());
+    }
 }

@@ -257,8 +257,8 @@ impl Test<'_> {
         // head slice (a 1024-column sensor 30 m out puts 18 cm between columns: a post with
         // a sign on it then shows "legs" one column wide under a wider "trunk").
         let static_pitch = c.strong_head_m / c.static_min_head_beams.max(1.0);
-        let static_beams_ok = beam_spacing <= static_pitch
-            && self.col_step_rad * d2.sqrt() <= static_pitch;
+        let static_beams_ok =
+            beam_spacing <= static_pitch && self.col_step_rad * d2.sqrt() <= static_pitch;
         if !(head_beams_ok || static_beams_ok)
             || self.beam_step_rad > c.strong_max_beam_step_deg.to_radians()
         {

@@ -74,6 +74,9 @@ pub struct ScanStats {
     pub detections: u32,
     /// Detections passing the strong person test.
     pub strong_detections: u32,
+    /// Detections that are evidence for a person (`Detection::believed`); the others only
+    /// keep tentative tracks alive.
+    pub believed_detections: u32,
     pub rejected: u32,
     pub confirmed_tracks: u32,
 }
@@ -238,7 +241,9 @@ impl Perception {
         };
         let detecting = !relearn
             && (!learning || self.cfg.detect_while_learning)
-            && !(learning && self.cfg.bg_learn_scans > 0 && self.learn_scan < LEARN_UNDECIDED_SCANS);
+            && !(learning
+                && self.cfg.bg_learn_scans > 0
+                && self.learn_scan < LEARN_UNDECIDED_SCANS);
         // Without a background model (no learning) nothing is known to be static, so every
         // ground point may feed the map. While learning, most pixels are unsettled (and so
         // foreground) at first: keeping all of them out would leave the map empty for the
@@ -303,8 +308,8 @@ impl Perception {
             // kept out of the background, and a track is confirmed on a believed detection
             // or on the static test passed scan after scan (`static_confirm_scans`). So the
             // background never learns a person in view from the start, however still.
-            let steady = !learning
-                || self.steady_scans >= LEARN_STEADY_SCANS.min(self.learn_scan).max(1);
+            let steady =
+                !learning || self.steady_scans >= LEARN_STEADY_SCANS.min(self.learn_scan).max(1);
             let (backed, trust_shape) = (&self.backed, self.cfg.trust_shape_while_learning);
             let det = &mut self.detector;
             for d in det.detections.iter_mut() {
@@ -338,8 +343,7 @@ impl Perception {
             };
             let confirmed = t.state == TrackState::Confirmed;
             for &i in px {
-                self.tracked[i as usize] =
-                    confirmed || learning || background.held(i as usize);
+                self.tracked[i as usize] = confirmed || learning || background.held(i as usize);
             }
             windows.push(t.slot as usize, scan.frame_id, time_ns, px.len(), |k| {
                 geom.points[px[k] as usize]
@@ -360,6 +364,12 @@ impl Perception {
             clusters_dropped: self.clusterer.dropped,
             detections: self.detector.detections.len() as u32,
             strong_detections: self.detector.detections.iter().filter(|d| d.strong).count() as u32,
+            believed_detections: self
+                .detector
+                .detections
+                .iter()
+                .filter(|d| d.believed)
+                .count() as u32,
             rejected: self.detector.rejected,
             confirmed_tracks: self
                 .tracker

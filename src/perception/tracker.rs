@@ -189,7 +189,8 @@ impl Tracker {
                     // Confirmed on evidence only: a believed detection, or the static test
                     // passed on every scan of the last `static_confirm_scans`.
                     let evidence = d.believed
-                        || (cfg.static_confirm_scans > 0 && t.static_run >= cfg.static_confirm_scans);
+                        || (cfg.static_confirm_scans > 0
+                            && t.static_run >= cfg.static_confirm_scans);
                     if may_confirm
                         && evidence
                         && t.state == TrackState::Tentative

@@ -178,6 +178,13 @@ pub struct PerceptionConfig {
     pub birth_hits: u16,
     /// Misses before a tentative track is dropped.
     pub tentative_max_misses: u16,
+    /// Consecutive hits without evidence (a detection neither believed nor passing the
+    /// static test, see `static_min_head_beams`) before a tentative track is dropped: static
+    /// clutter of the first scans then no longer holds its pixels out of the background
+    /// (they are learned within a few scans) nor a track slot, while a person whose evidence
+    /// lapses for a scan or two (their pixels only partly moved into view) keeps theirs.
+    /// Such detections also start no track (after the first scan). 0: neither.
+    pub tentative_evidence_hits: u16,
     /// Misses before a confirmed track is dropped: long enough to bridge an occlusion of a
     /// few seconds and re-identify the person when they reappear.
     pub max_misses: u16,
@@ -261,6 +268,7 @@ impl Default for PerceptionConfig {
             max_detections: 64,
             birth_hits: 3,
             tentative_max_misses: 2,
+            tentative_evidence_hits: 3,
             max_misses: 30,
             gate_m: 1.0,
             gate_growth_m_per_s: 0.5,

@@ -15,12 +15,12 @@
 //! it. A tentative track is confirmed only on a believed detection: one that stands mostly
 //! nearer than what its pixels returned before (something moved into view; while learning,
 //! in a steady view only), or whose shape alone is convincing (`trust_shape_while_learning`:
-//! strong, and resolved finely enough to show head, shoulders and legs). Person-shaped
-//! clusters without such evidence (static clutter, or a person standing still since before
-//! the first scan, too far out for the trusted shape) keep tentative tracks whose pixels the
-//! background does not learn; they are reported once the static test (`static_*`: whole
-//! body, trunk wider than legs, head narrower than trunk) has held on every scan for
-//! `static_confirm_scans`. The first scan alone cannot tell a fixed sensor from a moving
+//! strong, and resolved finely enough to show head, shoulders and legs). A person standing
+//! still since before the first scan, too far out for the trusted shape, has neither: a
+//! tentative track that passes the static test (`static_*`: whole body, trunk wider than
+//! legs, head narrower than trunk) lives on, its pixels kept out of the background, and is
+//! reported once the test has held on every scan for `static_confirm_scans`. Clutter
+//! without any evidence loses its track after `tentative_evidence_hits` and is learned. The first scan alone cannot tell a fixed sensor from a moving
 //! one: nobody is reported in it, and its `ScanStats::detecting` is false.
 
 pub mod background;
@@ -303,11 +303,12 @@ impl Perception {
             // moved into view); while learning, only in a steady view: with nothing to
             // compare yet or a view that keeps changing (a moving sensor) every post and
             // bush of the scene is new each scan, and "nearer than before" means nothing.
-            // Unbelieved person-shaped clusters (static clutter, or someone standing still
-            // since before the first scan) still feed tentative tracks: their pixels are
-            // kept out of the background, and a track is confirmed on a believed detection
-            // or on the static test passed scan after scan (`static_confirm_scans`). So the
-            // background never learns a person in view from the start, however still.
+            // Unbelieved person-shaped clusters still extend tentative tracks, whose pixels
+            // are kept out of the background while learning; a track is confirmed on a
+            // believed detection or on the static test passed scan after scan
+            // (`static_confirm_scans`), and dropped after `tentative_evidence_hits` hits
+            // with neither (see `Tracker::update`). So the background never learns a person
+            // in view from the start who shows a body's shape, however still.
             let steady =
                 !learning || self.steady_scans >= LEARN_STEADY_SCANS.min(self.learn_scan).max(1);
             let (backed, trust_shape) = (&self.backed, self.cfg.trust_shape_while_learning);

@@ -38,6 +38,10 @@ pub struct Track {
     pub all_strong: bool,
     /// Consecutive hits whose detection passed the static test (`Detection::static_plausible`).
     pub static_run: u16,
+    /// Hits since the last one that was evidence (a believed or static-plausible
+    /// detection): a tentative track without evidence for `tentative_evidence_hits` is
+    /// dropped, so static clutter does not hold its pixels out of the background.
+    pub hits_without_evidence: u16,
     /// Consecutive scans without a detection.
     pub misses: u16,
     /// Scans since birth.
@@ -179,6 +183,11 @@ impl Tracker {
                     } else {
                         0
                     };
+                    t.hits_without_evidence = if d.believed || d.static_plausible {
+                        0
+                    } else {
+                        t.hits_without_evidence.saturating_add(1)
+                    };
                     // A detection whose shape alone convinces (see `Detection::shape_trusted`)
                     // is as good as a track of strong ones.
                     let need = if t.all_strong || d.shape_trusted {
@@ -214,7 +223,14 @@ impl Tracker {
         let free = &mut self.free_slots;
         self.tracks.retain(|t| {
             let keep = match t.state {
-                TrackState::Tentative => t.misses <= cfg.tentative_max_misses,
+                // Hits gathered while nothing may be confirmed (the first scan) are no
+                // evidence either way.
+                TrackState::Tentative => {
+                    t.misses <= cfg.tentative_max_misses
+                        && (!may_confirm
+                            || cfg.tentative_evidence_hits == 0
+                            || t.hits_without_evidence < cfg.tentative_evidence_hits)
+                }
                 TrackState::Confirmed => t.misses <= cfg.max_misses,
             };
             if !keep {
@@ -223,7 +239,11 @@ impl Tracker {
             keep
         });
         for (c, d) in dets.iter().enumerate() {
-            if self.taken[c] {
+            // A detection without evidence starts no track once tracks may be confirmed
+            // (it may extend one: see `tentative_evidence_hits`), so the clutter of a real
+            // scene takes no track slots and is learned into the background.
+            let evidence = d.believed || d.static_plausible || cfg.tentative_evidence_hits == 0;
+            if self.taken[c] || (may_confirm && !evidence) {
                 continue;
             }
             let Some(slot) = self.free_slots.pop() else {
@@ -240,6 +260,7 @@ impl Tracker {
                 id: 0,
                 all_strong: d.strong,
                 static_run: u16::from(d.static_plausible),
+                hits_without_evidence: 0,
                 state: if confirm {
                     TrackState::Confirmed
                 } else {
@@ -380,7 +401,7 @@ mod tests {
     }
 
     #[test]
-    fn unbelieved_detections_keep_a_track_tentative_until_the_static_test_holds_long_enough() {
+    fn unbelieved_detections_confirm_only_once_the_static_test_holds_long_enough() {
         let cfg = PerceptionConfig::default();
         let n = cfg.static_confirm_scans as u64;
         assert!(n >= 2);
@@ -389,14 +410,18 @@ mod tests {
             static_plausible: plausible,
             ..det(12.0, 4.0)
         };
-        // A post: person-shaped for the loose test only. It stays tentative for a minute,
-        // and alive (its pixels are kept out of the background).
+        // A post: person-shaped for the loose test only. Seen from the first (undecided)
+        // scan, it keeps a tentative track for `tentative_evidence_hits` hits, then none:
+        // its pixels are learned into the background.
         let mut tr = Tracker::new(&cfg);
-        for k in 0..600u64 {
-            step(&mut tr, k, &[still(false)], &cfg);
-        }
-        assert!(confirmed(&tr).is_empty());
+        tr.predict(0, &cfg);
+        tr.update(&[still(false)], &cfg, false, |_| {});
         assert_eq!(tr.tracks.len(), 1);
+        for k in 1..600u64 {
+            step(&mut tr, k, &[still(false)], &cfg);
+            assert!(confirmed(&tr).is_empty());
+        }
+        assert!(tr.tracks.is_empty(), "a post keeps a track");
         // Someone standing still: the static test must hold on every one of n scans in a
         // row; a scan that fails it starts the count again.
         let mut tr = Tracker::new(&cfg);

@@ -24,6 +24,21 @@ def _load(p: Path) -> dict:
     return json.loads(p.read_text())
 
 
+def _stages(run: Path) -> list[tuple[Path, dict]]:
+    """The run and the runs it was warm-started from (--init), oldest first: a fine-tuned
+    model's recipe is all of them."""
+    chain, p = [], run
+    while p is not None and len(chain) < 16:
+        t = _load(p / "config.json")["train"]
+        chain.append((p, t))
+        init = t.get("init")
+        if not init:
+            break
+        q = Path(init)
+        p = q if (q / "config.json").exists() else run.parent / q.name
+    return chain[::-1]
+
+
 def write_card(run: Path, out: Path, f32_eval: Path | None = None, int8_eval: Path | None = None,
                others: dict[str, Path] | None = None, files: dict[str, str] | None = None,
                status: str | None = None) -> str:
@@ -60,7 +75,8 @@ def write_card(run: Path, out: Path, f32_eval: Path | None = None, int8_eval: Pa
         f"- `livehps simulate --dataset`, seed {d.get('seed')}, counts {d.get('counts')}, T {d.get('T')}, fps {d.get('fps')}",
         f"- options: `{json.dumps(d.get('options'))}`",
         "", "## Recipe", "",
-        f"- `{json.dumps(t)}`",
+        *(f"- {'then, warm-started from the above: ' if i else ''}`{json.dumps(st)}`"
+          for i, (_, st) in enumerate(_stages(run))),
         f"- loss weights: `{json.dumps(cfg['loss'])}`",
         "", f"## Metrics on the test subjects ({final['main'].get('frames')} frames)", "",
         markdown_table(rows), "",

@@ -11,6 +11,7 @@ PYTHONPATH=. "$py" -m livehps_train card runs/edge4 --out ../models/README.md \
           "Average translation (equal budget)=runs/cmp-average-rs" \
           "w/o root from skeleton (equal budget)=runs/cmp-livehps-pm" \
           "w/o root from skeleton, w/o frame-level pose path (equal budget)=runs/cmp-livehps" \
+          "w/o CPO (equal budget)=runs/cmp-no-cpo-rs" \
           "w/o VAD, w/o both pose additions (equal budget)=runs/cmp-no-vad" \
           "w/o CPO, w/o both pose additions (equal budget)=runs/cmp-no-cpo" \
   --file "livehps-edge-f32.onnx=edge preset, f32, one file (input points [B,32,256,3] centred per frame in the canonical heading frame)" \

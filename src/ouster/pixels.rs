@@ -47,19 +47,6 @@ pub enum Fields {
     Range,
 }
 
-/// Copies the pixels of the valid columns `cols` (column index in the packet, measurement id)
-/// into `s`. Runs of consecutive columns with consecutive ids are copied together.
-pub(super) fn write_block(
-    profile: LidarProfile,
-    fields: Fields,
-    bytes: &[u8],
-    g: &BlockGeometry,
-    cols: &[(usize, usize)],
-    s: &mut LidarScan,
-) {
-    write_block_with(true, profile, fields, bytes, g, cols, s)
-}
-
 /// Whether the vector kernel runs on this CPU (x86_64 with AVX-512 F and BW).
 pub(super) fn simd_available() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -68,9 +55,11 @@ pub(super) fn simd_available() -> bool {
     return false;
 }
 
-/// [`write_block`] on the vector kernel where `allow_simd` and the CPU has it, else on the
-/// scalar one, which stays the reference the tests hold the other to.
-pub(super) fn write_block_with(
+/// Copies the pixels of the valid columns `cols` (column index in the packet, measurement id)
+/// into `s`. Runs of consecutive columns with consecutive ids are copied together, on the
+/// vector kernel where `allow_simd` and the CPU has it, else on the scalar one, which stays
+/// the reference the tests hold the other to (they pass `allow_simd` false for it).
+pub(super) fn write_block(
     allow_simd: bool,
     profile: LidarProfile,
     fields: Fields,
@@ -391,7 +380,7 @@ mod tests {
                 let (bytes, g) = random_packet(profile, (w, h, MAX_COLUMNS_PER_PACKET), 7);
                 for fields in [Fields::All, Fields::Range] {
                     let mut s = LidarScan::new(w, h, profile);
-                    write_block_with(simd, profile, fields, &bytes, &g, &cols, &mut s);
+                    write_block(simd, profile, fields, &bytes, &g, &cols, &mut s);
                     for &(ci, m) in &cols {
                         for row in 0..h {
                             let at = g.first_pixel + ci * g.col_size + row * size;
@@ -453,7 +442,7 @@ mod tests {
                     for fields in [Fields::All, Fields::Range] {
                         let scan = |simd| {
                             let mut s = LidarScan::new(w, h, profile);
-                            write_block_with(simd, profile, fields, &bytes, &g, &cols, &mut s);
+                            write_block(simd, profile, fields, &bytes, &g, &cols, &mut s);
                             s
                         };
                         let (a, b) = (scan(false), scan(true));

@@ -363,6 +363,7 @@ impl ScanAssembler {
             w,
         };
         write_block(
+            true,
             f.profile,
             self.fields,
             p.bytes(),

@@ -11,7 +11,7 @@ use livehps::ouster::lut::XyzLut;
 use livehps::ouster::metadata::synthetic_sensor;
 use livehps::ouster::packet::LidarProfile;
 use livehps::ouster::scan::LidarScan;
-use livehps::perception::synth::{SynthPerson, SynthScene};
+use livehps::perception::synth::{SynthCarried, SynthPerson, SynthScene};
 use livehps::perception::{Perception, PerceptionConfig};
 
 struct Counting;
@@ -72,6 +72,15 @@ fn steady_state_scans_allocate_nothing() {
         p(4, [-4.0, 4.0], [0.0, 1.5]),
         p(5, [-30.0, 6.0], [3.0, 0.0]),
     ];
+    // The first walker carries a case on the side facing the sensor, a little ahead of them
+    // and clustered with them (split off once seen for a few scans: see
+    // `perception::carried`).
+    scene.carried.push(SynthCarried {
+        carrier: 0,
+        min: [0.25, 0.15, 0.5],
+        max: [0.5, 0.45, 0.9],
+        label: 99,
+    });
     scene.boxes.push(livehps::perception::synth::Aabb {
         min: [3.0, 1.0, -2.0],
         max: [7.0, 1.3, 1.0],
@@ -83,11 +92,13 @@ fn steady_state_scans_allocate_nothing() {
     let mut max_people = 0;
     let mut births = 0;
     let mut last_ids = Vec::new();
+    let mut carried = 0;
     for k in 0..warm + measured {
         scene.render(&lut, k as f32 * 0.1, k, &mut scan, &mut labels);
         COUNTING.with(|c| c.set(k >= warm));
         perception.process(&scan);
         COUNTING.with(|c| c.set(false));
+        carried += perception.stats().carried_points * u32::from(k >= warm);
         let ids: Vec<u32> = perception.people().map(|t| t.id).collect();
         births += ids.iter().filter(|i| !last_ids.contains(*i)).count();
         max_people = max_people.max(ids.len());
@@ -98,6 +109,7 @@ fn steady_state_scans_allocate_nothing() {
     // measured scans as well as before.
     assert!(max_people >= 4, "{max_people}");
     assert!(births >= 5, "{births}");
+    assert!(carried > 0, "the case was never split off");
     assert_eq!(
         ALLOCATIONS.load(Ordering::Relaxed),
         0,

@@ -143,6 +143,56 @@ pub struct PerceptionConfig {
     /// And at least this many points, whatever the range.
     pub person_min_points: u32,
 
+    // ---- carried objects (see `carried`) ----
+    /// Split what a person carries hanging from a hand (a bag, a case) off their points.
+    pub carry_split: bool,
+    /// The object is looked for below this fraction of the person's height (the hips: the
+    /// hands hang at about half the height, and what hangs from them below).
+    pub carry_hip_fraction: f32,
+    /// Neighbouring returns below the hips are one part when their ranges differ by at most
+    /// `carry_join_m` plus `carry_join_steps` times the spacing of the two rays at that
+    /// range: a smooth surface, seen at up to about 35 degrees off face-on. An object in front
+    /// of the body steps by more (measured: 8-30 cm between the walkway's bag and the leg
+    /// behind it).
+    pub carry_join_m: f32,
+    pub carry_join_steps: f32,
+    /// A part that is an object hangs: its lowest return is at least this far above the
+    /// person's lowest (legs reach the feet; the walkway's bag ends 0.55-0.65 m up).
+    pub carry_min_hang_m: f32,
+    /// ... shows more than a hand (m^2 of surface facing the sensor: a hand with the wrist
+    /// is about 0.02, the walkway's bag 0.04-0.1 depending on the view) ...
+    pub carry_min_area_m2: f32,
+    /// ... and no more than a bag across the line of sight (a thigh and hip cut from the
+    /// leg below at the knee, which passes the other tests now and then, are wider).
+    pub carry_max_width_m: f32,
+    /// ... lies at least this far off the body's axis (the head's centre), across the line
+    /// of sight: it hangs beside the body, where the hand is, not under it ...
+    pub carry_min_offset_m: f32,
+    /// ... and stands at least this much nearer than the person's median range: on the side
+    /// of the body the sensor sees. One behind the body is mostly hidden by it.
+    pub carry_min_front_m: f32,
+    /// Consecutive scans showing such a part before the track carries an object and its
+    /// points are split off (measured on the bundled scenes: body parts of people without
+    /// objects pass for at most 2 scans in a row, the walkway's bag for 4-7).
+    pub carry_confirm_scans: u16,
+    /// While carrying, scans without such a part (the object touching a leg at its depth,
+    /// or too near the sensor to see below it) before the track carries nothing. Meanwhile
+    /// the points in the object's box (the median of its last boxes in the body frame) are
+    /// split off.
+    pub carry_hold_scans: u16,
+    /// How far along the heading the object may have swung (with the arm) from its median
+    /// place; its place is read from its outer half each scan.
+    pub carry_swing_m: f32,
+    /// The box reaches this much below the object's lowest return, and along the heading
+    /// this much beyond its median place when its outer half shows nothing.
+    pub carry_margin_m: f32,
+    /// ... and this fraction of the person's height above the hip cut (the object's top at
+    /// the hand).
+    pub carry_top_fraction: f32,
+    /// The heading (the body frame's axis) is the track's velocity when it is at least this
+    /// fast; slower, the last one.
+    pub carry_min_speed_m_s: f32,
+
     // ---- strong person test ----
     // A stricter test than the one above, for what has no background evidence: a cluster
     // seen before its pixels' background is known (during learning, a person standing
@@ -255,6 +305,21 @@ impl Default for PerceptionConfig {
             person_area_m2: 0.5,
             person_min_point_fraction: 0.1,
             person_min_points: 8,
+            carry_split: true,
+            carry_hip_fraction: 0.5,
+            carry_join_m: 0.03,
+            carry_join_steps: 0.7,
+            carry_min_hang_m: 0.3,
+            carry_min_area_m2: 0.03,
+            carry_max_width_m: 0.42,
+            carry_min_offset_m: 0.12,
+            carry_min_front_m: 0.03,
+            carry_confirm_scans: 3,
+            carry_hold_scans: 12,
+            carry_swing_m: 0.25,
+            carry_margin_m: 0.03,
+            carry_top_fraction: 0.02,
+            carry_min_speed_m_s: 0.3,
             strong_min_point_fraction: 0.5,
             strong_min_height_m: 1.2,
             strong_max_height_m: 2.1,
@@ -332,6 +397,9 @@ impl PerceptionConfig {
         }
         if self.birth_hits == 0 || self.strong_birth_hits == 0 {
             return bad("birth_hits/strong_birth_hits", "must be at least 1");
+        }
+        if self.carry_confirm_scans == 0 {
+            return bad("carry_confirm_scans", "must be at least 1");
         }
         if self.default_dt_s <= 0.0 {
             return bad("default_dt_s", "must be positive");

@@ -902,6 +902,16 @@ impl PersonDetector {
     pub fn pixels(&self, d: &Detection) -> &[u32] {
         &self.members[d.start as usize..(d.start + d.len) as usize]
     }
+
+    /// Detection `k` and its pixels, to shrink in place (see `carried`): a detection whose
+    /// `len` is lowered keeps the first `len` of them.
+    pub(crate) fn detection_mut(&mut self, k: usize) -> Option<(&mut Detection, &mut [u32])> {
+        let d = self.detections.get_mut(k)?;
+        let px = self
+            .members
+            .get_mut(d.start as usize..(d.start + d.len) as usize)?;
+        Some((d, px))
+    }
 }
 
 /// Whether the height drops by `HEAD_DIP_M` between every two neighbouring parts along the

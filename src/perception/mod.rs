@@ -24,6 +24,7 @@
 //! one: nobody is reported in it, and its `ScanStats::detecting` is false.
 
 pub mod background;
+pub mod carried;
 pub mod cluster;
 pub mod config;
 pub mod detect;
@@ -43,6 +44,7 @@ pub use window::{TrackWindow, WindowFrame};
 use crate::ouster::metadata::SensorInfo;
 use crate::ouster::scan::LidarScan;
 use background::BackgroundModel;
+use carried::CarrySplitter;
 use cluster::Clusterer;
 use detect::PersonDetector;
 use geometry::ScanGeometry;
@@ -78,6 +80,8 @@ pub struct ScanStats {
     /// keep tentative tracks alive.
     pub believed_detections: u32,
     pub rejected: u32,
+    /// Points split off people this scan as carried objects (see `carried`).
+    pub carried_points: u32,
     pub confirmed_tracks: u32,
 }
 
@@ -107,6 +111,7 @@ pub struct Perception {
     ground: GroundModel,
     clusterer: Clusterer,
     detector: PersonDetector,
+    carry: CarrySplitter,
     tracker: Tracker,
     windows: WindowPool,
     fg: Vec<bool>,
@@ -144,6 +149,7 @@ impl Perception {
             ground,
             clusterer: Clusterer::new(n, &cfg),
             detector: PersonDetector::new(n, geom.w, &cfg),
+            carry: CarrySplitter::new(n),
             tracker: Tracker::new(&cfg),
             windows: WindowPool::new(
                 cfg.max_tracks,
@@ -325,11 +331,33 @@ impl Perception {
             }
         }
         self.learn_scan = self.learn_scan.saturating_add(1);
-        let (detector, geom, windows) = (&self.detector, &self.geom, &mut self.windows);
+        let windows = &mut self.windows;
         self.tracker
-            .update(&detector.detections, &self.cfg, !undecided, |slot| {
+            .update(&self.detector.detections, &self.cfg, !undecided, |slot| {
                 windows.reset(slot)
             });
+        // Carried objects leave their carrier's detection (see `carried`): after the
+        // assignment, because the evidence is kept per track.
+        let mut carried_points = 0u32;
+        for t in self.tracker.tracks.iter_mut() {
+            let Some((d, px)) = t
+                .detection
+                .and_then(|k| self.detector.detection_mut(k as usize))
+            else {
+                t.carried.missed(&self.cfg);
+                continue;
+            };
+            let before = px.len();
+            let kept = self
+                .carry
+                .split(&self.geom, &self.cfg, &mut t.carried, t.kf.vel, d, px);
+            if kept < before {
+                carried_points += (before - kept) as u32;
+                t.num_points = d.len;
+                t.centroid = d.centroid;
+            }
+        }
+        let (detector, geom, windows) = (&self.detector, &self.geom, &mut self.windows);
         // Windows, and the pixels the background must not absorb quickly.
         // Tentative tracks protect their pixels while learning, and afterwards those held
         // since learning (a person standing still from the start, not yet reported): a new
@@ -372,6 +400,7 @@ impl Perception {
                 .filter(|d| d.believed)
                 .count() as u32,
             rejected: self.detector.rejected,
+            carried_points,
             confirmed_tracks: self
                 .tracker
                 .tracks

@@ -31,6 +31,18 @@ impl SynthPerson {
     }
 }
 
+/// Something a person carries: a box moving with them (bounds relative to their ground
+/// position: x and y offsets, z above the ground under them). Its returns are labelled
+/// `label`, which no person has: a carried object is not the person.
+#[derive(Debug, Clone, Copy)]
+pub struct SynthCarried {
+    /// Index of the carrier in `SynthScene::people`.
+    pub carrier: usize,
+    pub min: [f32; 3],
+    pub max: [f32; 3],
+    pub label: u32,
+}
+
 #[derive(Debug, Clone)]
 pub struct SynthScene {
     /// Sensor height above the ground under it.
@@ -39,6 +51,7 @@ pub struct SynthScene {
     pub slope: [f32; 2],
     pub boxes: Vec<Aabb>,
     pub people: Vec<SynthPerson>,
+    pub carried: Vec<SynthCarried>,
     /// Uniform range noise amplitude (m).
     pub noise_m: f32,
     pub max_range_m: f32,
@@ -51,6 +64,7 @@ impl Default for SynthScene {
             slope: [0.0; 2],
             boxes: Vec::new(),
             people: Vec::new(),
+            carried: Vec::new(),
             noise_m: 0.02,
             max_range_m: 100.0,
         }
@@ -79,7 +93,8 @@ impl SynthScene {
     }
 
     /// Renders the scene at time `t_s` into `scan` (range in mm, staggered, as decoded) and
-    /// `labels` (per staggered pixel: the person id hit, 0 for anything else).
+    /// `labels` (per staggered pixel: the person id hit, a carried object's label, 0 for
+    /// anything else).
     pub fn render(
         &self,
         lut: &XyzLut,
@@ -91,6 +106,22 @@ impl SynthScene {
         let (w, h) = (lut.w, lut.h);
         let people: Vec<([f32; 2], &SynthPerson)> =
             self.people.iter().map(|p| (p.at(t_s), p)).collect();
+        let carried: Vec<(Aabb, u32)> = self
+            .carried
+            .iter()
+            .filter_map(|c| {
+                let (pos, _) = people.get(c.carrier)?;
+                let z0 = self.ground_z(pos[0], pos[1]);
+                let at = |o: [f32; 3]| [pos[0] + o[0], pos[1] + o[1], z0 + o[2]];
+                Some((
+                    Aabb {
+                        min: at(c.min),
+                        max: at(c.max),
+                    },
+                    c.label,
+                ))
+            })
+            .collect();
         scan.frame_id = frame;
         for c in 0..w {
             scan.timestamp[c] = (t_s as f64 * 1e9) as u64 + c as u64 * 100_000_000 / w as u64;
@@ -117,6 +148,13 @@ impl SynthScene {
                     if let Some(t) = ray_box(o, d, b) {
                         if t < best.0 {
                             best = (t, 0);
+                        }
+                    }
+                }
+                for (b, label) in &carried {
+                    if let Some(t) = ray_box(o, d, b) {
+                        if t < best.0 {
+                            best = (t, *label);
                         }
                     }
                 }

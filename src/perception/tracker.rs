@@ -4,6 +4,7 @@
 //! `max_misses`. A hidden person's track coasts with a widening gate and slowing velocity,
 //! and takes the person back under the same id when they reappear near the prediction.
 
+use super::carried::CarriedState;
 use super::config::PerceptionConfig;
 use super::detect::Detection;
 use super::hungarian::{FORBIDDEN, Hungarian};
@@ -48,6 +49,8 @@ pub struct Track {
     pub age: u32,
     /// Window slot in the pool.
     pub slot: u16,
+    /// Evidence of a carried object (see `carried`).
+    pub carried: CarriedState,
 }
 
 /// Extra assignment cost per missed scan, up to a few scans.
@@ -275,6 +278,7 @@ impl Tracker {
                 misses: 0,
                 age: 0,
                 slot,
+                carried: CarriedState::default(),
             });
             if confirm {
                 if let Some(t) = self.tracks.last_mut() {

@@ -3,10 +3,11 @@
 //! (the background's learning period included) except the first: one scan alone cannot
 //! tell a fixed sensor from a moving one, so the stage reports nobody in it and says so
 //! (`stats.detecting` false), and `livehps eval` leaves it out and counts it. The bounds are
-//! what the stage reaches (measured: walkway MOTA 0.973, recall 0.983, worst person 0.977;
-//! court MOTA 0.990, precision 0.998, recall 0.987, worst person 0.950; crowd all 17 people
-//! found and mostly tracked, MOTA 0.938), a little under, so that a regression fails. The
-//! court scene plays a CMU clip from ../shared; without it the test skips court.
+//! what the stage reaches (measured: walkway MOTA 0.973, precision 0.987, recall 0.979, worst
+//! person precision 0.970 and recall 0.974; court MOTA 0.990, precision 0.998, recall 0.987,
+//! worst person 0.950; crowd all 17 people found and mostly tracked, MOTA 0.938), a little
+//! under, so that a regression fails. The court scene plays a CMU clip from ../shared;
+//! without it the test skips court.
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -100,11 +101,12 @@ fn walkway_people_and_their_points() {
         "{}",
         t["min_person_recall"]
     );
-    // The commuter's bag is counted as theirs (about 15% of their points): not yet split
-    // off (it touches the hand and the thigh within 1-6 cm in 3D).
-    assert!(f(&t, "point_precision") >= 0.93, "{}", t["point_precision"]);
+    // The commuter's bag (about 15% of their points when joined to them: it touches the
+    // hand and the thigh within 1-6 cm in 3D) is split off as a carried object
+    // (`perception::carried`; measured: their precision 0.848 without, 0.970 with).
+    assert!(f(&t, "point_precision") >= 0.98, "{}", t["point_precision"]);
     assert!(
-        f(&t, "min_person_precision") >= 0.84,
+        f(&t, "min_person_precision") >= 0.96,
         "{}",
         t["min_person_precision"]
     );

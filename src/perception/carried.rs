@@ -216,37 +216,42 @@ impl CarrySplitter {
         self.parts.clear();
         self.ranges.clear();
         for (k, &i) in px.iter().enumerate() {
-            self.local[i as usize] = k as u32;
+            // Only the part below the hips is joined: pixels above it are not looked up.
+            if g.points[i as usize][2] < cut {
+                self.local[i as usize] = k as u32;
+            }
             self.parent.push(k as u32);
             self.part_of.push(NO_INDEX);
             self.ranges.push(g.range[i as usize]);
         }
-        let below = |i: u32| g.points[i as usize][2] < cut;
+        let below = |i: usize| g.points[i][2] < cut;
+        // The angle of each neighbour step (a skipped row or column counts as one: it
+        // bridges a missing return, not a slope).
+        let steps = OFFSETS.map(|(dr, dc)| {
+            ((dr.min(1) as f32 * g.beam_step_rad).powi(2)
+                + (dc.unsigned_abs().min(1) as f32 * g.col_step_rad).powi(2))
+            .sqrt()
+        });
         for (k, &i) in px.iter().enumerate() {
             let i = i as usize;
-            if !below(i as u32) {
+            if !below(i) {
                 continue;
             }
-            let (r, c, ri) = (i / w, i % w, g.range[i]);
-            for (dr, dc) in OFFSETS {
+            let (r, c, ri) = (i / w, i % w, self.ranges[k]);
+            for ((dr, dc), step) in OFFSETS.into_iter().zip(steps) {
                 let rr = r + dr;
                 if rr >= h {
                     continue;
                 }
                 let cc = (c as isize + dc).rem_euclid(w as isize) as usize;
-                let j = rr * w + cc;
-                let q = self.local[j];
-                if q == NO_INDEX || !below(j as u32) {
+                let q = self.local[rr * w + cc];
+                if q == NO_INDEX {
                     continue;
                 }
-                // The depth a smooth surface changes by over one step of the image (a
-                // skipped row or column counts as one: it bridges a missing return, not a
-                // slope), plus noise; an object in front of the body, or the body behind
-                // it, steps by more.
-                let rj = g.range[j];
-                let step = ((dr.min(1) as f32 * g.beam_step_rad).powi(2)
-                    + (dc.unsigned_abs().min(1) as f32 * g.col_step_rad).powi(2))
-                .sqrt();
+                // The depth a smooth surface changes by over one step of the image, plus
+                // noise; an object in front of the body, or the body behind it, steps by
+                // more.
+                let rj = self.ranges[q as usize];
                 if (ri - rj).abs() <= cfg.carry_join_m + cfg.carry_join_steps * step * ri.min(rj) {
                     union(&mut self.parent, k as u32, q);
                 }
@@ -255,7 +260,7 @@ impl CarrySplitter {
         let pixel_sr = g.beam_step_rad * g.col_step_rad;
         for (k, &i) in px.iter().enumerate() {
             let i = i as usize;
-            if !below(i as u32) {
+            if !below(i) {
                 continue;
             }
             let root = find(&mut self.parent, k as u32) as usize;
@@ -283,7 +288,7 @@ impl CarrySplitter {
             let slot = self.part_of[root];
             self.part_of[k] = slot;
             let p = g.points[i];
-            let r = g.range[i];
+            let r = self.ranges[k];
             let u = p[0] * across[0] + p[1] * across[1];
             let part = &mut self.parts[slot as usize];
             part.n += 1;

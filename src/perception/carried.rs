@@ -14,8 +14,9 @@
 //!   than a hand and no wider than a bag (`carry_min_area_m2`, `carry_max_width_m`).
 //!
 //! One scan's patch is not evidence enough: a thigh swinging forward, cut from the shin by a
-//! depth step at the knee, passes these tests for a scan or two now and then (measured on
-//! the bundled scenes: runs of at most 2 scans for people without objects). And in many
+//! depth step at the knee, passes these tests for a scan now and then (measured on the
+//! bundled scenes: single scans for people without objects, never two in a row; runs of up
+//! to 7 for the walkway's bag, 6 for the demo scene's). And in many
 //! scans the bag is not set off at all: a leg swinging level with it touches it at the same
 //! depth. So the cue is temporal. Each track keeps the boxes, in a body frame (origin at the
 //! head's centre, axes along the heading and across it, heights above the ground), of its

@@ -173,7 +173,7 @@ pub struct PerceptionConfig {
     pub carry_min_front_m: f32,
     /// Consecutive scans showing such a part before the track carries an object and its
     /// points are split off (measured on the bundled scenes: body parts of people without
-    /// objects pass for at most 2 scans in a row, the walkway's bag for 4-7).
+    /// objects pass for single scans, never two in a row; the walkway's bag for up to 7).
     pub carry_confirm_scans: u16,
     /// While carrying, scans without such a part (the object touching a leg at its depth,
     /// or too near the sensor to see below it) before the track carries nothing. Meanwhile

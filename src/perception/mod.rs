@@ -6,7 +6,8 @@
 //! 3. drop ground pixels found by a slope walk up each column ([`ground`]);
 //! 4. connected components with a 3D distance test ([`cluster`]);
 //! 5. person test, splitting merged people ([`detect`]);
-//! 6. Kalman + Hungarian tracking ([`tracker`]) and per-track point windows ([`window`]);
+//! 6. Kalman + Hungarian tracking ([`tracker`]), carried objects split off their carrier's
+//!    points ([`carried`]), and per-track point windows ([`window`]);
 //! 7. background update, with tracked pixels protected from absorption.
 //!
 //! Detection runs during the background's learning period too (`detect_while_learning`):

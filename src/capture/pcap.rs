@@ -4,11 +4,14 @@
 //! IMU, which sensor) is the router's job, so a capture with an unexpected port layout still
 //! replays. Frames that are not UDP are counted in `non_udp` and skipped.
 //!
-//! The reader owns one record buffer and the reassembly slots and reuses them: a datagram
-//! borrows from one of them until the next call, and steady-state reading allocates nothing.
+//! A capture file is memory-mapped where the system allows it and its records read where they
+//! lie; other inputs (pipes, `from_reader`) are read into one record buffer (see `input`).
+//! The reader reuses that buffer and the reassembly slots: a datagram borrows from the
+//! mapping, the buffer or a slot until the next call, and steady-state reading allocates
+//! nothing.
 
 use std::fs::File;
-use std::io::{self, BufReader, Read};
+use std::io::{BufReader, Read};
 use std::net::{IpAddr, SocketAddr};
 use std::ops::Range;
 use std::path::Path;
@@ -119,28 +122,14 @@ fn rd32(big: bool, b: &[u8], at: usize) -> u32 {
     }
 }
 
-/// Reads until `buf` is full or the input ends; returns how much was read.
-fn read_full<R: Read>(r: &mut R, buf: &mut [u8]) -> io::Result<usize> {
-    let mut n = 0;
-    while n < buf.len() {
-        match r.read(&mut buf[n..]) {
-            Ok(0) => break,
-            Ok(k) => n += k,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(n)
-}
-
 /// Reads UDP datagrams from a pcap or pcapng capture. See the module docs.
 pub struct PcapReader<R = BufReader<File>> {
     name: String,
-    input: R,
+    /// The bytes, and the current record among them.
+    input: Input<R>,
     /// Bytes consumed so far, for error messages that say where a file is corrupt.
     offset: u64,
     format: Format,
-    record: Box<[u8]>,
     reasm: Reassembler,
     stats: SourceStats,
     /// IPv6 fragments seen (not reassembled), reported within `fragments_dropped`.
@@ -163,7 +152,7 @@ impl PcapReader {
             path: name.clone(),
             source,
         })?;
-        Self::from_reader_with(name, BufReader::with_capacity(1 << 16, file), options)
+        Self::with_input(name, Input::file(file, MAX_BLOCK), options)
     }
 }
 
@@ -178,15 +167,22 @@ impl<R: Read> PcapReader<R> {
         input: R,
         options: PcapOptions,
     ) -> Result<Self, CaptureError> {
+        Self::with_input(name.into(), Input::stream(input, MAX_BLOCK), options)
+    }
+
+    fn with_input(
+        name: String,
+        input: Input<R>,
+        options: PcapOptions,
+    ) -> Result<Self, CaptureError> {
         let mut r = PcapReader {
-            name: name.into(),
+            name,
             input,
             offset: 0,
             format: Format::Ng {
                 big_endian: false,
                 ifaces: Vec::new(),
             },
-            record: vec![0u8; MAX_BLOCK].into_boxed_slice(),
             reasm: Reassembler::new(options.reassembly_slots, options.reassembly_timeout_ns),
             stats: SourceStats::default(),
             ipv6_fragments: 0,
@@ -217,21 +213,28 @@ impl<R: Read> PcapReader<R> {
         }
     }
 
-    /// Reads into `record[range]`; returns how many bytes arrived (fewer at end of input).
-    fn read_record(&mut self, range: Range<usize>) -> Result<usize, CaptureError> {
-        let n = read_full(&mut self.input, &mut self.record[range]).map_err(|source| {
-            CaptureError::Io {
+    /// Makes the next `n` bytes (at most [`MAX_BLOCK`]) the current record, `record()`;
+    /// returns how many arrived (fewer at the end of the input).
+    fn read_record(&mut self, n: usize) -> Result<usize, CaptureError> {
+        let n = self
+            .input
+            .read_record(n, MAX_BLOCK)
+            .map_err(|source| CaptureError::Io {
                 path: self.name.clone(),
                 source,
-            }
-        })?;
+            })?;
         self.offset += n as u64;
         Ok(n)
     }
 
+    /// The current record's bytes.
+    fn record(&self) -> &[u8] {
+        self.input.record()
+    }
+
     fn read_array<const N: usize>(&mut self) -> Result<([u8; N], usize), CaptureError> {
         let mut b = [0u8; N];
-        let n = read_full(&mut self.input, &mut b).map_err(|source| CaptureError::Io {
+        let n = self.input.read(&mut b).map_err(|source| CaptureError::Io {
             path: self.name.clone(),
             source,
         })?;
@@ -240,11 +243,9 @@ impl<R: Read> PcapReader<R> {
     }
 
     fn skip(&mut self, n: u64) -> Result<u64, CaptureError> {
-        let got = io::copy(&mut (&mut self.input).take(n), &mut io::sink()).map_err(|source| {
-            CaptureError::Io {
-                path: self.name.clone(),
-                source,
-            }
+        let got = self.input.skip(n).map_err(|source| CaptureError::Io {
+            path: self.name.clone(),
+            source,
         })?;
         self.offset += got;
         Ok(got)
@@ -339,7 +340,7 @@ impl<R: Read> PcapReader<R> {
                 format!("record claims {incl} captured bytes (limit {MAX_RECORD})"),
             ));
         }
-        if self.read_record(0..incl)? < incl {
+        if self.read_record(incl)? < incl {
             self.stats.truncated += 1;
             return Ok(None);
         }
@@ -407,11 +408,11 @@ impl<R: Read> PcapReader<R> {
             ));
         }
         let body = len - 8;
-        if self.read_record(0..body)? < body {
+        if self.read_record(body)? < body {
             self.stats.truncated += 1;
             return Ok(NgBlock::End);
         }
-        let trailer = rd32(cur_big, &self.record, body - 4) as usize;
+        let trailer = rd32(cur_big, self.record(), body - 4) as usize;
         if trailer != len {
             return Err(self.corrupt(
                 at,
@@ -451,15 +452,15 @@ impl<R: Read> PcapReader<R> {
             ));
         }
         let rest = len - 12;
-        if self.read_record(0..rest)? < rest {
+        if self.read_record(rest)? < rest {
             self.stats.truncated += 1;
             return Ok(NgBlock::End);
         }
-        let (major, minor) = (rd16(big, &self.record, 0), rd16(big, &self.record, 2));
+        let (major, minor) = (rd16(big, self.record(), 0), rd16(big, self.record(), 2));
         if major != 1 {
             return Err(self.format_err(format!("unsupported pcapng version {major}.{minor}")));
         }
-        let trailer = rd32(big, &self.record, rest - 4) as usize;
+        let trailer = rd32(big, self.record(), rest - 4) as usize;
         if trailer != len {
             return Err(self.corrupt(
                 at,
@@ -486,7 +487,7 @@ impl<R: Read> PcapReader<R> {
         if body < 8 {
             return Err(self.corrupt(at, "pcapng interface block too short"));
         }
-        let b = &self.record[..body];
+        let b = &self.record()[..body];
         let linktype = u32::from(rd16(big, b, 0));
         let mut iface = Iface {
             linktype,
@@ -554,7 +555,7 @@ impl<R: Read> PcapReader<R> {
         kind: u32,
         body: usize,
     ) -> Result<NgBlock, CaptureError> {
-        let b = &self.record[..body];
+        let b = &self.record()[..body];
         let (iface_id, start, caplen, ticks): (usize, usize, usize, _) = match kind {
             BLOCK_SPB if body >= 4 => (0, 4, (rd32(big, b, 0) as usize).min(body - 4), None),
             BLOCK_EPB | BLOCK_OPB if body >= 20 => {
@@ -642,12 +643,12 @@ impl<R: Read> DatagramSource for PcapReader<R> {
             };
             self.stats.frames += 1;
             self.last_ts = rec.timestamp_ns;
-            let frame = &self.record[rec.start..rec.start + rec.len];
+            let frame = &self.input.record()[rec.start..rec.start + rec.len];
             let decoded = decode(rec.linktype, frame, rec.timestamp_ns, &mut self.reasm);
             let (src, dst, payload) = match decoded {
                 Ok(Decoded::Whole { src, dst, payload }) => {
                     let s = rec.start + payload.start;
-                    (src, dst, &self.record[s..rec.start + payload.end])
+                    (src, dst, &self.input.record()[s..rec.start + payload.end])
                 }
                 Ok(Decoded::Reassembled {
                     src,
@@ -844,6 +845,9 @@ fn decode(
         }
     }
 }
+
+mod input;
+use input::Input;
 
 #[cfg(test)]
 mod tests;

@@ -50,13 +50,113 @@ fn read_bytes(bytes: &[u8]) -> (Vec<Owned>, SourceStats, Option<CaptureError>) {
     read_with(bytes, PcapOptions::default())
 }
 
+/// Reads `bytes` as a stream, and as a file (memory-mapped, where it is not empty), and
+/// checks that both readings agree: the same datagrams, counters and error, at the same
+/// byte offset. Returns the stream's.
 fn read_with(bytes: &[u8], o: PcapOptions) -> (Vec<Owned>, SourceStats, Option<CaptureError>) {
-    match PcapReader::from_reader_with("test.pcap", bytes, o) {
+    let stream = match PcapReader::from_reader_with("test.pcap", bytes, o) {
         Ok(mut r) => {
             let (d, e) = drain(&mut r);
             (d, *r.stats(), e)
         }
         Err(e) => (Vec::new(), SourceStats::default(), Some(e)),
+    };
+    let file = temp_file("read-with.pcap", bytes);
+    let mapped = match PcapReader::open_with(&file, o) {
+        Ok(mut r) => {
+            let (d, e) = drain(&mut r);
+            (d, *r.stats(), e)
+        }
+        Err(e) => (Vec::new(), SourceStats::default(), Some(e)),
+    };
+    let name = file.display().to_string();
+    std::fs::remove_file(&file).unwrap();
+    assert_eq!(mapped.0, stream.0, "mapped and streamed datagrams");
+    assert_eq!(mapped.1, stream.1, "mapped and streamed counters");
+    let msg = |e: &Option<CaptureError>| e.as_ref().map(|e| e.to_string());
+    assert_eq!(
+        msg(&mapped.2).map(|m| m.replace(&name, "test.pcap")),
+        msg(&stream.2),
+        "mapped and streamed errors"
+    );
+    stream
+}
+
+/// Writes a file of this test process's own (tests run in parallel threads: the thread id
+/// keeps their files apart).
+fn temp_file(name: &str, bytes: &[u8]) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("livehps-pcap-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path =
+        dir.join(format!("{:?}-{name}", std::thread::current().id()).replace(['(', ')'], ""));
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+#[test]
+fn a_file_is_mapped_and_a_pipe_is_read() {
+    let mut w = writer(TsResolution::Nano);
+    for k in 0..5u8 {
+        w.write_udp(
+            u64::from(k),
+            addr("192.0.2.10:7502"),
+            addr("192.0.2.1:7502"),
+            &pattern(100 + usize::from(k) * 3000, k),
+        )
+        .unwrap();
+    }
+    let bytes = w.finish().unwrap();
+    let file = temp_file("mapped.pcap", &bytes);
+    let r = PcapReader::open(&file).unwrap();
+    assert!(r.input.is_mapped(), "a regular file is mapped");
+    std::fs::remove_file(&file).unwrap();
+    // A pipe cannot be mapped: read through the buffer, to the same datagrams.
+    let (rd, mut wr) = std::io::pipe().unwrap();
+    let writer = std::thread::spawn(move || std::io::Write::write_all(&mut wr, &bytes));
+    let path = format!("/proc/self/fd/{}", std::os::fd::AsRawFd::as_raw_fd(&rd));
+    let mut r = PcapReader::open(&path).unwrap();
+    assert!(!r.input.is_mapped(), "a pipe is read");
+    let (got, e) = drain(&mut r);
+    writer.join().unwrap().unwrap();
+    assert!(e.is_none(), "{e:?}");
+    assert_eq!(got.len(), 5);
+    for (k, d) in got.iter().enumerate() {
+        assert_eq!(d.payload, pattern(100 + k * 3000, k as u8));
+    }
+}
+
+#[test]
+fn a_mapped_file_that_grows_is_read_on_past_the_mapping() {
+    let mut w = writer(TsResolution::Nano);
+    let mut fb = builder();
+    let (src, dst) = (addr("192.0.2.10:7502"), addr("192.0.2.1:7502"));
+    let payloads: Vec<Vec<u8>> = (0..6u8)
+        .map(|k| pattern(2900 + usize::from(k), k))
+        .collect();
+    for p in &payloads {
+        for f in frames(&mut fb, src, dst, p) {
+            w.write_frame(7, &f).unwrap();
+        }
+    }
+    let bytes = w.finish().unwrap();
+    let ends = record_ends(&bytes);
+    // Mapped with one datagram and a fragment of the next (cut inside a record), then
+    // the rest appended before the reader gets there.
+    for cut in [ends[3], ends[3] + 7, ends[4] - 1] {
+        let file = temp_file("grows.pcap", &bytes[..cut]);
+        let mut r = PcapReader::open(&file).unwrap();
+        assert!(r.input.is_mapped());
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&file)
+            .unwrap();
+        std::io::Write::write_all(&mut f, &bytes[cut..]).unwrap();
+        let (got, e) = drain(&mut r);
+        std::fs::remove_file(&file).unwrap();
+        assert!(e.is_none(), "cut {cut}: {e:?}");
+        let got: Vec<Vec<u8>> = got.into_iter().map(|d| d.payload).collect();
+        assert_eq!(got, payloads, "cut {cut}");
+        assert_eq!(r.stats().truncated, 0);
     }
 }
 

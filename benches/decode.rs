@@ -198,7 +198,7 @@ fn xyz_rate(p: &Prepared) -> f64 {
     let mut dec = SensorDecoder::new(p.info.clone(), DecodeOptions::default());
     let mut range = Vec::new();
     for pk in &p.frames[0] {
-        let _ = dec.lidar(pk, |s| range = s.range.clone());
+        let _ = dec.lidar(pk, |s| range = s.range.to_vec());
     }
     let mut pts = vec![[0f32; 3]; range.len()];
     best_of(5, || {

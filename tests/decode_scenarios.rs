@@ -93,7 +93,7 @@ fn decode(bytes: &[u8], infos: Vec<SensorInfo>) -> Decoded {
     let mut scans = vec![Vec::new(); n];
     set.run_to_end(&mut reader, |i, ev| {
         if let SensorEvent::Scan(s) = ev {
-            scans[i].push((s.frame_id, s.complete, s.valid_columns, s.range.clone()));
+            scans[i].push((s.frame_id, s.complete, s.valid_columns, s.range.to_vec()));
         }
     })
     .unwrap();

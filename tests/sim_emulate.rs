@@ -68,7 +68,7 @@ fn emulated_sensor_streams_decodable_scans_at_the_real_rate() {
     while scans.len() < 4 {
         let n = lidar.recv(&mut buf).expect("lidar packets must arrive");
         dec.lidar(&buf[..n], |s| {
-            scans.push((s.frame_id, s.complete, s.range.clone()))
+            scans.push((s.frame_id, s.complete, s.range.to_vec()))
         })
         .unwrap();
     }

@@ -47,7 +47,7 @@ fn decode(dir: &Path) -> Decoded {
     let (mut ranges, mut complete) = (Vec::new(), Vec::new());
     let mut on = |_: usize, ev: SensorEvent<'_>| {
         if let SensorEvent::Scan(s) = ev {
-            ranges.push(s.range.clone());
+            ranges.push(s.range.to_vec());
             complete.push(s.complete);
         }
     };

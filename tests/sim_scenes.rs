@@ -54,7 +54,7 @@ fn committed_demo_decodes_and_its_truth_points_are_returns() {
     let mut scans = Vec::new();
     let mut on = |_: usize, ev: SensorEvent<'_>| {
         if let SensorEvent::Scan(s) = ev {
-            scans.push((s.frame_id, s.complete, s.range.clone()));
+            scans.push((s.frame_id, s.complete, s.range.to_vec()));
         }
     };
     loop {

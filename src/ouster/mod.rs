@@ -5,6 +5,7 @@
 pub mod decoder;
 pub mod emit;
 pub mod http;
+mod image;
 pub mod lut;
 pub mod metadata;
 pub mod packet;

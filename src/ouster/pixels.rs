@@ -391,7 +391,7 @@ mod tests {
                             };
                             let all = fields == Fields::All;
                             let i = row * w + m;
-                            let at16 = |v: &Vec<u16>| v.get(i).map_or(0, |x| *x as u32);
+                            let at16 = |v: &[u16]| v.get(i).map_or(0, |x| *x as u32);
                             let ctx = format!("{profile:?} h {h} simd {simd} row {row} id {m}");
                             assert_eq!(s.range[i], want(Channel::Range, true), "{ctx}");
                             let r2 = s.range2.get(i).copied().unwrap_or(0);

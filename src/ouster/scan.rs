@@ -10,27 +10,29 @@
 //!
 //! Both scan buffers are allocated once; steady-state assembly allocates nothing.
 
+pub use super::image::{Image, Pixel};
 use super::metadata::SensorInfo;
 use super::packet::lidar::LidarPacket;
 use super::packet::{Channel, LidarHeaderRepr, LidarProfile, PacketFormat};
 use super::pixels::{BlockGeometry, write_block};
 pub use super::pixels::{Fields, MAX_COLUMNS_PER_PACKET};
 
-/// One scan's images, staggered (columns in measurement order), row-major H x W.
+/// One scan's images, staggered (columns in measurement order), row-major H x W; each
+/// image starts on a cache line ([`Image`]).
 #[derive(Debug, Clone)]
 pub struct LidarScan {
     pub w: usize,
     pub h: usize,
     pub frame_id: u32,
     /// Range in millimetres, first return.
-    pub range: Vec<u32>,
+    pub range: Image<u32>,
     /// Second return (dual profiles; empty otherwise).
-    pub range2: Vec<u32>,
-    pub signal: Vec<u16>,
-    pub signal2: Vec<u16>,
-    pub reflectivity: Vec<u16>,
-    pub reflectivity2: Vec<u16>,
-    pub near_ir: Vec<u16>,
+    pub range2: Image<u32>,
+    pub signal: Image<u16>,
+    pub signal2: Image<u16>,
+    pub reflectivity: Image<u16>,
+    pub reflectivity2: Image<u16>,
+    pub near_ir: Image<u16>,
     /// Per column: timestamp (ns), measurement id, status word, and whether it arrived.
     pub timestamp: Vec<u64>,
     pub measurement_id: Vec<u16>,
@@ -55,21 +57,29 @@ impl LidarScan {
             w,
             h,
             frame_id: 0,
-            range: vec![0; n],
-            range2: if dual { vec![0; n] } else { Vec::new() },
-            signal: if has(Channel::Signal) {
-                vec![0; n]
+            range: Image::zeroed(n),
+            range2: if dual {
+                Image::zeroed(n)
             } else {
-                Vec::new()
+                Image::default()
+            },
+            signal: if has(Channel::Signal) {
+                Image::zeroed(n)
+            } else {
+                Image::default()
             },
             signal2: if has(Channel::Signal2) {
-                vec![0; n]
+                Image::zeroed(n)
             } else {
-                Vec::new()
+                Image::default()
             },
-            reflectivity: vec![0; n],
-            reflectivity2: if dual { vec![0; n] } else { Vec::new() },
-            near_ir: vec![0; n],
+            reflectivity: Image::zeroed(n),
+            reflectivity2: if dual {
+                Image::zeroed(n)
+            } else {
+                Image::default()
+            },
+            near_ir: Image::zeroed(n),
             timestamp: vec![0; w],
             measurement_id: vec![0; w],
             status: vec![0; w],

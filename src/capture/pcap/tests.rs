@@ -82,13 +82,14 @@ fn read_with(bytes: &[u8], o: PcapOptions) -> (Vec<Owned>, SourceStats, Option<C
     stream
 }
 
-/// Writes a file of this test process's own (tests run in parallel threads: the thread id
-/// keeps their files apart).
+/// Writes a file of this test process's own in the temporary directory (tests run in
+/// parallel threads: the thread id keeps their files apart). The caller removes it.
 fn temp_file(name: &str, bytes: &[u8]) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("livehps-pcap-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let path =
-        dir.join(format!("{:?}-{name}", std::thread::current().id()).replace(['(', ')'], ""));
+    let thread = format!("{:?}", std::thread::current().id()).replace(['(', ')'], "");
+    let path = std::env::temp_dir().join(format!(
+        "livehps-pcap-{}-{thread}-{name}",
+        std::process::id()
+    ));
     std::fs::write(&path, bytes).unwrap();
     path
 }

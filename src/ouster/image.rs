@@ -1,0 +1,153 @@
+//! A scan image's pixel buffer: a `Vec`-like owned slice whose first pixel starts a cache
+//! line.
+//!
+//! The decoder writes a packet's pixels as one run of 16 columns into each row of every
+//! image: 64 bytes of a 32-bit image, 32 of a 16-bit one. A row is 4 or 8 KiB wide, so when
+//! the image starts on a 64-byte boundary every such run lies within one cache line; from a
+//! plain `Vec` (the allocator's 16-byte alignment; large blocks start 16 bytes into a page)
+//! every 64-byte run and half the 32-byte ones straddled two lines, each store a split one.
+//! Measured in the decode bench, same binary and window, images 64-byte aligned against
+//! where `Vec` put them: all-channel DUAL decode ~15% faster (README, Performance).
+//!
+//! [`Image`] derefs to `[T]`, so reading and writing it is slice code; `to_vec` gives a
+//! `Vec` where one is needed.
+
+use std::fmt;
+use std::marker::PhantomData;
+use std::ops::{Deref, DerefMut};
+
+/// One cache line of pixels; the buffer is a `Vec` of these, so it is 64-byte aligned.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Line([u8; 64]);
+
+/// What an image may hold: plain integers, for which any bytes (zeros included) are a value.
+pub trait Pixel: Copy + Default + PartialEq + fmt::Debug + sealed::Sealed + 'static {}
+impl Pixel for u16 {}
+impl Pixel for u32 {}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for u16 {}
+    impl Sealed for u32 {}
+}
+
+/// A scan image: `len` pixels, zero when made, 64-byte aligned (see the module docs).
+#[derive(Clone)]
+pub struct Image<T: Pixel> {
+    lines: Vec<Line>,
+    len: usize,
+    _pixel: PhantomData<T>,
+}
+
+impl<T: Pixel> Image<T> {
+    /// `len` zero pixels.
+    pub fn zeroed(len: usize) -> Self {
+        let bytes = len
+            .checked_mul(size_of::<T>())
+            .expect("image size overflows usize");
+        Image {
+            lines: vec![Line([0; 64]); bytes.div_ceil(64)],
+            len,
+            _pixel: PhantomData,
+        }
+    }
+}
+
+impl<T: Pixel> Default for Image<T> {
+    /// No pixels (a channel the profile does not have).
+    fn default() -> Self {
+        Self::zeroed(0)
+    }
+}
+
+impl<T: Pixel> Deref for Image<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        // SAFETY: `lines` holds at least `len * size_of::<T>()` initialised bytes (`zeroed`
+        // sizes it so, and nothing resizes it), aligned to 64, which is more than `T` needs;
+        // `T` is u16 or u32 (sealed), for which every bit pattern is a value. An empty `Vec`'s
+        // pointer is dangling but aligned and non-null, which a zero-length slice allows.
+        unsafe { std::slice::from_raw_parts(self.lines.as_ptr().cast::<T>(), self.len) }
+    }
+}
+
+impl<T: Pixel> DerefMut for Image<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
+        // SAFETY: as in `deref`; `&mut self` makes the borrow unique, and any `T` written is
+        // valid bytes for `Line`.
+        unsafe { std::slice::from_raw_parts_mut(self.lines.as_mut_ptr().cast::<T>(), self.len) }
+    }
+}
+
+impl<T: Pixel> fmt::Debug for Image<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        fmt::Debug::fmt(&**self, f)
+    }
+}
+
+impl<T: Pixel> PartialEq for Image<T> {
+    fn eq(&self, other: &Self) -> bool {
+        **self == **other
+    }
+}
+
+impl<T: Pixel> Eq for Image<T> where T: Eq {}
+
+impl<T: Pixel> PartialEq<[T]> for Image<T> {
+    fn eq(&self, other: &[T]) -> bool {
+        **self == *other
+    }
+}
+
+impl<T: Pixel> PartialEq<Vec<T>> for Image<T> {
+    fn eq(&self, other: &Vec<T>) -> bool {
+        **self == **other
+    }
+}
+
+impl<T: Pixel> PartialEq<Image<T>> for Vec<T> {
+    fn eq(&self, other: &Image<T>) -> bool {
+        **self == **other
+    }
+}
+
+impl<T: Pixel> From<&[T]> for Image<T> {
+    fn from(pixels: &[T]) -> Self {
+        let mut img = Self::zeroed(pixels.len());
+        img.copy_from_slice(pixels);
+        img
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn images_are_zeroed_line_aligned_slices() {
+        for len in [0, 1, 15, 16, 17, 1000, 2048 * 128] {
+            let mut a = Image::<u32>::zeroed(len);
+            let mut b = Image::<u16>::zeroed(len);
+            assert_eq!((a.len(), b.len()), (len, len));
+            assert!(a.iter().all(|&v| v == 0) && b.iter().all(|&v| v == 0));
+            assert_eq!(a.as_ptr() as usize % 64, 0);
+            assert_eq!(b.as_ptr() as usize % 64, 0);
+            for (i, v) in a.iter_mut().enumerate() {
+                *v = i as u32 * 7;
+            }
+            for (i, v) in b.iter_mut().enumerate() {
+                *v = i as u16;
+            }
+            let c = a.clone();
+            assert_eq!(c, a);
+            assert_eq!(
+                c.to_vec(),
+                (0..len as u32).map(|i| i * 7).collect::<Vec<_>>()
+            );
+            assert!(b.iter().enumerate().all(|(i, &v)| v == i as u16));
+            assert_eq!(Image::from(&c[..]), a);
+            assert_eq!(c.to_vec(), c);
+        }
+    }
+}

@@ -16,10 +16,8 @@ use std::fmt;
 use std::marker::PhantomData;
 use std::ops::{Deref, DerefMut};
 
-/// One cache line of pixels; the buffer is a `Vec` of these, so it is 64-byte aligned.
-#[derive(Clone, Copy)]
-#[repr(C, align(64))]
-struct Line([u8; 64]);
+/// The alignment of an image's first pixel: a cache line.
+const ALIGN: usize = 64;
 
 /// What an image may hold: plain integers, for which any bytes (zeros included) are a value.
 pub trait Pixel: Copy + Default + PartialEq + fmt::Debug + sealed::Sealed + 'static {}
@@ -33,9 +31,14 @@ mod sealed {
 }
 
 /// A scan image: `len` pixels, zero when made, 64-byte aligned (see the module docs).
-#[derive(Clone)]
+///
+/// The pixels live in a zeroed byte buffer (`vec![0u8; n]`: calloc, which for a large
+/// fresh block writes nothing, the kernel's pages being zero), from its first 64-byte
+/// boundary on.
 pub struct Image<T: Pixel> {
-    lines: Vec<Line>,
+    bytes: Vec<u8>,
+    /// Where the pixels start in `bytes`: the first 64-byte aligned address.
+    offset: usize,
     len: usize,
     _pixel: PhantomData<T>,
 }
@@ -43,14 +46,25 @@ pub struct Image<T: Pixel> {
 impl<T: Pixel> Image<T> {
     /// `len` zero pixels.
     pub fn zeroed(len: usize) -> Self {
-        let bytes = len
+        let size = len
             .checked_mul(size_of::<T>())
+            .and_then(|b| b.checked_add(ALIGN - 1))
             .expect("image size overflows usize");
+        let bytes = vec![0u8; size];
+        let offset = (ALIGN - bytes.as_ptr() as usize % ALIGN) % ALIGN;
         Image {
-            lines: vec![Line([0; 64]); bytes.div_ceil(64)],
+            bytes,
+            offset,
             len,
             _pixel: PhantomData,
         }
+    }
+}
+
+impl<T: Pixel> Clone for Image<T> {
+    /// A new buffer (its alignment offset may differ), with the same pixels.
+    fn clone(&self) -> Self {
+        Self::from(&**self)
     }
 }
 
@@ -64,19 +78,25 @@ impl<T: Pixel> Default for Image<T> {
 impl<T: Pixel> Deref for Image<T> {
     type Target = [T];
     fn deref(&self) -> &[T] {
-        // SAFETY: `lines` holds at least `len * size_of::<T>()` initialised bytes (`zeroed`
-        // sizes it so, and nothing resizes it), aligned to 64, which is more than `T` needs;
-        // `T` is u16 or u32 (sealed), for which every bit pattern is a value. An empty `Vec`'s
-        // pointer is dangling but aligned and non-null, which a zero-length slice allows.
-        unsafe { std::slice::from_raw_parts(self.lines.as_ptr().cast::<T>(), self.len) }
+        // SAFETY: `bytes` holds `offset + len * size_of::<T>()` or more initialised bytes
+        // (`zeroed` sizes it with 63 to spare, `offset` is below 64, and nothing
+        // resizes it); `offset` makes the pointer 64-byte aligned, more than `T`
+        // needs; `T` is u16 or u32 (sealed), for which every bit pattern is a value. The
+        // buffer is never empty (63 spare bytes), so the pointer is into it.
+        unsafe { std::slice::from_raw_parts(self.bytes.as_ptr().add(self.offset).cast(), self.len) }
     }
 }
 
 impl<T: Pixel> DerefMut for Image<T> {
     fn deref_mut(&mut self) -> &mut [T] {
         // SAFETY: as in `deref`; `&mut self` makes the borrow unique, and any `T` written is
-        // valid bytes for `Line`.
-        unsafe { std::slice::from_raw_parts_mut(self.lines.as_mut_ptr().cast::<T>(), self.len) }
+        // valid bytes.
+        unsafe {
+            std::slice::from_raw_parts_mut(
+                self.bytes.as_mut_ptr().add(self.offset).cast(),
+                self.len,
+            )
+        }
     }
 }
 

@@ -169,6 +169,8 @@ pub struct ScanAssembler {
     has_current: bool,
     last_released: Option<u32>,
     fields: Fields,
+    /// Whether any packet's pixels were written (else the images are all zero, as made).
+    written_any: bool,
     pub stats: AssemblyStats,
 }
 
@@ -188,6 +190,7 @@ impl ScanAssembler {
             has_current: false,
             last_released: None,
             fields: Fields::All,
+            written_any: false,
             stats: AssemblyStats::default(),
         }
     }
@@ -198,7 +201,11 @@ impl ScanAssembler {
 
     /// Which channels to decode from now on; channels not decoded stay zero.
     pub fn set_fields(&mut self, fields: Fields) {
-        self.fields = fields;
+        let before = std::mem::replace(&mut self.fields, fields);
+        if before == fields || !self.written_any {
+            // Nothing decoded with other fields: the images hold no stale channels.
+            return;
+        }
         // Channels decoded before would otherwise keep stale pixels.
         for s in [&mut self.current, &mut self.done] {
             for v in [&mut s.range, &mut s.range2] {
@@ -330,6 +337,7 @@ impl ScanAssembler {
     }
 
     fn write_packet<T: AsRef<[u8]>>(&mut self, p: &LidarPacket<'_, T>) {
+        self.written_any = true;
         let w = self.current.w;
         self.current.packets += 1;
         self.current.header = LidarHeaderRepr::parse(p);
@@ -390,6 +398,60 @@ fn zero_runs<T: Copy + Default>(img: &mut [T], w: usize, runs: &[(usize, usize)]
         for &(start, len) in runs {
             if let Some(r) = row.get_mut(start..start + len) {
                 r.fill(T::default());
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ouster::emit::PacketEmitter;
+    use crate::ouster::metadata::synthetic_sensor;
+    use crate::ouster::packet::PixelRepr;
+
+    #[test]
+    fn switching_fields_after_decoding_clears_the_channels_no_longer_decoded() {
+        let profile = LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL;
+        let info = synthetic_sensor("OS-1-32", 32, "512x10", profile).unwrap();
+        let mut em = PacketEmitter::new(&info);
+        let mut a = ScanAssembler::new(&info);
+        // Fresh images are zero; choosing fields before any packet changes nothing.
+        a.set_fields(Fields::Range);
+        a.set_fields(Fields::All);
+        let px = |m: usize, b: usize| PixelRepr {
+            range: 1000 + 8 * (m + b) as u32,
+            range2: 2000,
+            signal: 7,
+            signal2: 8,
+            reflectivity: 9,
+            reflectivity2: 10,
+            near_ir: 16,
+        };
+        let mut scans = 0;
+        for f in 1..=2 {
+            let mut packets = Vec::new();
+            em.emit_frame(f, |m| m as u64, px, |p| packets.push(p.to_vec()));
+            let format = a.format().clone();
+            for p in &packets {
+                a.push(&LidarPacket::new_unchecked(&p[..], &format), |s| {
+                    assert!(s.complete);
+                    assert!(s.signal.iter().all(|&v| v == 7) && s.near_ir.iter().all(|&v| v == 16));
+                    scans += 1;
+                });
+            }
+        }
+        assert_eq!(scans, 2);
+        a.set_fields(Fields::Range);
+        for s in [&a.current, &a.done] {
+            for img in [
+                &s.signal,
+                &s.signal2,
+                &s.reflectivity,
+                &s.reflectivity2,
+                &s.near_ir,
+            ] {
+                assert!(img.iter().all(|&v| v == 0));
             }
         }
     }

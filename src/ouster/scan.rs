@@ -10,27 +10,29 @@
 //!
 //! Both scan buffers are allocated once; steady-state assembly allocates nothing.
 
+pub use super::image::{Image, Pixel};
 use super::metadata::SensorInfo;
 use super::packet::lidar::LidarPacket;
 use super::packet::{Channel, LidarHeaderRepr, LidarProfile, PacketFormat};
 use super::pixels::{BlockGeometry, write_block};
 pub use super::pixels::{Fields, MAX_COLUMNS_PER_PACKET};
 
-/// One scan's images, staggered (columns in measurement order), row-major H x W.
+/// One scan's images, staggered (columns in measurement order), row-major H x W; each
+/// image starts on a cache line ([`Image`]).
 #[derive(Debug, Clone)]
 pub struct LidarScan {
     pub w: usize,
     pub h: usize,
     pub frame_id: u32,
     /// Range in millimetres, first return.
-    pub range: Vec<u32>,
+    pub range: Image<u32>,
     /// Second return (dual profiles; empty otherwise).
-    pub range2: Vec<u32>,
-    pub signal: Vec<u16>,
-    pub signal2: Vec<u16>,
-    pub reflectivity: Vec<u16>,
-    pub reflectivity2: Vec<u16>,
-    pub near_ir: Vec<u16>,
+    pub range2: Image<u32>,
+    pub signal: Image<u16>,
+    pub signal2: Image<u16>,
+    pub reflectivity: Image<u16>,
+    pub reflectivity2: Image<u16>,
+    pub near_ir: Image<u16>,
     /// Per column: timestamp (ns), measurement id, status word, and whether it arrived.
     pub timestamp: Vec<u64>,
     pub measurement_id: Vec<u16>,
@@ -55,21 +57,29 @@ impl LidarScan {
             w,
             h,
             frame_id: 0,
-            range: vec![0; n],
-            range2: if dual { vec![0; n] } else { Vec::new() },
-            signal: if has(Channel::Signal) {
-                vec![0; n]
+            range: Image::zeroed(n),
+            range2: if dual {
+                Image::zeroed(n)
             } else {
-                Vec::new()
+                Image::default()
+            },
+            signal: if has(Channel::Signal) {
+                Image::zeroed(n)
+            } else {
+                Image::default()
             },
             signal2: if has(Channel::Signal2) {
-                vec![0; n]
+                Image::zeroed(n)
             } else {
-                Vec::new()
+                Image::default()
             },
-            reflectivity: vec![0; n],
-            reflectivity2: if dual { vec![0; n] } else { Vec::new() },
-            near_ir: vec![0; n],
+            reflectivity: Image::zeroed(n),
+            reflectivity2: if dual {
+                Image::zeroed(n)
+            } else {
+                Image::default()
+            },
+            near_ir: Image::zeroed(n),
             timestamp: vec![0; w],
             measurement_id: vec![0; w],
             status: vec![0; w],
@@ -159,6 +169,8 @@ pub struct ScanAssembler {
     has_current: bool,
     last_released: Option<u32>,
     fields: Fields,
+    /// Whether any packet's pixels were written (else the images are all zero, as made).
+    written_any: bool,
     pub stats: AssemblyStats,
 }
 
@@ -178,6 +190,7 @@ impl ScanAssembler {
             has_current: false,
             last_released: None,
             fields: Fields::All,
+            written_any: false,
             stats: AssemblyStats::default(),
         }
     }
@@ -188,7 +201,11 @@ impl ScanAssembler {
 
     /// Which channels to decode from now on; channels not decoded stay zero.
     pub fn set_fields(&mut self, fields: Fields) {
-        self.fields = fields;
+        let before = std::mem::replace(&mut self.fields, fields);
+        if before == fields || !self.written_any {
+            // Nothing decoded with other fields: the images hold no stale channels.
+            return;
+        }
         // Channels decoded before would otherwise keep stale pixels.
         for s in [&mut self.current, &mut self.done] {
             for v in [&mut s.range, &mut s.range2] {
@@ -320,6 +337,7 @@ impl ScanAssembler {
     }
 
     fn write_packet<T: AsRef<[u8]>>(&mut self, p: &LidarPacket<'_, T>) {
+        self.written_any = true;
         let w = self.current.w;
         self.current.packets += 1;
         self.current.header = LidarHeaderRepr::parse(p);
@@ -380,6 +398,60 @@ fn zero_runs<T: Copy + Default>(img: &mut [T], w: usize, runs: &[(usize, usize)]
         for &(start, len) in runs {
             if let Some(r) = row.get_mut(start..start + len) {
                 r.fill(T::default());
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ouster::emit::PacketEmitter;
+    use crate::ouster::metadata::synthetic_sensor;
+    use crate::ouster::packet::PixelRepr;
+
+    #[test]
+    fn switching_fields_after_decoding_clears_the_channels_no_longer_decoded() {
+        let profile = LidarProfile::RNG19_RFL8_SIG16_NIR16_DUAL;
+        let info = synthetic_sensor("OS-1-32", 32, "512x10", profile).unwrap();
+        let mut em = PacketEmitter::new(&info);
+        let mut a = ScanAssembler::new(&info);
+        // Fresh images are zero; choosing fields before any packet changes nothing.
+        a.set_fields(Fields::Range);
+        a.set_fields(Fields::All);
+        let px = |m: usize, b: usize| PixelRepr {
+            range: 1000 + 8 * (m + b) as u32,
+            range2: 2000,
+            signal: 7,
+            signal2: 8,
+            reflectivity: 9,
+            reflectivity2: 10,
+            near_ir: 16,
+        };
+        let mut scans = 0;
+        for f in 1..=2 {
+            let mut packets = Vec::new();
+            em.emit_frame(f, |m| m as u64, px, |p| packets.push(p.to_vec()));
+            let format = a.format().clone();
+            for p in &packets {
+                a.push(&LidarPacket::new_unchecked(&p[..], &format), |s| {
+                    assert!(s.complete);
+                    assert!(s.signal.iter().all(|&v| v == 7) && s.near_ir.iter().all(|&v| v == 16));
+                    scans += 1;
+                });
+            }
+        }
+        assert_eq!(scans, 2);
+        a.set_fields(Fields::Range);
+        for s in [&a.current, &a.done] {
+            for img in [
+                &s.signal,
+                &s.signal2,
+                &s.reflectivity,
+                &s.reflectivity2,
+                &s.near_ir,
+            ] {
+                assert!(img.iter().all(|&v| v == 0));
             }
         }
     }

@@ -4,16 +4,17 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 py=${PYTHON:-../.venv-anny/bin/python}
-PYTHONPATH=. "$py" -m livehps_train card runs/edge4 --out ../models/README.md \
-  --f32-eval runs/edge4/eval-f32/final.json --int8-eval runs/edge4/eval-int8/final.json \
-  --other "LIP (equal budget)=runs/cmp-lip" \
-          "LiveHPS edge (equal budget)=runs/cmp-livehps-rs" \
+PYTHONPATH=. "$py" -m livehps_train card runs/edge6 --out ../models/README.md \
+  --f32-eval runs/edge6/eval-f32/final.json --int8-eval runs/edge6/eval-int8/final.json \
+  --other "LIP (full budget)=runs/full-lip" \
+          "LIP (equal budget)=runs/cmp-lip" \
+          "LiveHPS edge, with VAD (equal budget)=runs/cmp-livehps-rs" \
           "Average translation (equal budget)=runs/cmp-average-rs" \
           "w/o root from skeleton (equal budget)=runs/cmp-livehps-pm" \
           "w/o root from skeleton, w/o frame-level pose path (equal budget)=runs/cmp-livehps" \
           "w/o CPO (equal budget)=runs/cmp-no-cpo-rs" \
+          "w/o VAD (equal budget)=runs/cmp-no-vad-rs" \
           "w/o VAD, w/o both pose additions (equal budget)=runs/cmp-no-vad" \
-          "w/o CPO, w/o both pose additions (equal budget)=runs/cmp-no-cpo" \
   --file "livehps-edge-f32.onnx=edge preset, f32, one file (input points [B,32,256,3] centred per frame in the canonical heading frame)" \
          "livehps-edge-int8.onnx=the same, static int8 QDQ (onnxruntime quantize_static, MinMax on training windows; loads in tract but runs slower there than f32, so the daemon uses f32)" \
          "livehps-edge-f32.encoder.onnx=streaming: per-frame encoder points [N,256,3] -> frame_feature, point_tokens (export --stream)" \

@@ -280,13 +280,7 @@ fn prefetch_row(s: &LidarScan, o: usize, ahead: Option<(usize, usize)>, all: boo
     prefetch_run(&s.range, o + first, o + last);
     prefetch_run(&s.range2, o + first, o + last);
     if all {
-        for img in [
-            &s.signal,
-            &s.signal2,
-            &s.reflectivity,
-            &s.reflectivity2,
-            &s.near_ir,
-        ] {
+        for img in s.images16() {
             prefetch_run(img, o + first, o + last);
         }
     }

@@ -49,6 +49,29 @@ pub struct LidarScan {
 }
 
 impl LidarScan {
+    /// The 16-bit images (signal, reflectivity, near-IR, second returns), for the loops that
+    /// treat every channel but range alike (clearing, prefetching, checks).
+    pub fn images16(&self) -> [&Image<u16>; 5] {
+        [
+            &self.signal,
+            &self.signal2,
+            &self.reflectivity,
+            &self.reflectivity2,
+            &self.near_ir,
+        ]
+    }
+
+    /// [`Self::images16`], writable.
+    pub fn images16_mut(&mut self) -> [&mut Image<u16>; 5] {
+        [
+            &mut self.signal,
+            &mut self.signal2,
+            &mut self.reflectivity,
+            &mut self.reflectivity2,
+            &mut self.near_ir,
+        ]
+    }
+
     pub fn new(w: usize, h: usize, profile: LidarProfile) -> LidarScan {
         let n = w * h;
         let dual = profile.is_dual();
@@ -211,13 +234,7 @@ impl ScanAssembler {
             for v in [&mut s.range, &mut s.range2] {
                 v.fill(0);
             }
-            for v in [
-                &mut s.signal,
-                &mut s.signal2,
-                &mut s.reflectivity,
-                &mut s.reflectivity2,
-                &mut s.near_ir,
-            ] {
+            for v in s.images16_mut() {
                 v.fill(0);
             }
         }
@@ -325,13 +342,7 @@ impl ScanAssembler {
         let zero = |img: &mut [u32]| zero_runs(img, w, &self.unwritten);
         zero(&mut s.range);
         zero(&mut s.range2);
-        for v in [
-            &mut s.signal,
-            &mut s.signal2,
-            &mut s.reflectivity,
-            &mut s.reflectivity2,
-            &mut s.near_ir,
-        ] {
+        for v in s.images16_mut() {
             zero_runs(v, w, &self.unwritten);
         }
     }
@@ -444,13 +455,7 @@ mod tests {
         assert_eq!(scans, 2);
         a.set_fields(Fields::Range);
         for s in [&a.current, &a.done] {
-            for img in [
-                &s.signal,
-                &s.signal2,
-                &s.reflectivity,
-                &s.reflectivity2,
-                &s.near_ir,
-            ] {
+            for img in s.images16() {
                 assert!(img.iter().all(|&v| v == 0));
             }
         }

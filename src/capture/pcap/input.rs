@@ -21,10 +21,16 @@ use std::ptr::NonNull;
 /// `Mapped::prefetch`): a third of a DUAL lidar packet's fragments.
 const PREFETCH_AHEAD: usize = 8 << 10;
 
+/// How many bytes of the mapping are entered into the page tables at once, ahead of the
+/// read position (see `Mapped::populate`): a few dozen lidar packets.
+const POPULATE_WINDOW: usize = 1 << 20;
+
 /// A read-only private mapping of a whole file, unmapped on drop.
 struct Map {
     ptr: NonNull<u8>,
     len: usize,
+    /// The system's page size (a power of two).
+    page: usize,
 }
 
 // SAFETY: the mapping is read-only memory owned by this value alone; reading it from any
@@ -61,9 +67,16 @@ impl Map {
         // SAFETY: `p..p + len` is the mapping just made. The advice (read ahead, drop pages
         // behind) changes no contents, and failing to take it is harmless.
         unsafe { libc::madvise(p, len, libc::MADV_SEQUENTIAL) };
+        // SAFETY: sysconf reads a constant of the system.
+        let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
+        let page = usize::try_from(page)
+            .ok()
+            .filter(|p| p.is_power_of_two())
+            .unwrap_or(4096);
         Some(Map {
             ptr: NonNull::new(p.cast())?,
             len,
+            page,
         })
     }
 
@@ -87,6 +100,9 @@ impl Drop for Map {
 struct Mapped {
     map: Map,
     pos: usize,
+    /// The mapping up to here has been populated (`populate`); the whole mapping once
+    /// populating is found unsupported.
+    populated: usize,
     /// The file, kept to read what was appended after it was mapped.
     file: File,
     /// Set once reading goes past the end of the mapping in a file that has grown.
@@ -94,6 +110,38 @@ struct Mapped {
 }
 
 impl Mapped {
+    /// Before `n` bytes are read at `pos`: makes sure the page tables map them, and up to
+    /// [`POPULATE_WINDOW`] beyond, with one `madvise(MADV_POPULATE_READ)` per window. A
+    /// mapping starts with no page mapped, and each first touch of its pages would otherwise
+    /// be a page fault (the kernel maps 16 pages around it): per DUAL lidar packet two
+    /// exceptions into the kernel, measured as ~8% of file -> scans on the decode bench
+    /// (LEGACY; a virtual machine, where exceptions cost more). Populating a window in one
+    /// call does the same mapping work without them, and only for what is about to be read,
+    /// so a capture of many gigabytes is not read in at open (as `MAP_POPULATE` would). The
+    /// advice changes no contents; kernels before 5.14 refuse it (EINVAL), and then pages are
+    /// faulted in as before.
+    #[inline]
+    fn populate(&mut self, n: usize) {
+        if self.pos + n <= self.populated {
+            return;
+        }
+        let from = self.populated.max(self.pos) & !(self.map.page - 1);
+        let to = (self.pos + n + POPULATE_WINDOW).min(self.map.len);
+        // SAFETY: `from..to` lies within the mapping (`from` page-aligned, as the mapping's
+        // start is), which stays mapped while `self.map` lives; populating reads nothing
+        // into the program and writes nothing.
+        let r = unsafe {
+            libc::madvise(
+                self.map.ptr.as_ptr().add(from).cast(),
+                to - from,
+                libc::MADV_POPULATE_READ,
+            )
+        };
+        // Refused (an old kernel) or failed part way (an I/O error, a file cut short): stop
+        // asking; reading the pages faults them in, or reports the error, as without it.
+        self.populated = if r == 0 { to } else { self.map.len };
+    }
+
     /// Before `n` bytes are read at `pos`: asks for the bytes `PREFETCH_AHEAD` further on.
     /// The first read of a capture's bytes comes from memory (the page cache), and without
     /// this the copy out of the mapping waits for each line (the hardware prefetcher stops at
@@ -171,6 +219,7 @@ impl<R: Read> Input<R> {
     pub(super) fn read_record(&mut self, n: usize, capacity: usize) -> io::Result<usize> {
         if let Kind::Mapped(m) = &mut self.kind {
             if m.tail.is_none() && m.pos + n <= m.map.len {
+                m.populate(n);
                 m.prefetch(n);
                 self.record = Record::Mapped(m.pos..m.pos + n);
                 m.pos += n;
@@ -232,6 +281,7 @@ impl Input<BufReader<File>> {
                 kind: Kind::Mapped(Box::new(Mapped {
                     map,
                     pos: 0,
+                    populated: 0,
                     file,
                     tail: None,
                 })),
@@ -265,6 +315,7 @@ fn read_full<R: Read>(kind: &mut Kind<R>, buf: &mut [u8]) -> io::Result<usize> {
     let mut n = 0;
     if let Kind::Mapped(m) = kind {
         if m.tail.is_none() {
+            m.populate(buf.len().min(m.map.len - m.pos));
             m.prefetch(buf.len());
             let bytes = m.map.bytes();
             let k = buf.len().min(bytes.len() - m.pos);

@@ -381,25 +381,25 @@ impl Reassembler {
         more: bool,
         data: &[u8],
     ) -> Outcome {
+        // One pass over the slots: free the one handed out last time, expire the timed out,
+        // and find the datagram this fragment belongs to (a slot still busy after the check).
+        let mut found = None;
         for i in 0..self.slots.len() {
             let s = &self.slots[i];
-            if s.state == State::Done {
-                self.slots[i].state = State::Free;
-            } else if s.state == State::Busy
-                && timestamp_ns.saturating_sub(s.first_ts) > self.timeout_ns
-            {
-                self.drop_slot(i);
+            match s.state {
+                State::Done => self.slots[i].state = State::Free,
+                State::Busy if timestamp_ns.saturating_sub(s.first_ts) > self.timeout_ns => {
+                    self.drop_slot(i)
+                }
+                State::Busy if found.is_none() && s.key == key => found = Some(i),
+                _ => {}
             }
         }
         let end = offset + data.len();
         if end > Self::MAX_DATAGRAM || (more && !data.len().is_multiple_of(8)) {
             return Outcome::Malformed;
         }
-        let i = match self
-            .slots
-            .iter()
-            .position(|s| s.state == State::Busy && s.key == key)
-        {
+        let i = match found {
             Some(i) => i,
             None => self.take_slot(key, timestamp_ns),
         };

@@ -183,15 +183,18 @@ mod col_field {
 pub const LEGACY_STATUS_VALID: u32 = 0xffff_ffff;
 
 impl<'a> Column<'a> {
+    #[inline]
     pub fn timestamp(&self) -> u64 {
         le::u64_at(self.bytes, col_field::TIMESTAMP.start)
     }
 
+    #[inline]
     pub fn measurement_id(&self) -> u16 {
         le::u16_at(self.bytes, col_field::MEASUREMENT_ID)
     }
 
     /// The column status: the legacy 32-bit word after the pixels, or the 16-bit header word.
+    #[inline]
     pub fn status(&self) -> u32 {
         if self.format.profile == LidarProfile::Legacy {
             le::u32_at(self.bytes, self.format.col_size - 4)
@@ -201,6 +204,7 @@ impl<'a> Column<'a> {
     }
 
     /// Whether the column carries data (legacy: all status bits set; others: bit 0).
+    #[inline]
     pub fn is_valid(&self) -> bool {
         if self.format.profile == LidarProfile::Legacy {
             self.status() == LEGACY_STATUS_VALID

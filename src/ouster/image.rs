@@ -61,6 +61,42 @@ impl<T: Pixel> Image<T> {
     }
 }
 
+impl<T: Pixel> Image<T> {
+    /// Has the kernel back the image with memory now (`madvise(MADV_POPULATE_WRITE)`), so
+    /// that the first frames decoded into it do not stop on a page fault per 4 KiB first
+    /// written (~1,300 per pair of all-channel single-return scans at 2048 x 128): one call
+    /// instead of an exception per page, at construction, off the packet path. Contents are
+    /// unchanged (zero). Small images (from the heap, their pages already mapped) are left
+    /// alone; where the kernel refuses the advice (before 5.14) pages are faulted in on first
+    /// write as before.
+    pub fn prefault(&mut self) {
+        const SMALL: usize = 64 << 10;
+        let bytes = self.len * size_of::<T>();
+        if bytes < SMALL {
+            return;
+        }
+        // SAFETY: sysconf reads a constant of the system.
+        let page = match usize::try_from(unsafe { libc::sysconf(libc::_SC_PAGESIZE) }) {
+            Ok(p) if p.is_power_of_two() => p,
+            _ => return,
+        };
+        let start = self.bytes.as_ptr() as usize + self.offset;
+        let from = start.next_multiple_of(page);
+        let to = (start + bytes) & !(page - 1);
+        if to > from {
+            // SAFETY: `from..to` is whole pages inside this image's buffer, owned by `self`;
+            // populating keeps their contents and touches nothing outside them.
+            unsafe {
+                libc::madvise(
+                    from as *mut libc::c_void,
+                    to - from,
+                    libc::MADV_POPULATE_WRITE,
+                )
+            };
+        }
+    }
+}
+
 impl<T: Pixel> Clone for Image<T> {
     /// A new buffer (its alignment offset may differ), with the same pixels.
     fn clone(&self) -> Self {
@@ -168,6 +204,8 @@ mod tests {
             assert!(b.iter().enumerate().all(|(i, &v)| v == i as u16));
             assert_eq!(Image::from(&c[..]), a);
             assert_eq!(c.to_vec(), c);
+            a.prefault();
+            assert_eq!(a, c, "prefaulting keeps the pixels");
         }
     }
 }

@@ -223,7 +223,19 @@ impl ScanAssembler {
     }
 
     /// Which channels to decode from now on; channels not decoded stay zero.
+    ///
+    /// The images these fields write are backed with memory here ([`Image::prefault`]): a
+    /// daemon makes its decoder once, and its first scans then take no page faults.
     pub fn set_fields(&mut self, fields: Fields) {
+        for s in [&mut self.current, &mut self.done] {
+            s.range.prefault();
+            s.range2.prefault();
+            if fields == Fields::All {
+                for v in s.images16_mut() {
+                    v.prefault();
+                }
+            }
+        }
         let before = std::mem::replace(&mut self.fields, fields);
         if before == fields || !self.written_any {
             // Nothing decoded with other fields: the images hold no stale channels.

@@ -7,6 +7,8 @@
 //!   ScanBatcher reads its list of them) validated and assembled into scans by one long-lived
 //!   decoder: the daemon's path after the socket; every channel, and range only (what the
 //!   daemon decodes);
+//! - floor: the same packets in memory merely read once (a sum of their u64 lanes): the
+//!   bound for any decoder that must read every byte, as a CRC check does;
 //! - pcap: file -> datagrams (fragment reassembly) -> scans, the same path ouster-sdk takes;
 //! - xyz: range image -> points through the lookup table;
 //! - ouster-sdk (Python API, C++ core) over the same files, when `.venv` has it.
@@ -165,6 +167,25 @@ fn decode_rate(p: &Prepared, fields: Fields) -> f64 {
     })
 }
 
+/// The floor for the in-memory decode: packets/s of merely reading every byte of the same
+/// packets once (a sum of their u64 lanes), the same way round, best of 5. A decoder that
+/// checks a CRC over every byte cannot beat it; one near it is bound by memory, not work.
+fn floor_rate(p: &Prepared) -> f64 {
+    best_of(5, || {
+        let n: usize = p.frames.iter().map(Vec::len).sum();
+        let t = Instant::now();
+        for pk in p.frames.iter().flatten() {
+            let (lanes, rest) = pk.as_chunks::<8>();
+            let mut sum = rest.iter().fold(0u64, |a, b| a.wrapping_add(u64::from(*b)));
+            for l in lanes {
+                sum = sum.wrapping_add(u64::from_le_bytes(*l));
+            }
+            black_box(sum);
+        }
+        n as f64 / t.elapsed().as_secs_f64()
+    })
+}
+
 fn pcap_rate(p: &Prepared, fields: Fields) -> (f64, usize) {
     let mut scans = 0;
     let r = best_of(5, || {
@@ -252,7 +273,7 @@ fn main() {
         "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates per CPU-second, best of 5"
     );
     println!(
-        "{:<28} {:>11} {:>7} {:>10} {:>7} {:>11} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
+        "{:<28} {:>11} {:>7} {:>10} {:>7} {:>11} {:>6} {:>10} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",
         "profile",
         "decode p/s",
         "x line",
@@ -260,6 +281,7 @@ fn main() {
         "x line",
         "sdk p/s",
         "ratio",
+        "floor p/s",
         "pcap p/s",
         "sdk pcap",
         "ratio",
@@ -278,6 +300,7 @@ fn main() {
         let p = prepare(profile, &dir);
         let dec = decode_rate(&p, Fields::All);
         let dec_range = decode_rate(&p, Fields::Range);
+        let floor = floor_rate(&p);
         let (pcap, scans) = pcap_rate(&p, Fields::All);
         assert_eq!(scans, FRAMES as usize, "{profile:?}: every frame decodes");
         let (pcap_range, scans) = pcap_rate(&p, Fields::Range);
@@ -311,7 +334,7 @@ fn main() {
         let ours_pts = 1.0 / (pkts_per_scan / pcap / pts_per_scan + 1.0 / xyz);
         let ours_pts_range = 1.0 / (pkts_per_scan / pcap_range / pts_per_scan + 1.0 / xyz);
         println!(
-            "{:<28} {:>11.0} {:>6.0}x {:>10.0} {:>6.0}x {:>11} {:>6} {:>10.0} {:>10} {:>6} {:>10.3e} {:>10} {:>6} {:>10.3e} {:>10} {:>6}",
+            "{:<28} {:>11.0} {:>6.0}x {:>10.0} {:>6.0}x {:>11} {:>6} {:>10.0} {:>10.0} {:>10} {:>6} {:>10.3e} {:>10} {:>6} {:>10.3e} {:>10} {:>6}",
             profile.name(),
             dec,
             dec / LINE_RATE,
@@ -319,6 +342,7 @@ fn main() {
             dec_range / LINE_RATE,
             num(sd),
             ratio(dec, sd),
+            floor,
             pcap,
             num(sp),
             ratio(pcap, sp),
@@ -332,6 +356,9 @@ fn main() {
     }
     println!(
         "decode: packets in memory -> scans, every channel (ours checks CRCs where the profile has one; sdk: ScanBatcher, no CRC)"
+    );
+    println!(
+        "floor: packets in memory merely read once (u64 sum), the bound for any decoder that reads (CRCs) every byte"
     );
     println!(
         "range: the same, range images only (DecodeOptions::fields = Range, what the daemon runs)"

@@ -114,8 +114,9 @@ impl Mapped {
     /// [`POPULATE_WINDOW`] beyond, with one `madvise(MADV_POPULATE_READ)` per window. A
     /// mapping starts with no page mapped, and each first touch of its pages would otherwise
     /// be a page fault (the kernel maps 16 pages around it): per DUAL lidar packet two
-    /// exceptions into the kernel, measured as ~8% of file -> scans on the decode bench
-    /// (LEGACY; a virtual machine, where exceptions cost more). Populating a window in one
+    /// exceptions into the kernel. Measured with `examples/pcap_profile` (file -> scans
+    /// alone, a virtual machine): 0-6% faster, the mapping work itself (~20% of the time)
+    /// being unchanged, as it is for any reader of a mapping. Populating a window in one
     /// call does the same mapping work without them, and only for what is about to be read,
     /// so a capture of many gigabytes is not read in at open (as `MAP_POPULATE` would). The
     /// advice changes no contents; kernels before 5.14 refuse it (EINVAL), and then pages are

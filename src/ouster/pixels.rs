@@ -296,21 +296,12 @@ fn put<T, const N: usize>(img: &mut [T], o: usize, v: impl Fn(usize) -> T) {
     }
 }
 
-/// Prefetches the first and last line of `img[first..=last]` (nothing for an empty image),
-/// each once, and neither where it is the line of `img[first - 1]`, which the current run
-/// writes (a 16-bit image's run of 16 is half a line: every other packet's next run is in the
-/// line being written). Fewer prefetch instructions for the same lines.
+/// Prefetches the first and last line of `img[first..=last]` (nothing for an empty image).
 #[inline(always)]
 fn prefetch_run<T>(img: &[T], first: usize, last: usize) {
     if let (Some(a), Some(b)) = (img.get(first), img.get(last)) {
-        let line = |v: &T| (v as *const T as usize) / 64;
-        let written = first.checked_sub(1).and_then(|i| img.get(i)).map(line);
-        if written != Some(line(a)) {
-            prefetch(a);
-        }
-        if line(b) != line(a) {
-            prefetch(b);
-        }
+        prefetch(a);
+        prefetch(b);
     }
 }
 

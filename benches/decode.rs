@@ -132,14 +132,23 @@ fn prepare(profile: LidarProfile, dir: &Path) -> Prepared {
     }
 }
 
-/// Best of several timed runs of `f`, which returns the work it did.
+/// The fastest of the timed runs of `f`, which returns its rate: at least `runs` runs and
+/// at least `MIN_SECONDS` of CPU time, the same rule as the ouster-sdk side
+/// (benches/ouster_sdk_rate.py, `--min-seconds`), so both sides get a like number of tries
+/// at a quiet moment of a shared machine.
 fn best_of(runs: usize, mut f: impl FnMut() -> f64) -> f64 {
+    let start = Instant::now();
     let mut best = 0.0f64;
-    for _ in 0..runs {
+    let mut done = 0;
+    while done < runs || start.elapsed().as_secs_f64() < MIN_SECONDS {
         best = best.max(f());
+        done += 1;
     }
     best
 }
+
+/// CPU seconds each rate is measured for, at least (the SDK side's `--min-seconds` default).
+const MIN_SECONDS: f64 = 1.0;
 
 fn decode_rate(p: &Prepared, fields: Fields) -> f64 {
     let opts = DecodeOptions {
@@ -168,7 +177,7 @@ fn decode_rate(p: &Prepared, fields: Fields) -> f64 {
 }
 
 /// The floor for the in-memory decode: packets/s of merely reading every byte of the same
-/// packets once (a sum of their u64 lanes), the same way round, best of 5. A decoder that
+/// packets once (a sum of their u64 lanes), the same way round, the best run (`best_of`). A decoder that
 /// checks a CRC over every byte cannot beat it; one near it is bound by memory, not work.
 fn floor_rate(p: &Prepared) -> f64 {
     best_of(5, || {
@@ -270,7 +279,7 @@ fn main() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/bench-decode");
     std::fs::create_dir_all(&dir).expect("bench dir");
     println!(
-        "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates per CPU-second, best of 5"
+        "OS1-128 2048x10, {FRAMES} frames per profile, one core (cpu {cpu:?}); rates per CPU-second, the best run of >= 5 and >= 1 s (sdk: >= 3 and >= 1 s)"
     );
     println!(
         "{:<28} {:>11} {:>7} {:>10} {:>7} {:>11} {:>6} {:>10} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6} {:>10} {:>10} {:>6}",

@@ -16,7 +16,7 @@ def main(argv=None) -> int:
     t.add_argument("--data", required=True)
     t.add_argument("--out", required=True)
     t.add_argument("--preset", default="edge", choices=["paper", "edge", "tiny"])
-    t.add_argument("--variant", default="livehps", help="livehps, no-vad, no-cpo, average, lip")
+    t.add_argument("--variant", default="livehps", help="livehps, no-vad, no-cpo, average, average-no-vad, lip")
     t.add_argument("--epochs", type=int, default=30)
     t.add_argument("--steps", type=int, default=0, help="exact optimizer steps (overrides --epochs)")
     t.add_argument("--vad-epochs", type=int, default=3)

@@ -58,5 +58,7 @@ VARIANTS: dict[str, tuple[dict, bool]] = {
     "no-vad": ({}, False),
     "no-cpo": ({"use_cpo": False}, True),
     "average": ({"translation": "average"}, True),
+    # The point mean in the design as shipped (trained without VAD).
+    "average-no-vad": ({"translation": "average"}, False),
     "lip": ({"arch": "lip"}, False),
 }

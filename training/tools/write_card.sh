@@ -4,12 +4,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 py=${PYTHON:-../.venv-anny/bin/python}
-PYTHONPATH=. "$py" -m livehps_train card runs/edge6 --out ../models/README.md \
-  --f32-eval runs/edge6/eval-f32/final.json --int8-eval runs/edge6/eval-int8/final.json \
+PYTHONPATH=. "$py" -m livehps_train card runs/full-novad --out ../models/README.md \
+  --f32-eval runs/full-novad/eval-f32/final.json --int8-eval runs/full-novad/eval-int8/final.json \
   --other "LIP (full budget)=runs/full-lip" \
+          "previous release edge6 (edge4 fine-tuned w/o VAD, 10,000 main steps in five stages)=runs/edge6" \
           "LIP (equal budget)=runs/cmp-lip" \
           "LiveHPS edge, with VAD (equal budget)=runs/cmp-livehps-rs" \
           "Average translation (equal budget)=runs/cmp-average-rs" \
+          "Average translation, w/o VAD (equal budget)=runs/cmp-average-no-vad" \
           "w/o root from skeleton (equal budget)=runs/cmp-livehps-pm" \
           "w/o root from skeleton, w/o frame-level pose path (equal budget)=runs/cmp-livehps" \
           "w/o CPO (equal budget)=runs/cmp-no-cpo-rs" \

@@ -17,6 +17,7 @@ pub mod ipc;
 pub mod mocap;
 pub mod npy;
 pub mod ouster;
+pub mod pages;
 pub mod perception;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod pipeline;

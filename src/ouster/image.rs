@@ -75,10 +75,8 @@ impl<T: Pixel> Image<T> {
         if bytes < SMALL {
             return;
         }
-        // SAFETY: sysconf reads a constant of the system.
-        let page = match usize::try_from(unsafe { libc::sysconf(libc::_SC_PAGESIZE) }) {
-            Ok(p) if p.is_power_of_two() => p,
-            _ => return,
+        let Some(page) = crate::pages::size() else {
+            return;
         };
         let start = self.bytes.as_ptr() as usize + self.offset;
         let from = start.next_multiple_of(page);

@@ -67,12 +67,7 @@ impl Map {
         // SAFETY: `p..p + len` is the mapping just made. The advice (read ahead, drop pages
         // behind) changes no contents, and failing to take it is harmless.
         unsafe { libc::madvise(p, len, libc::MADV_SEQUENTIAL) };
-        // SAFETY: sysconf reads a constant of the system.
-        let page = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
-        let page = usize::try_from(page)
-            .ok()
-            .filter(|p| p.is_power_of_two())
-            .unwrap_or(4096);
+        let page = crate::pages::size().unwrap_or(4096);
         Some(Map {
             ptr: NonNull::new(p.cast())?,
             len,

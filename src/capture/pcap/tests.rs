@@ -28,6 +28,19 @@ fn pattern(n: usize, seed: u8) -> Vec<u8> {
         .collect()
 }
 
+/// Writes `n` UDP datagrams, datagram `k` at time `k`: `pattern(first + k * step, k)`.
+fn write_patterns(w: &mut PcapWriter<Vec<u8>>, n: u8, first: usize, step: usize) {
+    for k in 0..n {
+        w.write_udp(
+            u64::from(k),
+            addr("192.0.2.10:7502"),
+            addr("192.0.2.1:7502"),
+            &pattern(first + usize::from(k) * step, k),
+        )
+        .unwrap();
+    }
+}
+
 /// Reads everything; the error, if any, is what stopped it.
 fn drain<R: Read>(r: &mut PcapReader<R>) -> (Vec<Owned>, Option<CaptureError>) {
     let mut out = Vec::new();
@@ -97,15 +110,7 @@ fn temp_file(name: &str, bytes: &[u8]) -> PathBuf {
 #[test]
 fn a_file_is_mapped_and_a_pipe_is_read() {
     let mut w = writer(TsResolution::Nano);
-    for k in 0..5u8 {
-        w.write_udp(
-            u64::from(k),
-            addr("192.0.2.10:7502"),
-            addr("192.0.2.1:7502"),
-            &pattern(100 + usize::from(k) * 3000, k),
-        )
-        .unwrap();
-    }
+    write_patterns(&mut w, 5, 100, 3000);
     let bytes = w.finish().unwrap();
     let file = temp_file("mapped.pcap", &bytes);
     let r = PcapReader::open(&file).unwrap();
@@ -649,15 +654,7 @@ fn a_garbage_record_length_stops_with_the_byte_offset() {
 fn randomly_corrupted_files_never_panic() {
     let mut w = writer(TsResolution::Nano);
     let mut fb = builder();
-    for k in 0..6u8 {
-        w.write_udp(
-            u64::from(k),
-            addr("192.0.2.10:7502"),
-            addr("192.0.2.1:7502"),
-            &pattern(200 + usize::from(k) * 700, k),
-        )
-        .unwrap();
-    }
+    write_patterns(&mut w, 6, 200, 700);
     for f in frames(
         &mut fb,
         addr("[fd00::1]:1"),

@@ -1,10 +1,12 @@
-//! Profiling aid for the pcap -> scans path of `cargo bench --bench decode`: replays the
-//! captures that bench wrote (target/bench-decode) many times, nothing else, so `perf` sees
-//! only this path. Usage: pcap_profile PROFILE [passes] [range]; REUSE=1 keeps one
-//! SensorSet for every pass (a daemon's steady state) instead of a new one per pass.
+//! Profiling aid for the decode paths of `cargo bench --bench decode`: replays the captures
+//! that bench wrote (target/bench-decode) many times, nothing else, so `perf` sees only this
+//! path. Usage: pcap_profile PROFILE [passes] [range]; REUSE=1 keeps one SensorSet for every
+//! pass (a daemon's steady state) instead of a new one per pass; MEMORY=1 reads the capture's
+//! lidar datagrams into memory once and decodes them from there (the bench's in-memory
+//! decode, one decoder kept).
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::{DatagramSource, Next};
-use livehps::ouster::decoder::DecodeOptions;
+use livehps::ouster::decoder::{DecodeOptions, SensorDecoder};
 use livehps::ouster::metadata::SensorInfo;
 use livehps::ouster::scan::Fields;
 use livehps::ouster::sensors::SensorSet;
@@ -26,6 +28,9 @@ fn main() {
         fields,
         ..DecodeOptions::default()
     };
+    if std::env::var_os("MEMORY").is_some() {
+        return in_memory(&name, &pcap, info, opts, passes);
+    }
     let mut kept = SensorSet::new(vec![info.clone()], opts).expect("set");
     let mut best = 0f64;
     for _ in 0..passes {
@@ -51,4 +56,32 @@ fn main() {
         best = best.max(n as f64 / (livehps::cputime::thread_cpu_s() - t));
     }
     println!("{name}: best {best:.0} p/s over {passes} passes (reuse set: {reuse})");
+}
+
+fn in_memory(name: &str, pcap: &PathBuf, info: SensorInfo, opts: DecodeOptions, passes: usize) {
+    let lidar_size = info.packet_format().packet_size;
+    let mut packets: Vec<Vec<u8>> = Vec::new();
+    let mut reader = PcapReader::open(pcap).expect("open");
+    loop {
+        match reader.next().expect("read") {
+            Next::Datagram(d) if d.payload.len() == lidar_size => packets.push(d.payload.to_vec()),
+            Next::Datagram(_) | Next::Idle => {}
+            Next::End => break,
+        }
+    }
+    if let Some(n) = std::env::var("LIMIT").ok().and_then(|v| v.parse().ok()) {
+        packets.truncate(n);
+    }
+    let mut dec = SensorDecoder::new(info, opts);
+    let mut best = 0f64;
+    for _ in 0..passes {
+        let t = livehps::cputime::thread_cpu_s();
+        for p in &packets {
+            let _ = dec.lidar(p, |s| {
+                std::hint::black_box(s.valid_columns);
+            });
+        }
+        best = best.max(packets.len() as f64 / (livehps::cputime::thread_cpu_s() - t));
+    }
+    println!("{name}: in memory, best {best:.0} p/s over {passes} passes");
 }

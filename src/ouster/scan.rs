@@ -8,7 +8,10 @@
 //! the FUSA header); "late" is decided modulo the wrap, and a frame id far behind the current
 //! one means the sensor's counter restarted, which begins a new scan.
 //!
-//! Both scan buffers are allocated once; steady-state assembly allocates nothing.
+//! One scan buffer, allocated once, serves every frame: a released scan is handed to the
+//! caller's callback before the next packet is written, so nothing needs a second one (half
+//! the memory per sensor, and half the image lines the pixel copy keeps in cache). Steady-state
+//! assembly allocates nothing.
 
 pub use super::image::{Image, Pixel};
 use super::metadata::SensorInfo;
@@ -183,8 +186,8 @@ pub struct ScanAssembler {
     window: (usize, usize),
     window_columns: usize,
     modulus: u64,
+    /// The frame being filled; when released, the scan handed to the callback.
     current: LidarScan,
-    done: LidarScan,
     /// Columns of `current` whose pixels were written this frame.
     written: Vec<bool>,
     /// Runs of columns not written (start, length), found at release; capacity for all.
@@ -206,7 +209,6 @@ impl ScanAssembler {
             window: info.column_window,
             window_columns: info.window_columns(),
             current: LidarScan::new(w, h, format.profile),
-            done: LidarScan::new(w, h, format.profile),
             written: vec![false; w],
             unwritten: Vec::with_capacity(w.div_ceil(2)),
             format,
@@ -227,7 +229,8 @@ impl ScanAssembler {
     /// The images these fields write are backed with memory here ([`Image::prefault`]): a
     /// daemon makes its decoder once, and its first scans then take no page faults.
     pub fn set_fields(&mut self, fields: Fields) {
-        for s in [&mut self.current, &mut self.done] {
+        {
+            let s = &mut self.current;
             s.range.prefault();
             s.range2.prefault();
             if fields == Fields::All {
@@ -242,7 +245,8 @@ impl ScanAssembler {
             return;
         }
         // Channels decoded before would otherwise keep stale pixels.
-        for s in [&mut self.current, &mut self.done] {
+        {
+            let s = &mut self.current;
             for v in [&mut s.range, &mut s.range2] {
                 v.fill(0);
             }
@@ -283,7 +287,7 @@ impl ScanAssembler {
                 return;
             }
             self.release();
-            on_scan(&self.done);
+            on_scan(&self.current);
         }
         if !self.has_current {
             if let Some(last) = self.last_released {
@@ -299,7 +303,7 @@ impl ScanAssembler {
         self.write_packet(p);
         if self.current.valid_columns >= self.window_columns {
             self.release();
-            on_scan(&self.done);
+            on_scan(&self.current);
         }
     }
 
@@ -307,7 +311,7 @@ impl ScanAssembler {
     pub fn flush(&mut self, mut on_scan: impl FnMut(&LidarScan)) {
         if self.has_current {
             self.release();
-            on_scan(&self.done);
+            on_scan(&self.current);
         }
     }
 
@@ -322,7 +326,6 @@ impl ScanAssembler {
         self.last_released = Some(s.frame_id);
         self.has_current = false;
         self.zero_unwritten();
-        std::mem::swap(&mut self.current, &mut self.done);
     }
 
     /// Zeroes the pixels of every column this frame did not write (missing, invalid or
@@ -466,10 +469,8 @@ mod tests {
         }
         assert_eq!(scans, 2);
         a.set_fields(Fields::Range);
-        for s in [&a.current, &a.done] {
-            for img in s.images16() {
-                assert!(img.iter().all(|&v| v == 0));
-            }
+        for img in a.current.images16() {
+            assert!(img.iter().all(|&v| v == 0));
         }
     }
 }

@@ -4,7 +4,7 @@
 //! its captures with this; tests use [`FrameBuilder`] to make hostile ones.
 
 use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, Write};
 use std::net::{IpAddr, SocketAddr};
 use std::path::Path;
 
@@ -213,8 +213,75 @@ impl FrameBuilder {
     }
 }
 
+/// Buffers a file's bytes and writes them in whole 2 MiB pieces at 2 MiB offsets (the last
+/// one shorter), where `BufWriter` writes whatever it holds when the next write does not
+/// fit, at any offset.
+///
+/// Why: file systems with large folios (ext4 and xfs on recent Linux) keep each aligned
+/// 2 MiB written in one piece as one 2 MiB page-cache folio, which a reader's mapping then
+/// takes with one page-table entry instead of 512 (`capture::pcap`'s reader maps captures).
+/// Measured with `examples/pcap_profile` on one capture (RNG19, 52 MB, ext4, Linux 6.18):
+/// written in 64 KiB pieces it replays at 94-130k packets/s, in aligned 2 MiB pieces at
+/// 116-163k. Elsewhere it is a plain buffered writer.
+pub struct ChunkWriter<W: Write> {
+    out: W,
+    buf: Vec<u8>,
+    /// Bytes written to `out` so far: the next piece ends at the next multiple of CHUNK.
+    offset: u64,
+}
+
+impl<W: Write> ChunkWriter<W> {
+    pub const CHUNK: usize = 2 << 20;
+
+    pub fn new(out: W) -> Self {
+        ChunkWriter {
+            out,
+            buf: Vec::with_capacity(Self::CHUNK),
+            offset: 0,
+        }
+    }
+
+    /// How many bytes the buffer takes before the piece it holds ends on a CHUNK boundary.
+    fn room(&self) -> usize {
+        let into = (self.offset % Self::CHUNK as u64) as usize + self.buf.len();
+        Self::CHUNK - into
+    }
+
+    fn write_buffer(&mut self) -> io::Result<()> {
+        self.out.write_all(&self.buf)?;
+        self.offset += self.buf.len() as u64;
+        self.buf.clear();
+        Ok(())
+    }
+}
+
+impl<W: Write> Write for ChunkWriter<W> {
+    fn write(&mut self, data: &[u8]) -> io::Result<usize> {
+        let n = data.len().min(self.room());
+        self.buf.extend_from_slice(&data[..n]);
+        if self.room() == 0 {
+            self.write_buffer()?;
+        }
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        if !self.buf.is_empty() {
+            self.write_buffer()?;
+        }
+        self.out.flush()
+    }
+}
+
+impl<W: Write> Drop for ChunkWriter<W> {
+    /// Writes what is buffered, as `BufWriter` does (errors are lost here: call `flush`).
+    fn drop(&mut self) {
+        let _ = self.flush();
+    }
+}
+
 /// Writes classic pcap with Ethernet framing.
-pub struct PcapWriter<W: Write = BufWriter<File>> {
+pub struct PcapWriter<W: Write = ChunkWriter<File>> {
     name: String,
     out: W,
     builder: FrameBuilder,
@@ -234,7 +301,7 @@ impl PcapWriter {
             path: name.clone(),
             source,
         })?;
-        Self::new(name, BufWriter::with_capacity(1 << 16, file), options)
+        Self::new(name, ChunkWriter::new(file), options)
     }
 }
 
@@ -372,6 +439,70 @@ mod tests {
         })
         .unwrap();
         out
+    }
+
+    /// A sink that keeps the size of every write it is given.
+    #[derive(Default)]
+    struct Pieces {
+        bytes: Vec<u8>,
+        sizes: Vec<usize>,
+    }
+
+    impl Write for Pieces {
+        fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+            self.bytes.extend_from_slice(b);
+            self.sizes.push(b.len());
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn chunk_writer_writes_whole_aligned_pieces_and_loses_nothing() {
+        const C: usize = ChunkWriter::<Pieces>::CHUNK;
+        let data: Vec<u8> = (0..(5 * C + C / 2)).map(|i| (i * 31 % 251) as u8).collect();
+        let mut w = ChunkWriter::new(Pieces::default());
+        // Writes of odd sizes (records), some larger than a piece, and a flush part way.
+        let mut at = 0;
+        let mut flushed = false;
+        for n in [1000, 24_930, C + 77, 3 * C].into_iter().cycle() {
+            if at == data.len() {
+                break;
+            }
+            let n = n.min(data.len() - at);
+            w.write_all(&data[at..at + n]).unwrap();
+            at += n;
+            if !flushed && at > 3 * C {
+                w.flush().unwrap();
+                flushed = true;
+            }
+        }
+        w.flush().unwrap();
+        let out = std::mem::take(&mut w.out);
+        assert_eq!(out.bytes, data, "every byte, in order");
+        // Every piece ends on a CHUNK boundary but the one the flush cut short and the last;
+        // none is larger than a CHUNK.
+        let mut end = 0;
+        let mut unaligned = 0;
+        for n in &out.sizes {
+            end += n;
+            unaligned += usize::from(end % C != 0);
+            assert!(*n <= C, "pieces {:?}", out.sizes);
+        }
+        assert_eq!(unaligned, 2, "pieces {:?}", out.sizes);
+        assert!(out.sizes.len() >= 6);
+    }
+
+    #[test]
+    fn chunk_writer_flushes_on_drop() {
+        let mut sink = Vec::new();
+        {
+            let mut w = ChunkWriter::new(&mut sink);
+            w.write_all(b"pcap").unwrap();
+        }
+        assert_eq!(sink, b"pcap");
     }
 
     #[test]

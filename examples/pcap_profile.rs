@@ -3,7 +3,8 @@
 //! path. Usage: pcap_profile PROFILE [passes] [range]; REUSE=1 keeps one SensorSet for every
 //! pass (a daemon's steady state) instead of a new one per pass; MEMORY=1 reads the capture's
 //! lidar datagrams into memory once and decodes them from there (the bench's in-memory
-//! decode, one decoder kept).
+//! decode, one decoder kept); with it, LIMIT=N keeps only the first N packets (more than
+//! three frames' worth, or each pass's repeated frames are dropped as late).
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::{DatagramSource, Next};
 use livehps::ouster::decoder::{DecodeOptions, SensorDecoder};

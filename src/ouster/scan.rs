@@ -229,14 +229,12 @@ impl ScanAssembler {
     /// The images these fields write are backed with memory here ([`Image::prefault`]): a
     /// daemon makes its decoder once, and its first scans then take no page faults.
     pub fn set_fields(&mut self, fields: Fields) {
-        {
-            let s = &mut self.current;
-            s.range.prefault();
-            s.range2.prefault();
-            if fields == Fields::All {
-                for v in s.images16_mut() {
-                    v.prefault();
-                }
+        let s = &mut self.current;
+        s.range.prefault();
+        s.range2.prefault();
+        if fields == Fields::All {
+            for v in s.images16_mut() {
+                v.prefault();
             }
         }
         let before = std::mem::replace(&mut self.fields, fields);
@@ -245,14 +243,12 @@ impl ScanAssembler {
             return;
         }
         // Channels decoded before would otherwise keep stale pixels.
-        {
-            let s = &mut self.current;
-            for v in [&mut s.range, &mut s.range2] {
-                v.fill(0);
-            }
-            for v in s.images16_mut() {
-                v.fill(0);
-            }
+        let s = &mut self.current;
+        for v in [&mut s.range, &mut s.range2] {
+            v.fill(0);
+        }
+        for v in s.images16_mut() {
+            v.fill(0);
         }
     }
 

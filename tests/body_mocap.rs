@@ -30,12 +30,18 @@ fn model() -> BodyModel {
     BodyModel::load(root().join("models/body/open-body.npz")).unwrap()
 }
 
-/// A walk (CMU, 120 Hz, frame 0 a T-pose), a run, and ACCAD clips (30 Hz, other skeleton).
-const SAMPLE: [&str; 4] = [
+/// A walk (CMU, 120 Hz, frame 0 a T-pose), a run, ACCAD clips (30 Hz, other skeleton), and
+/// one clip of each CMU variant of MANIFEST.tsv: Daz (centimetres, T-pose frame), Daz
+/// re-scaled (1/128 m), re-saved 31-joint. (The raw AMC conversion's two clips are jumps,
+/// with the knees tucked above the upright test's bounds: see `rates_and_frame_counts`.)
+const SAMPLE: [&str; 7] = [
     "02_01.bvh",
     "09_01.bvh",
     "Female1_A03_Swing.bvh",
     "Female1_B09_WalkTurnLeft90.bvh",
+    "12_01.bvh",
+    "61_01.bvh",
+    "16_11.bvh",
 ];
 
 #[test]
@@ -58,6 +64,11 @@ fn sample_clips_pass_the_checks() {
             c.feet_lowest_m
         );
         assert_eq!(c.flips, 0, "{name}");
+        assert!(
+            c.twist_problem().is_none(),
+            "{name}: {:?}",
+            c.twist_problem()
+        );
         // Z-up world: the head above the pelvis above the ankles, in every frame.
         let mut out = m.new_output(false);
         for f in &motion.frames {
@@ -95,6 +106,16 @@ fn rates_and_frame_counts() {
             }
         }
     }
+    // 16_01 (raw AMC conversion): 322 frames, header 30 fps, truly 120 (its jump's apex
+    // falls at g only then), no T-pose frame: 321 / 120 s = 2.675 s: 54 frames at 20 Hz.
+    let r = retarget_file(&dir.join("16_01.bvh"), &m, 20.0).unwrap();
+    assert_eq!(r.frames.len(), 54);
+    // 61_01 (Daz re-scaled): 2242 frames at 120 Hz, no T-pose frame.
+    let d = retarget_file(&dir.join("61_01.bvh"), &m, 20.0).unwrap();
+    assert_eq!(
+        d.frames.len(),
+        (2241.0 * 0.008333 * 20.0 + 1e-3) as usize + 1
+    );
     // ACCAD at 30 Hz resampled to 20 Hz interpolates between source frames.
     let c = retarget_file(&dir.join("Female1_A01_Stand.bvh"), &m, 20.0).unwrap();
     assert_eq!(
@@ -181,6 +202,66 @@ fn bad_bvh_is_a_clear_error() {
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/model.npz"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Clips whose capture spins a joint around (14-16 near-180 degree steps of the BVH's own
+/// ankle or elbow): they retarget, but the twist check fails them, as it should; `simulate
+/// --dataset` skips them.
+const TWISTED_CAPTURES: [&str; 4] = ["01_12", "05_05", "05_06", "Female1_C18_RunChangeDirection"];
+
+/// Every clip in the folder retargets and passes the checks of `livehps mocap --report`
+/// (bone directions, feet, flips, twist), but for [`TWISTED_CAPTURES`], which fail the twist
+/// check only. At 20 Hz, as the report: minutes in a debug build.
+#[test]
+fn every_clip_retargets_and_passes_the_checks() {
+    let Some(dir) = clips_dir() else { return };
+    let m = model();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "bvh"))
+        .collect();
+    files.sort();
+    let mut bad = Vec::new();
+    for f in &files {
+        let name = f.file_stem().and_then(|s| s.to_str()).unwrap_or("");
+        match retarget_file(f, &m, 20.0) {
+            Err(e) => bad.push(format!("{name}: {e}")),
+            Ok(motion) => {
+                let c = check(&m, &motion);
+                let why = livehps::mocap::check::problem(&motion, &c);
+                let known = TWISTED_CAPTURES.contains(&name);
+                match (why, known) {
+                    (None, false) => {}
+                    (Some(w), true) if w.contains("twists") => {}
+                    (w, _) => bad.push(format!("{name}: {w:?} (known twisted capture: {known})")),
+                }
+            }
+        }
+    }
+    assert!(files.len() >= 200, "{} clips", files.len());
+    assert!(bad.is_empty(), "clips failing: {bad:#?}");
+}
+
+/// The rest-pose fixture (shared/data/bvh-fixtures/Male1_B3_Walk.bvh): its bone directions
+/// match, but its local rotations are twisted, and the twist check must say so.
+#[test]
+fn twisted_rest_pose_fixture_is_flagged() {
+    let f = root().join("../shared/data/bvh-fixtures/Male1_B3_Walk.bvh");
+    if !f.is_file() {
+        println!("SKIPPED: no {}", f.display());
+        return;
+    }
+    let m = model();
+    let motion = retarget_file(&f, &m, 20.0).unwrap();
+    let c = check(&m, &motion);
+    println!("{c:?}");
+    assert!(c.bone_err_mean_deg < 5.0, "{}", c.bone_err_mean_deg);
+    let why = livehps::mocap::check::problem(&motion, &c);
+    assert!(
+        why.as_deref().is_some_and(|w| w.contains("twists")),
+        "{why:?}"
+    );
 }
 
 /// Every clip in the folder, with the table. Slow in a debug build (minutes).

@@ -5,21 +5,19 @@ use super::CliError;
 use crate::body::npz::NpzWriter;
 use crate::body::rotation::{matrix_to_axis_angle, matrix_to_sixd};
 use crate::body::{BodyModel, NUM_JOINTS};
-use crate::mocap::check::{ClipCheck, FLIP_DEG, check};
+use crate::mocap::check::{ClipCheck, FLIP_DEG, MAX_TWIST_DEG, check};
 use crate::mocap::render::contact_sheet;
 use crate::mocap::{Motion, retarget_file, retarget_file_counted};
 use std::path::{Path, PathBuf};
 
-/// Limits of `--report`.
-pub const MAX_BONE_ERR_DEG: f32 = 5.0;
-pub const MAX_FEET_LOWEST_M: f32 = 0.03;
+/// Limits of `--report` (kept in [`crate::mocap::check`], where `simulate --dataset` uses
+/// them too).
+pub use crate::mocap::check::{MAX_BONE_ERR_DEG, MAX_FEET_LOWEST_M};
 
-/// Whether a clip fails `--report`'s checks: bone error over [`MAX_BONE_ERR_DEG`], feet off
-/// the ground by more than [`MAX_FEET_LOWEST_M`] (for clips that stand on their feet), or a
-/// flip. The tests hold the whole clip set to the same rule.
+/// Whether a clip fails `--report`'s checks ([`crate::mocap::check::problem`]). The tests
+/// hold the whole clip set to the same rule.
 pub fn clip_fails(m: &Motion, c: &ClipCheck) -> bool {
-    let feet_bad = m.feet_support && c.feet_lowest_m.abs() > MAX_FEET_LOWEST_M;
-    c.bone_err_mean_deg > MAX_BONE_ERR_DEG || feet_bad || c.flips > 0
+    crate::mocap::check::problem(m, c).is_some()
 }
 
 #[derive(clap::Args, Debug)]
@@ -43,8 +41,10 @@ pub struct MocapArgs {
     pub fps: Vec<f64>,
     /// Print the per-clip checks at 20 Hz (bone directions against the BVH, feet, flips);
     /// fails if a clip's mean bone error is over 5 degrees, its feet's lowest point is more
-    /// than 3 cm off the ground (for clips that stand on their feet), or a joint turns over
-    /// 90 degrees between two frames where the BVH does not.
+    /// than 3 cm off the ground (for clips that stand on their feet), a joint turns over
+    /// 90 degrees between two frames where the BVH does not, or a joint's mean twist about
+    /// its own bone is over 90 degrees (a twisted body). The default when neither --png nor
+    /// --out-dir is given.
     #[arg(long)]
     pub report: bool,
     /// The body model (SMPL-layout npz).
@@ -110,7 +110,7 @@ fn write_sequence(path: &Path, model: &BodyModel, m: &Motion) -> Result<(), CliE
 /// One row of the check table.
 pub fn report_row(name: &str, m: &Motion, c: &ClipCheck, fixed: usize) -> String {
     format!(
-        "{name:<34} {:>6} {:>6.2} {:>8.2} {:>8.2} {:>9.1} {:>9.1} {:>5} {:>9.1} {:>5} {:>5} {:>8.1} {:>15} {:>6}",
+        "{name:<34} {:>6} {:>6.2} {:>8.2} {:>8.2} {:>9.1} {:>9.1} {:>5} {:>9.1} {:>5} {:>5} {:>8.1} {:>15} {:>6} {:>6.1} {:>15} {:>5.0} {:>5.0} {:>5.0} {:>5.0}",
         c.frames,
         m.betas[0],
         c.bone_err_mean_deg,
@@ -124,6 +124,12 @@ pub fn report_row(name: &str, m: &Motion, c: &ClipCheck, fixed: usize) -> String
         c.max_step_deg,
         crate::body::SMPL_JOINT_NAMES[c.max_step_joint],
         fixed,
+        c.twist_max_deg,
+        crate::body::SMPL_JOINT_NAMES[c.twist_max_joint],
+        c.local_angle_mean_deg[12],
+        c.local_angle_mean_deg[15],
+        c.local_angle_mean_deg[18],
+        c.local_angle_mean_deg[19],
     )
 }
 
@@ -133,8 +139,9 @@ pub fn report_row(name: &str, m: &Motion, c: &ClipCheck, fixed: usize) -> String
 /// body vertex (cm);
 /// joint turns over 90 deg between frames that the BVH does not make (flips) and that it does
 /// make (fast); the largest turn (deg) and its joint; BVH joint-frames repaired as capture
-/// glitches.
-pub const REPORT_HEADER: &str = "clip                               frames  beta0 bone_err bone_p95  feet_low  feet_med  feet  body_low flips  fast max_step        at_joint  fixed";
+/// glitches; the largest per-joint mean twist about the joint's own bone (deg) and its joint;
+/// the mean local rotation angle (deg) of the neck, head, left and right elbow.
+pub const REPORT_HEADER: &str = "clip                               frames  beta0 bone_err bone_p95  feet_low  feet_med  feet  body_low flips  fast max_step        at_joint  fixed  twist     twist_joint  neck  head  l_elb r_elb";
 
 pub fn run(args: MocapArgs) -> Result<(), CliError> {
     let model = BodyModel::load(&args.body_model)?;
@@ -152,7 +159,9 @@ pub fn run(args: MocapArgs) -> Result<(), CliError> {
         std::fs::create_dir_all(d)
             .map_err(|e| CliError(format!("{}: cannot create: {e}", d.display())))?;
     }
-    if args.report {
+    // Nothing else asked for: the checks.
+    let report = args.report || (args.png.is_none() && args.out_dir.is_none());
+    if report {
         println!("{REPORT_HEADER}");
     }
     let mut failed = Vec::new();
@@ -167,15 +176,16 @@ pub fn run(args: MocapArgs) -> Result<(), CliError> {
                 write_sequence(&d.join(format!("{stem}_{fps}hz.npz")), &model, &m)?;
             }
         }
-        if args.report || args.png.is_some() {
+        if report || args.png.is_some() {
             let (m, fixed) = retarget_file_counted(file, &model, 20.0).map_err(CliError)?;
             if let Some(png) = &args.png {
                 contact_sheet(&model, &m, args.columns, png).map_err(CliError)?;
             }
-            if args.report {
+            if report {
                 let c = check(&model, &m);
                 println!("{}", report_row(&stem, &m, &c, fixed));
-                if clip_fails(&m, &c) {
+                if let Some(why) = crate::mocap::check::problem(&m, &c) {
+                    eprintln!("{}: {why}", file.display());
                     failed.push(stem.clone());
                 }
             }
@@ -184,7 +194,7 @@ pub fn run(args: MocapArgs) -> Result<(), CliError> {
     if !failed.is_empty() {
         return Err(CliError(format!(
             "{} of {} clips fail a check (bone error > {MAX_BONE_ERR_DEG} deg, feet > {} cm off the ground, \
-             or a joint turning > {FLIP_DEG} deg between frames): {}",
+             a joint turning > {FLIP_DEG} deg between frames, or a mean twist > {MAX_TWIST_DEG} deg): {}",
             failed.len(),
             files.len(),
             MAX_FEET_LOWEST_M * 100.0,

@@ -34,11 +34,13 @@ pub fn retarget_file_counted(
     fps: f64,
 ) -> Result<(Motion, usize), String> {
     let mut bvh = Bvh::load(path).map_err(|e| e.to_string())?;
-    // The CMU conversion's T-pose frame 0 is no reference for what comes after it.
-    let skip = skeleton::Mapping::detect(&bvh)
-        .map(|m| m.skip_frames)
-        .unwrap_or(0);
-    let (start, _) = bvh.trim_blank(skip);
+    let map = skeleton::Mapping::detect(&bvh).map_err(|e| format!("{}: {e}", path.display()))?;
+    // A header with the wrong rate (CMU-amc2bvh-raw): the glitch repair needs the true one.
+    if let Some(dt) = map.frame_time {
+        bvh.frame_time = dt;
+    }
+    // A converter's T-pose frame 0 is no reference for what comes after it.
+    let (start, _) = bvh.trim_blank(map.skip_frames);
     let fixed = bvh.repair_glitches(start, GLITCH_DEG_PER_S, GLITCH_RUN_S);
     let r = Retargeter::new(&bvh, model).map_err(|e| format!("{}: {e}", path.display()))?;
     Ok((r.run(fps), fixed))

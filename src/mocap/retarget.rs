@@ -3,8 +3,10 @@
 //!
 //! Per frame, for each SMPL joint j (parents first):
 //! - joints with one child bone: start from the BVH rotation source's global rotation times a
-//!   rest-pose correction (the rotation taking the body model's T-pose bone direction to the
-//!   BVH rest skeleton's, all channels zero), then turn it by the smallest rotation that makes
+//!   rest-pose correction (the nearest framed joint's correction, pelvis or spine3, followed
+//!   by the smallest rotation taking the body model's T-pose bone direction so turned to the
+//!   BVH rest skeleton's, all channels zero: so the limbs' corrections turn with the torso's,
+//!   whatever the file's rest pose), then turn it by the smallest rotation that makes
 //!   the bone point exactly where the BVH bone points. The BVH supplies the twist, the mapped
 //!   positions the direction;
 //! - the pelvis and spine3 (three child bones each): the frame spanned by the spine direction
@@ -149,6 +151,8 @@ pub struct Retargeter<'a> {
     map: Mapping,
     /// Source frames used: `first..end` (the CMU T-pose and blank frames left out).
     first: usize,
+    /// Seconds between source frames (the mapping's correction of a wrong header, if any).
+    src_dt: f64,
     end: usize,
     model: &'a BodyModel,
     betas: [f32; NUM_BETAS],
@@ -159,6 +163,10 @@ pub struct Retargeter<'a> {
     scale: f64,
     pose: BvhPose,
 }
+
+/// Plausible rest leg lengths (hip-knee-ankle, metres after unit scaling): the leg is about
+/// 0.48 of the stature, so 0.65-1.0 m for 1.4-2.1 m. The shipped clips: 0.78-0.89.
+pub const LEG_M: (f32, f32) = (0.65, 1.0);
 
 fn leg_length(p: &[[f32; 3]; NUM_JOINTS]) -> f32 {
     let l = norm(sub(p[1], p[4])) + norm(sub(p[4], p[7]));
@@ -188,9 +196,11 @@ impl<'a> Retargeter<'a> {
         let target = leg_length(&bvh_rest);
         // Written so that NaN (a degenerate skeleton) fails too.
         #[allow(clippy::neg_cmp_op_on_partial_ord)]
-        if !(target > 0.2) {
+        if !(LEG_M.0..=LEG_M.1).contains(&target) {
             return Err(format!(
-                "the rest skeleton's legs are {target:.3} m long (expected metres after unit scaling)"
+                "the rest skeleton's legs (hip-knee-ankle) are {target:.3} m long at {} m per \
+                 file unit ({:?} skeleton), not the {}-{} m of a person 1.4-2.1 m tall: wrong units?",
+                map.metres_per_unit, map.family, LEG_M.0, LEG_M.1
             ));
         }
         // beta0 by bisection: leg length grows with beta0 in the shipped model and in SMPL.
@@ -219,17 +229,33 @@ impl<'a> Retargeter<'a> {
             correction[j] = if let (Some(b), Some(m)) = (framed(j, &bvh_rest), framed(j, &rest)) {
                 mat_mul(&b, &transpose(&m))
             } else if kids.len() == 1 {
+                // The correction of the nearest framed joint above (pelvis or spine3, whose
+                // frames come from three points each) first, then the smallest turn that
+                // puts the bone where the BVH's rest bone is. (A shortest arc from the
+                // model's bone alone picks a twist per bone; where the file's rest pose is
+                // not a T-pose, e.g. a torso along +x, the limbs then get twists of 90
+                // degrees and more against the torso. The chain's own corrections are not
+                // passed on: the collar bones differ by up to 100 degrees between the two
+                // skeletons, which would twist the arms.)
                 let c = kids[0];
-                shortest_arc(sub(rest[c], rest[j]), sub(bvh_rest[c], bvh_rest[j]))
+                let mut a = SMPL_PARENTS[j].max(0) as usize;
+                while a != 0 && !FRAMED.iter().any(|f| f.0 == a) {
+                    a = SMPL_PARENTS[a].max(0) as usize;
+                }
+                let par = correction[a];
+                let m = mat_vec(&par, sub(rest[c], rest[j]));
+                mat_mul(&shortest_arc(m, sub(bvh_rest[c], bvh_rest[j])), &par)
             } else {
                 // Leaves take their parent's correction.
                 correction[SMPL_PARENTS[j] as usize]
             };
         }
+        let src_dt = map.frame_time.unwrap_or(bvh.frame_time);
         Ok(Retargeter {
             bvh,
             map,
             first,
+            src_dt,
             end,
             model,
             betas,
@@ -289,7 +315,7 @@ impl<'a> Retargeter<'a> {
     /// The whole clip at `fps`: local rotations slerped, translation and reference
     /// positions interpolated linearly between source frames; then grounded.
     pub fn run(mut self, fps: f64) -> Motion {
-        let src_dt = self.bvh.frame_time;
+        let src_dt = self.src_dt;
         let n_src = self.source_frames();
         let duration = (n_src - 1) as f64 * src_dt;
         // Frame times like .0333333 are not exactly 1/30 s: allow a thousandth of a frame.

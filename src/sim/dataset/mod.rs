@@ -81,7 +81,9 @@ fn subjects_from_manifest(dir: &Path) -> BTreeMap<String, String> {
 }
 
 /// Loads and retargets every .bvh in `dir` (sorted by name) at `fps`; clips shorter than
-/// `min_frames` are skipped and reported.
+/// `min_frames` are skipped and reported. Clips that fail to retarget or fail the
+/// retargeting checks ([`crate::mocap::check::problem`]: bone directions, feet, flips,
+/// twist) are skipped with a stderr line naming the file and the reason, and counted.
 pub fn load_clips(
     dir: &Path,
     model: &BodyModel,
@@ -100,6 +102,7 @@ pub fn load_clips(
     let manifest = subjects_from_manifest(dir);
     let mut clips = Vec::new();
     let mut short = Vec::new();
+    let mut failed = Vec::new();
     for f in files {
         let file = f
             .file_name()
@@ -110,7 +113,23 @@ pub fn load_clips(
             .get(&file)
             .cloned()
             .unwrap_or_else(|| name.split('_').next().unwrap_or(&name).to_string());
-        let motion = crate::mocap::retarget_file(&f, model, fps).map_err(DatasetError)?;
+        let motion = match crate::mocap::retarget_file(&f, model, fps) {
+            Ok(m) => m,
+            Err(e) => {
+                eprintln!("dataset: {}: skipped: {e}", f.display());
+                failed.push(name);
+                continue;
+            }
+        };
+        let c = crate::mocap::check::check(model, &motion);
+        if let Some(why) = crate::mocap::check::problem(&motion, &c) {
+            eprintln!(
+                "dataset: {}: skipped: fails the retargeting checks: {why}",
+                f.display()
+            );
+            failed.push(name);
+            continue;
+        }
         if motion.frames.len() < min_frames {
             short.push(name);
             continue;
@@ -126,6 +145,13 @@ pub fn load_clips(
             "dataset: {} clips shorter than {min_frames} frames skipped: {}",
             short.len(),
             short.join(" ")
+        );
+    }
+    if !failed.is_empty() {
+        eprintln!(
+            "dataset: {} clips that do not retarget or fail the checks skipped: {}",
+            failed.len(),
+            failed.join(" ")
         );
     }
     Ok(clips)

@@ -98,6 +98,7 @@ fn dataset_rate(n: usize) {
         per_shard: 256,
         augment: Augment::default(),
         sensor: SensorModel::default(),
+        speeds: vec![1.0],
     };
     match generate(&o) {
         Ok(s) => println!(

@@ -48,6 +48,7 @@ fn options(out: &Path, mocap: &Path) -> DatasetOptions {
             ..Augment::default()
         },
         sensor: SensorModel::default(),
+        speeds: vec![1.0],
     }
 }
 
@@ -74,7 +75,7 @@ fn dataset_layout_split_truth_and_determinism() {
     assert_eq!(s.counts, [16, 2, 2]);
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
-    assert_eq!(m["format"], "livehps-seq-v1");
+    assert_eq!(m["format"], "livehps-seq-v2");
     assert_eq!(m["T"], 8);
     assert_eq!(m["max_points"], 64);
     assert_eq!(m["subjects"]["test"], serde_json::json!(["10"]));
@@ -111,6 +112,8 @@ fn dataset_layout_split_truth_and_determinism() {
         let (_, joints) = f32s(&mut z, "joints");
         let (_, subj) = i64s(&mut z, "subject");
         let (_, dist) = f32s(&mut z, "distance");
+        let (shape, s2w) = f32s(&mut z, "sensor_to_world");
+        assert_eq!(shape, vec![n, 4, 4]);
         assert_eq!(i64s(&mut z, "clip").1.len(), n);
         assert_eq!(i64s(&mut z, "start_frame").1.len(), n);
         for i in 0..n {
@@ -121,6 +124,15 @@ fn dataset_layout_split_truth_and_determinism() {
                 _ => assert_eq!(sname, "5", "train holds only the remaining subject"),
             }
             assert!((1.0..14.0).contains(&dist[i]), "distance {}", dist[i]);
+            // The mount drawn from the defaults: 1-6 m high, pitched 0-20 deg down, rolled
+            // +-5 deg; the world frame is gravity-aligned (z up), so the sensor's z axis
+            // (third column) is tilted from the world's by at most those two angles.
+            let m = &s2w[i * 16..(i + 1) * 16];
+            assert!((1.0..=6.0).contains(&m[11]), "sensor height {}", m[11]);
+            let tilt = m[10].clamp(-1.0, 1.0).acos().to_degrees();
+            assert!(tilt <= 20.7, "sensor tilt {tilt} deg");
+            // Pitched down: the sensor's +x points at or below the horizon.
+            assert!(m[8] <= 1e-6, "x axis z component {}", m[8]);
             let b: [f32; 10] = std::array::from_fn(|k| betas[i * 10 + k]);
             for f in 0..t {
                 let fi = i * t + f;

@@ -83,6 +83,29 @@ pub struct SimulateArgs {
     /// Dataset: probability of stray noise points around the person.
     #[arg(long, default_value_t = 0.3)]
     pub noise_prob: f32,
+    /// Dataset: sensor height above the ground, min,max (metres).
+    #[arg(long, value_delimiter = ',', default_value = "1,6")]
+    pub sensor_height: Vec<f32>,
+    /// Dataset: sensor pitch down, min,max (degrees).
+    #[arg(long, value_delimiter = ',', default_value = "0,20")]
+    pub pitch_down: Vec<f32>,
+    /// Dataset: sensor roll, drawn from +-this (degrees).
+    #[arg(long, default_value_t = 5.0)]
+    pub roll: f32,
+    /// Dataset: playback speeds; every clip is used at each (time-warp augmentation: a clip
+    /// too short for one sequence at speed 1 may fit at a slower one).
+    #[arg(long, value_delimiter = ',', default_value = "0.8,1,1.25")]
+    pub speeds: Vec<f64>,
+}
+
+/// A `min,max` option with 0 <= min <= max <= limit.
+fn range_arg(name: &str, v: &[f32], limit: f32) -> Result<[f32; 2], CliError> {
+    match v {
+        [lo, hi] if 0.0 <= *lo && lo <= hi && *hi <= limit => Ok([*lo, *hi]),
+        _ => Err(CliError(format!(
+            "{name}: {v:?} is not MIN,MAX with 0 <= MIN <= MAX <= {limit}"
+        ))),
+    }
 }
 
 /// Parses "val=7;test=9,10".
@@ -132,6 +155,20 @@ fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
             "--min-distance must be > 0.5 and <= --max-distance".into(),
         ));
     }
+    let sensor_height_m = range_arg("--sensor-height", &args.sensor_height, 50.0)?;
+    let pitch_down_deg = range_arg("--pitch-down", &args.pitch_down, 60.0)?;
+    if sensor_height_m[0] < 0.2 {
+        return Err(CliError("--sensor-height: the minimum must be >= 0.2 m".into()));
+    }
+    if !(0.0..=30.0).contains(&args.roll) {
+        return Err(CliError(format!("--roll: {} is not in 0..=30 degrees", args.roll)));
+    }
+    if args.speeds.is_empty() || args.speeds.iter().any(|s| !(0.25..=4.0).contains(s)) {
+        return Err(CliError(format!(
+            "--speeds: {:?} must be playback speeds in 0.25..=4",
+            args.speeds
+        )));
+    }
     let o = DatasetOptions {
         out: args.out.clone(),
         sequences: args.sequences,
@@ -153,8 +190,12 @@ fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
             crop_prob: args.crop_prob,
             occluder_prob: args.occluder_prob,
             noise_prob: args.noise_prob,
+            sensor_height_m,
+            pitch_down_deg,
+            roll_deg: args.roll,
             ..Augment::default()
         },
+        speeds: args.speeds.clone(),
         sensor: crate::sim::sensor::SensorModel::default(),
     };
     let s = generate(&o)?;

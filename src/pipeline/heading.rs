@@ -4,6 +4,7 @@
 //! which side of the person it sees; in this frame the sensor is always at -x. Outputs are
 //! turned back (`outputs_to_sensor` there; `to_sensor` here).
 
+use crate::body::rotation::{mat_mul, matrix_to_sixd, sixd_to_matrix};
 use crate::inference::model::TrackEstimate;
 
 /// cos and sin of the window's mean bearing (the rotation by minus that angle brings it to +x).
@@ -66,20 +67,19 @@ impl Heading {
             b[1] + r[1] - rest_pelvis[1],
             b[2] + r[2] - rest_pelvis[2],
         ];
-        // The root rotation's first two rows (the 6D): a rotation about z mixes only those.
-        let p = &mut e.pose6d[0];
-        let (r0, r1) = ([p[0], p[1], p[2]], [p[3], p[4], p[5]]);
-        for k in 0..3 {
-            p[k] = self.c * r0[k] - self.s * r1[k];
-            p[3 + k] = self.s * r0[k] + self.c * r1[k];
-        }
+        // The raw 6D is made a rotation first (Gram-Schmidt), then turned: Gram-Schmidt does
+        // not commute with mixing the two rows, and turning the raw rows put the root 2.2 deg
+        // (median) off the rotation training scores (batches.outputs_to_sensor does the same).
+        let m = sixd_to_matrix(&e.pose6d[0]);
+        let rt = [[self.c, -self.s, 0.0], [self.s, self.c, 0.0], [0.0, 0.0, 1.0]];
+        e.pose6d[0] = matrix_to_sixd(&mat_mul(&rt, &m));
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::body::rotation::{axis_angle_to_matrix, mat_mul, matrix_to_sixd, sixd_to_matrix};
+    use crate::body::rotation::axis_angle_to_matrix;
 
     #[test]
     fn a_person_at_plus_y_is_turned_onto_plus_x_and_back() {

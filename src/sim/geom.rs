@@ -87,6 +87,14 @@ impl Rigid {
     pub fn rotate(&self, v: V3) -> V3 {
         crate::body::rotation::mat_vec(&self.r, v)
     }
+    /// Row-major homogeneous 4x4 `[R t; 0 1]` (how datasets and configs store a pose).
+    pub fn to_matrix4(&self) -> [f32; 16] {
+        let (r, t) = (&self.r, &self.t);
+        [
+            r[0][0], r[0][1], r[0][2], t[0], r[1][0], r[1][1], r[1][2], t[1], r[2][0], r[2][1],
+            r[2][2], t[2], 0.0, 0.0, 0.0, 1.0,
+        ]
+    }
     pub fn inverse(&self) -> Rigid {
         let rt = crate::body::rotation::transpose(&self.r);
         let t = crate::body::rotation::mat_vec(&rt, self.t);

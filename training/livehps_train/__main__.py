@@ -12,8 +12,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m livehps_train")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
-    t = sub.add_parser("train", help="train a preset on a livehps-seq-v1 dataset")
-    t.add_argument("--data", required=True)
+    t = sub.add_parser("train", help="train a preset on a livehps-seq-v2 dataset")
+    t.add_argument("--data", required=True, help="dataset directory, or several separated by commas")
     t.add_argument("--out", required=True)
     t.add_argument("--preset", default="edge", choices=["paper", "edge", "tiny"])
     t.add_argument("--variant", default="livehps", help="livehps, no-vad, no-cpo, average, average-no-vad, lip")
@@ -41,6 +41,10 @@ def main(argv=None) -> int:
                    help="warm start: weights (and the frozen vertex tracker) from this run's checkpoint.pt; "
                         "stages 0 and 1 are skipped, parameters the run lacks start as the model's init")
     t.add_argument("--device", default="cpu", help="cpu, or cuda for the paper preset")
+    t.add_argument("--strides", default="1", help="window strides drawn per window, e.g. 1,2 (20 and 10 Hz from 20 Hz data)")
+    t.add_argument("--loss-vertices", type=int, default=1723,
+                   help="vertex subset of the vertex and SUCD losses (fewer: a cheaper step)")
+    t.add_argument("--loss", default="", help="loss weights that differ from the paper's, e.g. l8=100,sucd_points=32")
 
     e = sub.add_parser("evaluate", help="the paper's tables for a run on the test subjects")
     e.add_argument("run")
@@ -99,10 +103,11 @@ def main(argv=None) -> int:
                              vad_epochs=a.vad_epochs, epoch_steps=a.epoch_steps, batch=a.batch, lr=a.lr, seed=a.seed, threads=a.threads,
                              max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T, device=a.device,
                              encoder_steps=a.encoder_steps, encoder_batch=a.encoder_batch, encoder_lr=a.encoder_lr,
-                             init=a.init)
+                             init=a.init, strides=a.strides, loss=a.loss,
+                             loss_vertices=a.loss_vertices)
             out = train(tc, resume=a.resume)
             if not a.no_eval:
-                res = evaluate_run(load_model(out), load_body(), a.data, limit=a.eval_limit or None)
+                res = evaluate_run(load_model(out), load_body(), tc.data_dirs()[0], limit=a.eval_limit or None)
                 print(write_report(res, out, f"{a.preset}/{a.variant}"))
         elif a.cmd == "evaluate":
             from .evaluate import evaluate_run, write_report

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import torch
 
-from .smpl import BodyModel, axis_angle_to_matrix
+from .smpl import BodyModel, axis_angle_to_matrix, matrix_to_sixd, sixd_to_matrix
 
 WINDOW_KEYS = ["points", "loc", "vertex_points", "num_points", "true_points", "pose", "trans", "joints"]
 
@@ -27,18 +27,24 @@ class Windows:
         self.skipped = len(split["betas"]) - len(self.keep)
         self.n = len(self.keep)
 
-    def _gather(self, seq: np.ndarray, start: np.ndarray, T: int) -> dict[str, torch.Tensor]:
-        frames = start[:, None] + np.arange(T)[None]
+    def _gather(self, seq: np.ndarray, start: np.ndarray, T: int, stride: np.ndarray | int = 1) -> dict[str, torch.Tensor]:
+        frames = start[:, None] + np.asarray(stride).reshape(-1, 1) * np.arange(T)[None]
         b = {k: torch.from_numpy(np.ascontiguousarray(self.d[k][seq[:, None], frames])) for k in WINDOW_KEYS}
         b["betas"] = torch.from_numpy(self.d["betas"][seq])
         b["rotmats"] = axis_angle_to_matrix(b["pose"])
         b["seq"] = torch.from_numpy(seq)
         return b
 
-    def random_batch(self, rng: np.random.Generator, batch: int) -> dict[str, torch.Tensor]:
+    def random_batch(self, rng: np.random.Generator, batch: int, strides: tuple[int, ...] = (1,)) -> dict[str, torch.Tensor]:
+        """Random windows at a random offset; with several `strides`, each window takes every
+        s-th frame for an s drawn from those that fit (20 Hz sequences give 20 and 10 Hz
+        windows: the daemon runs at either rate)."""
         seq = self.keep[rng.integers(0, self.n, batch)]
-        start = rng.integers(0, self.seq_len - self.T + 1, batch)
-        return self._gather(seq, start, self.T)
+        fit = [s for s in strides if (self.T - 1) * s + 1 <= self.seq_len] or [1]
+        stride = np.asarray(fit)[rng.integers(0, len(fit), batch)] if len(fit) > 1 else np.ones(batch, np.int64)
+        span = (self.T - 1) * stride + 1
+        start = (rng.random(batch) * (self.seq_len - span + 1)).astype(np.int64)
+        return self._gather(seq, start, self.T, stride)
 
     def epoch_batches(self, rng: np.random.Generator, batch: int):
         """Every sequence once per epoch, in a seeded random order, at a random offset."""
@@ -61,6 +67,32 @@ class Windows:
         for s in range(0, len(items), batch):
             chunk = np.array(items[s:s + batch])
             yield self._gather(chunk[:, 0], chunk[:, 1], T), chunk
+
+
+class WindowMix:
+    """Random windows from several datasets (e.g. one per sensor kind and frame rate), each
+    window's dataset drawn in proportion to its sequences."""
+
+    def __init__(self, parts: list[Windows]):
+        if not parts:
+            raise ValueError("no datasets")
+        self.parts = parts
+        self.n = sum(w.n for w in parts)
+        self.p = np.array([w.n for w in parts], np.float64) / max(1, self.n)
+        self.T = parts[0].T
+        self.skipped = sum(w.skipped for w in parts)
+        self.seq_len = min(w.seq_len for w in parts)
+        self.d = parts[0].d
+
+    def random_batch(self, rng: np.random.Generator, batch: int, strides: tuple[int, ...] = (1,)) -> dict[str, torch.Tensor]:
+        if len(self.parts) == 1:
+            return self.parts[0].random_batch(rng, batch, strides)
+        counts = rng.multinomial(batch, self.p)
+        bs = [w.random_batch(rng, int(c), strides) for w, c in zip(self.parts, counts) if c > 0]
+        return {k: torch.cat([b[k] for b in bs]) for k in bs[0]}
+
+    def steps_per_epoch(self, batch: int) -> int:
+        return max(1, self.n // batch)
 
 
 def _rot_z(angles: torch.Tensor) -> torch.Tensor:
@@ -131,11 +163,11 @@ def outputs_to_sensor(out: dict[str, torch.Tensor], R: torch.Tensor, body: BodyM
     j0 = body.rest_joints(out["betas"])[:, 0]
     o["trans_bias"] = rot(out["trans_bias"]) + (rot(j0) - j0)[:, None]
     p6 = out["pose6d"].clone()
-    r0, r1 = out["pose6d"][:, :, 0, 0:3], out["pose6d"][:, :, 0, 3:6]
-    c, s = Rt[:, 0, 0][:, None, None], Rt[:, 1, 0][:, None, None]
-    # (Rt M) row0 = c*r0 - s*r1, row1 = s*r0 + c*r1 with Rt = [[c,-s,0],[s,c,0],[0,0,1]].
-    p6[:, :, 0, 0:3] = c * r0 - s * r1
-    p6[:, :, 0, 3:6] = s * r0 + c * r1
+    # The raw 6D is first made a rotation (Gram-Schmidt), then turned: Gram-Schmidt does not
+    # commute with mixing the two rows, and mixing them first put the root 2.2 deg (median)
+    # off the rotation that training scored.
+    m = Rt[:, None] @ sixd_to_matrix(out["pose6d"][:, :, 0])
+    p6[:, :, 0] = matrix_to_sixd(m)
     o["pose6d"] = p6
     return o
 

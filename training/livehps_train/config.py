@@ -45,7 +45,7 @@ class ModelConfig:
     # small MLP per frame (~50k multiply-adds).
     pose_mlp: int = 0
     # The global orientation (joint 0) as a residual on the refined skeleton's own torso frame
-    # (hip axis and hip-centre -> spine3, relative to the template's), instead of on a fixed
+    # (hip axis and hip-centre -> spine1, relative to the template's), instead of on a fixed
     # upright pose: the joints already say which way the body faces (at an equal budget,
     # the torso frame of the refined joints was 50 deg off the true root, the pose head's
     # root 70 deg).

@@ -1,4 +1,4 @@
-"""Loader for the simulator's `livehps-seq-v1` dataset and the per-frame preprocessing that the
+"""Loader for the simulator's `livehps-seq-v2` dataset and the per-frame preprocessing that the
 Rust inference (`inference::fps`) reproduces bit for bit. The exact definition is in
 training/README.md ("Preprocessing"); in short, for one frame with n valid points p[0..n):
 
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 NUM_FPS = 256
-FORMAT = "livehps-seq-v1"
+FORMAT = "livehps-seq-v2"
 PREPROCESS_VERSION = 2  # part of the cache file name: bump when preprocessing changes
 
 

@@ -1,4 +1,4 @@
-"""A tiny dataset in the simulator's format (`livehps-seq-v1`, see data.py) made from the body
+"""A tiny dataset in the simulator's format (`livehps-seq-v2`, see data.py) made from the body
 model alone, so the Python tests need no Rust binary.
 
 People stand on the ground (sensor 1.2 m above it, Z-up sensor frame), face a random heading,
@@ -118,7 +118,7 @@ def write_fixture(out: str | Path, n_per_split: dict[str, int] | None = None, T:
         np.savez(out / name, **arrays)
         shards.append({"file": name, "split": split, "n": n})
     manifest = {
-        "format": "livehps-seq-v1", "seed": seed, "options": {"fixture": True}, "T": T,
+        "format": "livehps-seq-v2", "seed": seed, "options": {"fixture": True}, "T": T,
         "fps": fps, "max_points": max_points, "clips": [f"fixture_{i}" for i in range(max(n_per_split.values()))],
         "subject_names": [f"s{i}" for i in range(6)], "subjects": subjects,
         "counts": {s: n for s, n in n_per_split.items()}, "shards": shards,

@@ -30,8 +30,10 @@ def start_pose_6d() -> torch.Tensor:
     return t
 
 
-# SMPL joint indices of the torso frame (torso_frame).
-L_HIP, R_HIP, SPINE3 = 1, 2, 9
+# SMPL joint indices of the torso frame (torso_frame): the pelvis's own children. Spine3
+# (9) was used first; from TRUE joints its frame is 8.5 deg (median) off the true root, the
+# children's 3.2 deg (p90 4.8), because the spine bends between them (ACCURACY-NOTES.md).
+L_HIP, R_HIP, SPINE1 = 1, 2, 3
 
 
 def _unit(v: torch.Tensor) -> torch.Tensor:
@@ -41,10 +43,10 @@ def _unit(v: torch.Tensor) -> torch.Tensor:
 
 def torso_frame(joints: torch.Tensor) -> torch.Tensor:
     """[..., 24, 3] joints -> [..., 3, 3] rotation whose columns are the body's left (hip axis),
-    up (hip centre -> spine3, made orthogonal to the hip axis) and forward (left x up): the
+    up (hip centre -> spine1, made orthogonal to the hip axis) and forward (left x up): the
     directions of SMPL's model axes x, y, z on this skeleton."""
     a = _unit(joints[..., L_HIP, :] - joints[..., R_HIP, :])
-    up = joints[..., SPINE3, :] - 0.5 * (joints[..., L_HIP, :] + joints[..., R_HIP, :])
+    up = joints[..., SPINE1, :] - 0.5 * (joints[..., L_HIP, :] + joints[..., R_HIP, :])
     u = _unit(up - (up * a).sum(-1, keepdim=True) * a)
     f = torch.stack([a[..., 1] * u[..., 2] - a[..., 2] * u[..., 1],
                      a[..., 2] * u[..., 0] - a[..., 0] * u[..., 2],
@@ -189,7 +191,11 @@ class LiveHPS(nn.Module):
             pose6d = pose6d + self.pose_frame(x).reshape(b, t, NUM_JOINTS, 6)
         if self.torso_rest_t is not None:
             # The root's start is the skeleton's torso turn instead of the fixed upright one.
-            base = (torso_frame(j_ref) @ self.torso_rest_t)[..., :2, :].reshape(b, t, 1, 6)
+            # Detached: the root's losses (SMPL joints, vertices, SUCD) would otherwise reach
+            # the refined hips and spine through this frame with ~250x the gradient of the
+            # refine term and pull them apart (hip separation 339 mm against 228). The
+            # refined joints learn from their own loss; the root learns a residual on them.
+            base = (torso_frame(j_ref.detach()) @ self.torso_rest_t)[..., :2, :].reshape(b, t, 1, 6)
             root = pose6d[:, :, :1] - self.identity6d[:1] + base
             pose6d = torch.cat([root, pose6d[:, :, 1:]], dim=2)
         return pose6d

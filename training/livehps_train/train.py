@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .baselines import VARIANTS, build_model
-from .batches import Windows, augment_heading, augment_mirror, canonicalize
+from .batches import WindowMix, Windows, augment_heading, augment_mirror, canonicalize
 from .config import ModelConfig, preset
 from .data import load_split, read_manifest
 from .evaluate import full_metrics
@@ -29,6 +29,9 @@ from .vad import freeze, vertex_features, vertex_tracker_loss
 
 @dataclass
 class TrainConfig:
+    # One dataset directory, or several separated by commas (e.g. one per sensor kind and
+    # frame rate; made with the same clips and seed-independent split, so their subjects
+    # agree). Validation uses the first.
     data: str
     out: str
     preset: str = "edge"
@@ -60,6 +63,34 @@ class TrainConfig:
     # its model weights where names and shapes match, its frozen vertex tracker; stages 0
     # and 1 are then done. The new parameters keep their init (heads start at zero).
     init: str = ""
+    # Window strides drawn per training window, e.g. "1,2" on 20 Hz data trains on 20 and
+    # 10 Hz windows (what the daemon sees from 1024x20 and 1024x10 sensors).
+    strides: str = "1"
+    # Loss weights that differ from the paper's (losses.LossWeights), e.g. "l8=100".
+    loss: str = ""
+
+    def data_dirs(self) -> list[str]:
+        return [d for d in (x.strip() for x in self.data.split(",")) if d]
+
+    def loss_weights(self) -> LossWeights:
+        w = LossWeights()
+        for part in (x.strip() for x in self.loss.split(",")):
+            if not part:
+                continue
+            k, _, v = part.partition("=")
+            if not hasattr(w, k) or not v:
+                raise ValueError(f"--loss: {part!r} is not NAME=VALUE with NAME one of {sorted(w.to_dict())}")
+            setattr(w, k, type(getattr(w, k))(float(v)))
+        return w
+
+    def stride_list(self) -> tuple[int, ...]:
+        try:
+            s = tuple(int(x) for x in self.strides.split(",") if x.strip())
+        except ValueError:
+            s = ()
+        if not s or min(s) < 1:
+            raise ValueError(f"--strides: {self.strides!r} is not a list of positive integers")
+        return s
 
     def model_config(self) -> ModelConfig:
         over, _ = VARIANTS[self.variant]
@@ -109,8 +140,15 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     out.mkdir(parents=True, exist_ok=True)
     cfg = tc.model_config()
     use_vad = VARIANTS[tc.variant][1] and tc.vad_epochs > 0
-    weights = LossWeights()
-    manifest = read_manifest(tc.data)
+    weights = tc.loss_weights()
+    strides = tc.stride_list()
+    dirs = tc.data_dirs()
+    manifest = read_manifest(dirs[0])
+    others = [read_manifest(d) for d in dirs[1:]]
+    for d, m in zip(dirs[1:], others):
+        if m.get("subjects") != manifest.get("subjects"):
+            raise ValueError(f"{d}: its subject split {m.get('subjects')} differs from {dirs[0]}'s "
+                             f"{manifest.get('subjects')}: test subjects would leak into training")
 
     ckpt_path = out / "checkpoint.pt"
     state = torch.load(ckpt_path, weights_only=False, map_location="cpu") if resume and ckpt_path.exists() else None
@@ -121,14 +159,17 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     (out / "config.json").write_text(json.dumps({
         "train": asdict(tc), "model": cfg.to_dict(), "loss": weights.to_dict(),
         "data": {"dir": str(tc.data), "seed": manifest.get("seed"), "counts": manifest.get("counts"),
-                 "T": manifest.get("T"), "fps": manifest.get("fps"), "options": manifest.get("options")},
+                 "T": manifest.get("T"), "fps": manifest.get("fps"), "options": manifest.get("options"),
+                 "others": [{"dir": d, "counts": m.get("counts"), "T": m.get("T"), "fps": m.get("fps"),
+                             "options": m.get("options")} for d, m in zip(dirs[1:], others)]},
     }, indent=1))
 
     body = load_body()
     loss_body = SubsetBody(body, template_fps(body.v_template.numpy(), min(tc.loss_vertices, body.num_vertices)))
     t0 = time.time()
-    train_w = Windows(load_split(tc.data, "train", limit=tc.limit or None), cfg.T)
-    val_w = Windows(load_split(tc.data, "val"), cfg.T)
+    train_sets = [Windows(load_split(d, "train", limit=tc.limit or None), cfg.T) for d in dirs]
+    train_w = train_sets[0] if len(train_sets) == 1 else WindowMix(train_sets)
+    val_w = Windows(load_split(dirs[0], "val"), cfg.T)
     log(f"data: {train_w.n} train / {val_w.n} val sequences of {train_w.seq_len} frames "
         f"({train_w.skipped} / {val_w.skipped} without any point skipped) "
         f"(preprocessed in {time.time() - t0:.0f} s)")
@@ -142,8 +183,8 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     steps_per_epoch = tc.epoch_steps or train_w.steps_per_epoch(tc.batch)
 
     def batches():
-        if tc.epoch_steps:
-            return (train_w.random_batch(rng, tc.batch) for _ in range(tc.epoch_steps))
+        if tc.epoch_steps or len(train_sets) > 1 or strides != (1,):
+            return (train_w.random_batch(rng, tc.batch, strides) for _ in range(steps_per_epoch))
         return train_w.epoch_batches(rng, tc.batch)
 
     total_steps = tc.steps or tc.epochs * steps_per_epoch
@@ -158,7 +199,7 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
     eopt = torch.optim.AdamW(eparams, lr=tc.encoder_lr, weight_decay=tc.weight_decay)
     esched = torch.optim.lr_scheduler.OneCycleLR(eopt, max_lr=tc.encoder_lr, total_steps=max(1, tc.encoder_steps),
                                                  pct_start=0.05, anneal_strategy="cos")
-    frames_w = Windows(train_w.d, 1) if tc.encoder_steps else None
+    frames_w = WindowMix([Windows(w.d, 1) for w in train_sets]) if tc.encoder_steps else None
     rng = np.random.default_rng(tc.seed)
     epoch, vepoch, step, best, estep = 0, 0, 0, float("inf"), 0
     if state is not None:

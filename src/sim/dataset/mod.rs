@@ -1,5 +1,5 @@
 //! `simulate --dataset`: per-person training sequences in npz shards with a manifest
-//! (format "livehps-seq-v1", documented in .notes/dataset-format.md and scenes/README.md).
+//! (format "livehps-seq-v2", documented in .notes/dataset-format.md and scenes/README.md).
 //! Clips are retargeted mocap; train, val and test are split by subject so that test
 //! subjects are never seen in training.
 
@@ -18,7 +18,9 @@ use sequence::{Augment, Sequence, Setup, Workspace};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-pub const FORMAT: &str = "livehps-seq-v1";
+/// v2: everything in the gravity-aligned world frame (docs/frames.md) instead of the sensor
+/// frame, and each sequence's sensor pose (`sensor_to_world`).
+pub const FORMAT: &str = "livehps-seq-v2";
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct DatasetOptions {
@@ -39,6 +41,8 @@ pub struct DatasetOptions {
     pub per_shard: usize,
     pub augment: Augment,
     pub sensor: SensorModel,
+    /// Playback speeds: every clip is retargeted at each (time-warp augmentation).
+    pub speeds: Vec<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -80,15 +84,18 @@ fn subjects_from_manifest(dir: &Path) -> BTreeMap<String, String> {
     map
 }
 
-/// Loads and retargets every .bvh in `dir` (sorted by name) at `fps`; clips shorter than
-/// `min_frames` are skipped and reported. Clips that fail to retarget or fail the
-/// retargeting checks ([`crate::mocap::check::problem`]: bone directions, feet, flips,
-/// twist) are skipped with a stderr line naming the file and the reason, and counted.
+/// Loads and retargets every .bvh in `dir` (sorted by name) at `fps`, once per playback speed
+/// in `speeds` (a clip at speed s is sampled every s / fps seconds of its own time and played
+/// at fps: the time-warp augmentation). Clips shorter than `min_frames` at a speed are
+/// skipped at that speed, and clips that fail to retarget or fail the retargeting checks
+/// ([`crate::mocap::check::problem`]) are skipped with a stderr line naming the file and
+/// the reason; both are counted and reported.
 pub fn load_clips(
     dir: &Path,
     model: &BodyModel,
     fps: f64,
     min_frames: usize,
+    speeds: &[f64],
 ) -> Result<Vec<Clip>, DatasetError> {
     let rd = std::fs::read_dir(dir).map_err(|e| err(format!("{}: {e}", dir.display())))?;
     let mut files: Vec<PathBuf> = rd
@@ -113,36 +120,47 @@ pub fn load_clips(
             .get(&file)
             .cloned()
             .unwrap_or_else(|| name.split('_').next().unwrap_or(&name).to_string());
-        let motion = match crate::mocap::retarget_file(&f, model, fps) {
-            Ok(m) => m,
-            Err(e) => {
-                eprintln!("dataset: {}: skipped: {e}", f.display());
-                failed.push(name);
+        for &speed in speeds {
+            let motion = match crate::mocap::retarget_file(&f, model, fps / speed) {
+                Ok(m) => m,
+                Err(e) => {
+                    eprintln!("dataset: {}: skipped: {e}", f.display());
+                    failed.push(name.clone());
+                    break;
+                }
+            };
+            // The retargeting checks (bone directions, feet, flips, twist) once per clip:
+            // what they catch does not depend on the speed.
+            if speed == speeds[0] {
+                let c = crate::mocap::check::check(model, &motion);
+                if let Some(why) = crate::mocap::check::problem(&motion, &c) {
+                    eprintln!(
+                        "dataset: {}: skipped: fails the retargeting checks: {why}",
+                        f.display()
+                    );
+                    failed.push(name.clone());
+                    break;
+                }
+            }
+            let label = if speed == 1.0 {
+                name.clone()
+            } else {
+                format!("{name}@{speed}x")
+            };
+            if motion.frames.len() < min_frames {
+                short.push(label);
                 continue;
             }
-        };
-        let c = crate::mocap::check::check(model, &motion);
-        if let Some(why) = crate::mocap::check::problem(&motion, &c) {
-            eprintln!(
-                "dataset: {}: skipped: fails the retargeting checks: {why}",
-                f.display()
-            );
-            failed.push(name);
-            continue;
+            clips.push(Clip {
+                name: label,
+                subject: subject.clone(),
+                motion,
+            });
         }
-        if motion.frames.len() < min_frames {
-            short.push(name);
-            continue;
-        }
-        clips.push(Clip {
-            name,
-            subject,
-            motion,
-        });
     }
     if !short.is_empty() {
         eprintln!(
-            "dataset: {} clips shorter than {min_frames} frames skipped: {}",
+            "dataset: {} clip speeds shorter than {min_frames} frames skipped: {}",
             short.len(),
             short.join(" ")
         );
@@ -198,6 +216,7 @@ struct Shard {
     clip: Vec<i32>,
     start: Vec<i32>,
     distance: Vec<f32>,
+    sensor_to_world: Vec<f32>,
 }
 
 impl Shard {
@@ -216,6 +235,7 @@ impl Shard {
         self.clip.push(clip);
         self.start.push(start);
         self.distance.push(s.distance);
+        self.sensor_to_world.extend(s.sensor_to_world);
     }
 
     fn write(&self, path: &Path, t: usize, p: usize) -> std::io::Result<()> {
@@ -234,6 +254,7 @@ impl Shard {
         z.add("clip", &[n], &self.clip)?;
         z.add("start_frame", &[n], &self.start)?;
         z.add("distance", &[n], &self.distance)?;
+        z.add("sensor_to_world", &[n, 4, 4], &self.sensor_to_world)?;
         z.finish()?;
         Ok(())
     }
@@ -267,7 +288,7 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
     let model = BodyModel::load(&o.body_model).map_err(|e| err(e.to_string()))?;
     let info = dataset_sensor(o)?;
     let rays = RayTable::new(&info);
-    let clips = load_clips(&o.mocap_dir, &model, o.fps, o.frames)?;
+    let clips = load_clips(&o.mocap_dir, &model, o.fps, o.frames, &o.speeds)?;
     if clips.is_empty() {
         return Err(err(format!(
             "{}: no clip has {} frames at {} Hz",
@@ -403,7 +424,7 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
         "counts": { "train": counts[0], "val": counts[1], "test": counts[2] },
         "shards": shards,
         "sensor": { "prod_line": o.prod_line, "beams": o.beams, "mode": o.mode, "profile": info.profile.name() },
-        "frame": "sensor frame, metres; pose = SMPL local axis-angle (joint 0 = global orientation in the sensor frame); joints = FK(pose, betas) + trans",
+        "frame": "world frame (docs/frames.md): gravity-aligned, z up, ground at z = 0, origin under the sensor, x the sensor's x turned level; metres; points as measured, moved by sensor_to_world; pose = SMPL local axis-angle (joint 0 = global orientation in the world frame); joints = FK(pose, betas) + trans",
         "body_model": o.body_model,
     });
     let mpath = o.out.join("manifest.json");

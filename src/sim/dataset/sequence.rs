@@ -20,9 +20,13 @@ use crate::sim::world::Mesh;
 pub struct Augment {
     pub min_distance_m: f32,
     pub max_distance_m: f32,
+    /// Sensor height above the ground, drawn from this range (metres).
     pub sensor_height_m: [f32; 2],
-    /// Sensor pitch and roll drawn from +-this (degrees).
-    pub tilt_deg: f32,
+    /// Sensor pitch down (about its y axis, +x tipping toward the ground), drawn from this
+    /// range (degrees): installations look down at the people.
+    pub pitch_down_deg: [f32; 2],
+    /// Sensor roll drawn from +-this (degrees).
+    pub roll_deg: f32,
     pub betas_clip: f32,
     /// Probability of the occlusion crop, and its radius range (metres).
     pub crop_prob: f32,
@@ -39,8 +43,10 @@ impl Default for Augment {
         Augment {
             min_distance_m: 2.0,
             max_distance_m: 35.0,
-            sensor_height_m: [1.5, 2.5],
-            tilt_deg: 2.0,
+            // The mounts of the perception issue: 1-6 m, pitched down 0-20 deg, rolled +-5.
+            sensor_height_m: [1.0, 6.0],
+            pitch_down_deg: [0.0, 20.0],
+            roll_deg: 5.0,
             betas_clip: 3.0,
             crop_prob: 0.3,
             crop_radius_m: [0.15, 0.4],
@@ -63,6 +69,8 @@ pub struct Sequence {
     pub trans: Vec<[f32; 3]>,
     pub joints: Vec<[f32; 3]>,
     pub distance: f32,
+    /// The sensor's pose in the world frame (row-major 4x4, sensor -> world).
+    pub sensor_to_world: [f32; 16],
 }
 
 /// Reusable buffers (one per generator) so a sequence allocates little.
@@ -125,13 +133,12 @@ pub fn generate(
     let turn = rot_z(rng.range(-std::f32::consts::PI, std::f32::consts::PI));
     let target = [dist * bearing.cos(), dist * bearing.sin()];
     let height = rng.range(a.sensor_height_m[0], a.sensor_height_m[1]);
-    let tilt = a.tilt_deg.to_radians();
-    let s2w = Rigid::from_ypr(
-        [0.0, 0.0, height],
-        0.0,
-        rng.range(-tilt, tilt),
-        rng.range(-tilt, tilt),
-    );
+    let pitch = rng
+        .range(a.pitch_down_deg[0], a.pitch_down_deg[1])
+        .to_radians();
+    let roll = a.roll_deg.to_radians();
+    // Positive pitch about y tips the sensor's +x toward the ground (Rigid::from_ypr).
+    let s2w = Rigid::from_ypr([0.0, 0.0, height], 0.0, pitch, rng.range(-roll, roll));
     let w2s = s2w.inverse();
     // Clip world -> placed world: rotate about the first pelvis, move it to the target.
     let place = |p: V3| -> V3 {
@@ -170,16 +177,16 @@ pub fn generate(
         trans: Vec::with_capacity(t_len),
         joints: Vec::with_capacity(t_len * NUM_JOINTS),
         distance: 0.0,
+        sensor_to_world: s2w.to_matrix4(),
     };
-    // Truth into the sensor frame (see person::pose_into for the trans formula).
+    // Truth in the world frame (docs/frames.md): gravity-aligned, z up, the ground at z = 0,
+    // the origin under the sensor. The placed world is that frame once the sequence is
+    // grounded (z - min_z); the sensor sits at (0, 0, height), pitched and rolled.
     for (pose, trans, joints) in &pose_mats {
-        let mut ps = *pose;
-        ps[0] = mat_mul(&w2s.r, &pose[0]);
-        seq.pose.extend(to_axis_angle(&ps));
-        let root_s = w2s.apply([j0[0] + trans[0], j0[1] + trans[1], j0[2] + trans[2] - min_z]);
-        seq.trans.push(sub(root_s, j0));
+        seq.pose.extend(to_axis_angle(pose));
+        seq.trans.push([trans[0], trans[1], trans[2] - min_z]);
         for j in joints {
-            seq.joints.push(w2s.apply([j[0], j[1], j[2] - min_z]));
+            seq.joints.push([j[0], j[1], j[2] - min_z]);
         }
         let r = [j0[0] + trans[0], j0[1] + trans[1]];
         seq.distance += (r[0] * r[0] + r[1] * r[1]).sqrt() / t_len as f32;
@@ -294,11 +301,13 @@ pub fn generate(
         }
         for i in 0..p_max {
             if i < keep {
+                // Cast in the sensor frame (what the sensor measures), stored in the world
+                // frame like the truth.
                 let (q, noise) = ws.cand[i];
-                seq.points.push(q);
+                seq.points.push(s2w.apply(q));
                 seq.is_noise.push(noise as u8);
                 seq.nearest_vertex
-                    .push(verts[ws.grid.nearest(verts, q) as usize]);
+                    .push(s2w.apply(verts[ws.grid.nearest(verts, q) as usize]));
             } else {
                 seq.points.push([0.0; 3]);
                 seq.is_noise.push(0);

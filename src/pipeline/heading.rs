@@ -96,6 +96,25 @@ mod tests {
     }
 
     #[test]
+    fn a_raw_root_6d_is_orthonormalised_before_it_is_turned() {
+        // The network's 6D is not orthonormal; the rotation it means is Gram-Schmidt of it,
+        // and that rotation is what must turn (turning the raw rows first gives another one).
+        let h = Heading::of_window(&[[1.0, 2.0, 0.0]]);
+        let raw = [0.9f32, 0.3, -0.2, 0.5, 1.1, 0.4];
+        let mut e = TrackEstimate::ZERO;
+        e.pose6d[0] = raw;
+        h.to_sensor(&mut e, [0.0; 3]);
+        let rt = [[h.c, -h.s, 0.0], [h.s, h.c, 0.0], [0.0, 0.0, 1.0]];
+        let want = mat_mul(&rt, &sixd_to_matrix(&raw));
+        let got = sixd_to_matrix(&e.pose6d[0]);
+        for r in 0..3 {
+            for k in 0..3 {
+                assert!((got[r][k] - want[r][k]).abs() < 1e-5, "{got:?} vs {want:?}");
+            }
+        }
+    }
+
+    #[test]
     fn root_rotation_and_translation_go_back_to_the_sensor_frame() {
         let h = Heading::of_window(&[[3.0, -4.0, 0.0]]);
         // A root orientation in the sensor frame, and its canonical version Rz(-phi) M.

@@ -54,6 +54,16 @@ def main(argv=None) -> int:
     e.add_argument("--onnx", help="evaluate this .onnx (f32 or int8) instead of the torch weights")
     e.add_argument("--out", help="directory for final.json/final.md (default: the run, or ONNX_STEM-eval/ beside the .onnx)")
 
+    g = sub.add_parser("diagnose", help="error per distance band, joint and root; fit gap; reference baselines")
+    g.add_argument("run")
+    g.add_argument("--data", required=True)
+    g.add_argument("--onnx", help="diagnose this .onnx instead of the torch weights")
+    g.add_argument("--test-limit", type=int, default=0)
+    g.add_argument("--train-limit", type=int, default=64)
+    g.add_argument("--nn-limit", type=int, default=24, help="test sequences for the nearest-neighbour row")
+    g.add_argument("--no-baselines", action="store_true")
+    g.add_argument("--out", help="directory for diagnose.json/md (default: the run)")
+
     c = sub.add_parser("compare", help="one table over several runs (ablations, baselines)")
     c.add_argument("runs", nargs="+", help="NAME=RUN_DIR or RUN_DIR (each with final.json)")
 
@@ -129,6 +139,20 @@ def main(argv=None) -> int:
                 dest = Path(a.out)
             dest.mkdir(parents=True, exist_ok=True)
             print(write_report(res, dest, name))
+        elif a.cmd == "diagnose":
+            from .diagnose import diagnose, write
+            from .smpl import load_body
+            from .train import load_model
+
+            torch.set_num_threads(1)
+            model = load_model(a.run)
+            if a.onnx:
+                from .onnx_model import OnnxModel
+
+                model = OnnxModel(a.onnx, model.cfg)
+            res = diagnose(model, load_body(), a.data, a.train_limit, a.test_limit or None, a.nn_limit,
+                           not a.no_baselines)
+            print(write(res, Path(a.out) if a.out else Path(a.run)))
         elif a.cmd == "compare":
             from .evaluate import markdown_table
 

@@ -145,7 +145,9 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
             }
         }
         sensors.push(&d, |_, ev| {
-            if let SensorEvent::Scan(s) = ev {
+            if let SensorEvent::Imu(s) = ev {
+                pipeline.imu(s);
+            } else if let SensorEvent::Scan(s) = ev {
                 if failure.is_none() {
                     if let Err(e) = handle(s, scan_started, &mut pipeline) {
                         failure = Some(e);

@@ -50,14 +50,30 @@ fn load_config(path: &Option<PathBuf>) -> Result<PerceptionConfig, CliError> {
 }
 
 /// The config as TOML: the perception fields at the top level, or under `[perception]`
-/// (the daemon's config layout).
+/// or `[pipeline.perception]` (the daemon's config layout); `[sensor] mount` as in the
+/// daemon's config (other `[sensor]` keys are the daemon's and ignored here).
 fn parse_config(text: &str) -> Result<PerceptionConfig, String> {
-    let v: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
-    let v = match v.get("perception") {
-        Some(toml::Value::Table(t)) => t.clone(),
+    let mut v: toml::Table = toml::from_str(text).map_err(|e| e.to_string())?;
+    let sensor = v.remove("sensor");
+    let pipeline = match v.get("pipeline") {
+        Some(toml::Value::Table(p)) => p.get("perception").cloned(),
+        _ => None,
+    };
+    let v = match (v.get("perception"), pipeline) {
+        (Some(toml::Value::Table(t)), _) => t.clone(),
+        (_, Some(toml::Value::Table(t))) => t,
         _ => v,
     };
-    v.try_into().map_err(|e: toml::de::Error| e.to_string())
+    let mut cfg: PerceptionConfig = v.try_into().map_err(|e: toml::de::Error| e.to_string())?;
+    if let Some(m) = sensor.as_ref().and_then(|s| s.get("mount")) {
+        let spec: crate::perception::MountSpec = m
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| format!("sensor.mount: {e}"))?;
+        spec.validate()?;
+        cfg.mount = Some(spec);
+    }
+    Ok(cfg)
 }
 
 pub fn run(args: SegmentArgs) -> Result<(), CliError> {
@@ -78,10 +94,16 @@ pub fn run(args: SegmentArgs) -> Result<(), CliError> {
     let (mut scans, mut max_people) = (0u64, 0usize);
     let mut pixels: Vec<u32> = Vec::new();
     let mut on_event = |sensor: usize, ev: SensorEvent<'_>| {
-        let SensorEvent::Scan(s) = ev else { return };
         if sensor != 0 {
             return;
         }
+        let s = match ev {
+            SensorEvent::Scan(s) => s,
+            SensorEvent::Imu(s) => {
+                perception.imu(s);
+                return;
+            }
+        };
         perception.process(s);
         scans += 1;
         let mut persons = Vec::new();
@@ -148,5 +170,19 @@ mod tests {
         assert_eq!(c.birth_hits, 5);
         assert!(parse_config("window_frame = 16").is_err());
         assert!(parse_config("gate_m 1.5").is_err());
+        let c = parse_config(
+            "[sensor]\nmount = { height_m = 4.0, pitch_deg = 6.0 }\n[perception]\ngate_m = 1.5\n",
+        )
+        .unwrap();
+        let m = c.mount.unwrap();
+        assert_eq!(
+            (m.height_m, m.pitch_deg, m.roll_deg),
+            (Some(4.0), Some(6.0), None)
+        );
+        assert_eq!(c.gate_m, 1.5);
+        let e = parse_config("[sensor]\nmount = { pitch_deg = 6.0 }\n").unwrap_err();
+        assert!(e.contains("needs height_m"), "{e}");
+        let e = parse_config("[sensor]\nmount = { height_m = 4, pitch = 6.0 }\n").unwrap_err();
+        assert!(e.contains("sensor.mount") && e.contains("pitch"), "{e}");
     }
 }

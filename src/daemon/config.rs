@@ -46,6 +46,10 @@ pub struct SensorConfig {
     pub http_timeout_s: f64,
     /// Drop datagrams whose source address is not the sensor's (`host` resolved at start).
     pub source_filter: bool,
+    /// The sensor's pose against the ground where the site measured it:
+    /// `{ height_m, pitch_deg, roll_deg }` or `{ sensor_to_world = [16 numbers] }`
+    /// (docs/frames.md). Without it the perception stage estimates it (ground plane and IMU).
+    pub mount: Option<crate::perception::MountSpec>,
 }
 
 impl Default for SensorConfig {
@@ -56,6 +60,7 @@ impl Default for SensorConfig {
             metadata_file: None,
             http_timeout_s: 2.0,
             source_filter: false,
+            mount: None,
         }
     }
 }
@@ -203,8 +208,10 @@ impl Config {
     /// Parses and validates config text (no file checks).
     pub fn parse(text: &str) -> Result<Config, String> {
         // toml's message names the key, the line and, for enums, the allowed variants.
-        let cfg: Config =
+        let mut cfg: Config =
             toml::from_str(text).map_err(|e| e.to_string().trim().replace('\n', " "))?;
+        // The perception stage takes the mount with its tunables.
+        cfg.pipeline.perception.mount = cfg.sensor.mount.clone();
         cfg.validate()?;
         Ok(cfg)
     }
@@ -241,6 +248,9 @@ impl Config {
             );
         }
         positive_secs("sensor.http_timeout_s", s.http_timeout_s)?;
+        if let Some(m) = &s.mount {
+            m.validate()?;
+        }
         let i = &self.input;
         for (key, port) in [
             ("input.lidar_port", i.lidar_port),

@@ -387,9 +387,15 @@ impl Link {
     }
 
     pub fn imu(&mut self, bytes: &[u8]) -> bool {
-        self.decoder
-            .as_mut()
-            .is_some_and(|d| d.imu(bytes, |_| {}).is_ok())
+        let pipeline = &mut self.pipeline;
+        self.decoder.as_mut().is_some_and(|d| {
+            d.imu(bytes, |s| {
+                if let Some(p) = pipeline.as_mut() {
+                    p.imu(s);
+                }
+            })
+            .is_ok()
+        })
     }
 
     /// The sensor went silent: release the scan in progress (partial) to `on_scan`.

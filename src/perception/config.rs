@@ -219,6 +219,23 @@ pub struct PerceptionConfig {
     /// about 0.35 degrees, 32-beam OS1 1.4).
     pub strong_max_beam_step_deg: f32,
 
+    // ---- the sensor's mount (see `mount`) ----
+    /// The mount measured at the site (`[sensor] mount` of the config file; not a key of
+    /// this table). When set, it is used as it is and nothing is estimated.
+    #[serde(skip)]
+    pub mount: Option<super::mount::MountSpec>,
+    /// Estimate the mount from the ground and the IMU when none is configured. False: the
+    /// sensor frame is taken as level (the stage before mounts were estimated).
+    pub mount_estimate: bool,
+    /// A ground fit is trusted (and its height used) only while the RMS distance of its
+    /// inliers from the plane is at most this (m): flat ground with range noise reads 1-3 cm.
+    pub mount_max_rms_m: f32,
+    /// A new estimate replaces the one in use when pitch or roll moved by more than this
+    /// (degrees) or the height by more than `mount_update_m`: the ground map and the tracks
+    /// move with it.
+    pub mount_update_deg: f32,
+    pub mount_update_m: f32,
+
     // ---- tracker ----
     /// Most tracks alive at once (preallocated).
     pub max_tracks: usize,
@@ -329,6 +346,11 @@ impl Default for PerceptionConfig {
             strong_head_ratio: 0.65,
             strong_birth_hits: 2,
             strong_max_beam_step_deg: 0.5,
+            mount: None,
+            mount_estimate: true,
+            mount_max_rms_m: 0.06,
+            mount_update_deg: 0.1,
+            mount_update_m: 0.02,
             max_tracks: 64,
             max_detections: 64,
             birth_hits: 3,
@@ -400,6 +422,26 @@ impl PerceptionConfig {
         }
         if self.carry_confirm_scans == 0 {
             return bad("carry_confirm_scans", "must be at least 1");
+        }
+        if let Some(m) = &self.mount {
+            if let Err(problem) = m.validate() {
+                return Err(ConfigError {
+                    field: "sensor.mount",
+                    problem: problem
+                        .strip_prefix("sensor.mount: ")
+                        .unwrap_or(&problem)
+                        .to_string(),
+                });
+            }
+        }
+        if !(self.mount_max_rms_m > 0.0)
+            || !(self.mount_update_deg >= 0.0)
+            || !(self.mount_update_m >= 0.0)
+        {
+            return bad(
+                "mount_max_rms_m/mount_update_deg/mount_update_m",
+                "must be positive (mount_update_*: 0 or more)",
+            );
         }
         if self.default_dt_s <= 0.0 {
             return bad("default_dt_s", "must be positive");

@@ -181,7 +181,8 @@ struct Test<'a> {
     pixel_sr: f32,
     beam_step_rad: f32,
     col_step_rad: f32,
-    lowest_beam_tan: f32,
+    /// The sensor's place and the rays' reach (`ScanGeometry::view_floor`).
+    geom: &'a ScanGeometry,
 }
 
 impl Test<'_> {
@@ -195,12 +196,11 @@ impl Test<'_> {
         let height = s.max_z - gz;
         let bottom = s.min_z - gz;
         let hidden = bottom_hidden && bottom > c.person_max_bottom_m;
-        let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
+        let d2 = self.geom.sensor_dist2(s.mean);
         // Near the sensor the lowest beam passes over the feet: a bottom at the edge of
         // the field of view is as low as could be seen, and only the part of the body above
         // it returns points.
-        let view_floor =
-            (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1]).sqrt() * self.lowest_beam_tan;
+        let view_floor = self.geom.view_floor(s.mean[0], s.mean[1]);
         // With the legs hidden only what shows above the occluder returns points.
         let floor = if hidden { s.min_z } else { gz.max(view_floor) };
         let visible = ((s.max_z - floor) / height.max(1e-3)).clamp(0.0, 1.0);
@@ -232,13 +232,13 @@ impl Test<'_> {
     ) -> (bool, bool, bool) {
         let c = self.cfg;
         let height = s.max_z - gz;
-        let d2 = s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1] + s.mean[2] * s.mean[2];
+        let d2 = self.geom.sensor_dist2(s.mean);
         // Near the sensor the beams see only the upper body: expect points for the part
         // above the lowest beam's reach only.
         let rxy = (s.mean[0] * s.mean[0] + s.mean[1] * s.mean[1])
             .sqrt()
             .max(1e-3);
-        let floor = gz.max(rxy * self.lowest_beam_tan);
+        let floor = gz.max(self.geom.view_floor(s.mean[0], s.mean[1]));
         let visible = ((s.max_z - floor) / height.max(1e-3)).clamp(0.0, 1.0);
         let expected = visible * c.person_area_m2 / (d2.max(1.0) * self.pixel_sr);
         // The head test needs at least three beams across the head slice; coarser sampling
@@ -375,7 +375,7 @@ impl PersonDetector {
             pixel_sr: g.beam_step_rad * g.col_step_rad,
             beam_step_rad: g.beam_step_rad,
             col_step_rad: g.col_step_rad,
-            lowest_beam_tan: g.lowest_beam_tan,
+            geom: g,
         };
         for (k, c) in clusters.clusters.iter().enumerate() {
             // A person's top is at least min_height above the ground and the bottom at most
@@ -385,7 +385,7 @@ impl PersonDetector {
             // shoulders are in view.
             if c.max_z - c.min_z < cfg.person_min_height_m - cfg.person_max_bottom_m {
                 let p = g.points[clusters.pixels(c)[0] as usize];
-                let view_floor = (p[0] * p[0] + p[1] * p[1]).sqrt() * test.lowest_beam_tan;
+                let view_floor = g.view_floor(p[0], p[1]);
                 if c.min_z > view_floor + VIEW_FLOOR_TOLERANCE_M {
                     self.rejected += 1;
                     self.leftover.push(k as u32);
@@ -1022,11 +1022,11 @@ mod tests {
             }
         }
         g.project(&range);
-        let mid = g.h / 2;
         let mut ground = GroundModel::new(
             g.w,
-            |c| {
-                let d = g.direction(mid * g.w + c);
+            n,
+            |i| {
+                let d = g.direction(i);
                 d[1].atan2(d[0])
             },
             &cfg,

@@ -6,8 +6,12 @@
 //! stage is in image order; `staggered[i]` maps back to the scan's index, which is what the
 //! outputs (`pixels` of a track) and the simulator's labels use.
 
+use super::mount::Pose;
 use crate::ouster::lut::XyzLut;
 use crate::ouster::metadata::SensorInfo;
+
+/// Azimuth sectors of the view-floor table (see `ScanGeometry::view_floor`).
+const FLOOR_SECTORS: usize = 720;
 
 /// Per-pixel rays in image order, and the scan's points projected into them.
 pub struct ScanGeometry {
@@ -24,14 +28,19 @@ pub struct ScanGeometry {
     pub beam_step_rad: f32,
     /// Angular step between columns (radians).
     pub col_step_rad: f32,
-    /// Slope (dz per metre outwards) of the lowest beam: below `range * lowest_beam_tan`
-    /// nothing is seen, so a near person's legs may be out of view.
+    /// Slope (dz per metre outwards) of the lowest beam, sensor frame (the least over the
+    /// azimuths of the world frame: see `view_floor`).
     pub lowest_beam_tan: f32,
+    /// Sensor frame -> the frame `points` are in (the world frame of docs/frames.md once
+    /// the mount is known; identity for the level assumption).
+    pub to_world: Pose,
+    /// Per azimuth sector (world frame, about the sensor): the least slope of any ray.
+    floor_tan: Vec<f32>,
 }
 
 impl ScanGeometry {
-    /// Rays from the metadata. The user extrinsic is applied, so a sensor mounted tilted can
-    /// be levelled by its metadata: the stage assumes z points up.
+    /// Rays from the metadata (the user extrinsic applied). Points go into the frame of
+    /// `set_mount` (identity until then).
     pub fn new(info: &SensorInfo) -> ScanGeometry {
         let lut = XyzLut::new(info, true);
         let (w, h) = (lut.w, lut.h);
@@ -58,7 +67,9 @@ impl ScanGeometry {
             .step_by(w.max(1))
             .map(|d| d[2] / (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-6))
             .fold(f32::INFINITY, f32::min);
-        ScanGeometry {
+        let mut g = ScanGeometry {
+            to_world: Pose::IDENTITY,
+            floor_tan: vec![0.0; FLOOR_SECTORS],
             lowest_beam_tan: if lowest_beam_tan.is_finite() {
                 lowest_beam_tan
             } else {
@@ -73,7 +84,86 @@ impl ScanGeometry {
             range: vec![0.0; w * h],
             beam_step_rad: span.max(1e-4),
             col_step_rad: std::f32::consts::TAU / w.max(1) as f32,
+        };
+        g.fill_floor();
+        g
+    }
+
+    /// Puts the points in the frame of `to_world` from now on (the current scan's points
+    /// too). Allocates nothing.
+    pub fn set_mount(&mut self, to_world: Pose) {
+        self.to_world = to_world;
+        self.fill_floor();
+        for i in 0..self.w * self.h {
+            let m = self.range[i];
+            self.points[i] = if m > 0.0 {
+                to_world.apply(self.sensor_point(i))
+            } else {
+                [0.0; 3]
+            };
         }
+    }
+
+    fn fill_floor(&mut self) {
+        let fallback = self.lowest_beam_tan;
+        self.floor_tan.fill(f32::INFINITY);
+        for i in 0..self.direction.len() {
+            let d = self.to_world.rotate(self.direction[i]);
+            let rxy = (d[0] * d[0] + d[1] * d[1]).sqrt().max(1e-6);
+            let s = floor_sector(d[1].atan2(d[0]));
+            self.floor_tan[s] = self.floor_tan[s].min(d[2] / rxy);
+        }
+        // Sectors no ray falls in (a column window) take the nearest one's.
+        if self.floor_tan.iter().all(|v| !v.is_finite()) {
+            self.floor_tan.fill(fallback);
+            return;
+        }
+        for _ in 0..FLOOR_SECTORS {
+            if self.floor_tan.iter().all(|v| v.is_finite()) {
+                break;
+            }
+            for s in 0..FLOOR_SECTORS {
+                if !self.floor_tan[s].is_finite() {
+                    let l = self.floor_tan[(s + FLOOR_SECTORS - 1) % FLOOR_SECTORS];
+                    let r = self.floor_tan[(s + 1) % FLOOR_SECTORS];
+                    let v = l.min(r);
+                    if v.is_finite() {
+                        self.floor_tan[s] = v;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The sensor's position in the points' frame.
+    #[inline(always)]
+    pub fn sensor_pos(&self) -> [f32; 3] {
+        self.to_world.t
+    }
+
+    /// The lowest height (points' frame) a ray reaches at ground position (x, y): below it
+    /// nothing is seen, so a near person's legs may be out of view.
+    pub fn view_floor(&self, x: f32, y: f32) -> f32 {
+        let t = self.to_world.t;
+        let (dx, dy) = (x - t[0], y - t[1]);
+        let rxy = (dx * dx + dy * dy).sqrt();
+        t[2] + rxy * self.floor_tan[floor_sector(dy.atan2(dx))]
+    }
+
+    /// Squared distance of a point (points' frame) from the sensor.
+    #[inline(always)]
+    pub fn sensor_dist2(&self, p: [f32; 3]) -> f32 {
+        let t = self.to_world.t;
+        let d = [p[0] - t[0], p[1] - t[1], p[2] - t[2]];
+        d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+    }
+
+    /// This scan's point of an image-order pixel in the sensor frame (zero range: the ray's
+    /// origin).
+    #[inline(always)]
+    pub fn sensor_point(&self, i: usize) -> [f32; 3] {
+        let (m, d, o) = (self.range[i], self.direction[i], self.offset[i]);
+        [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]]
     }
 
     /// Projects a staggered range image (mm) into image-order points and ranges. A range
@@ -85,6 +175,7 @@ impl ScanGeometry {
             self.points.fill([0.0; 3]);
             return;
         }
+        let identity = self.to_world == Pose::IDENTITY;
         for i in 0..n {
             let r = range_mm[self.staggered[i] as usize];
             if r == 0 {
@@ -94,20 +185,26 @@ impl ScanGeometry {
                 let m = r as f32 * 1e-3;
                 let (d, o) = (self.direction[i], self.offset[i]);
                 self.range[i] = m;
-                self.points[i] = [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]];
+                let p = [m * d[0] + o[0], m * d[1] + o[1], m * d[2] + o[2]];
+                self.points[i] = if identity { p } else { self.to_world.apply(p) };
             }
         }
     }
 
-    /// The unit ray of an image-order pixel.
+    /// The unit ray of an image-order pixel (sensor frame).
     pub fn direction(&self, i: usize) -> [f32; 3] {
         self.direction[i]
     }
 
-    /// The ray origin of an image-order pixel.
+    /// The ray origin of an image-order pixel (sensor frame).
     pub fn origin(&self, i: usize) -> [f32; 3] {
         self.offset[i]
     }
+}
+
+fn floor_sector(azimuth: f32) -> usize {
+    let a = (azimuth + std::f32::consts::PI) / std::f32::consts::TAU;
+    ((a * FLOOR_SECTORS as f32) as usize).min(FLOOR_SECTORS - 1)
 }
 
 #[cfg(test)]

@@ -10,19 +10,24 @@
 //! under a person this scan is still known from earlier scans.
 
 use super::config::PerceptionConfig;
+use super::mount::Pose;
 
 pub struct GroundModel {
     sectors: usize,
     bin_m: f32,
     bins: usize,
-    /// Ground height per cell (m, sensor frame); NaN where never seen.
+    /// Ground height per cell (m, the points' frame: see `ScanGeometry::to_world`); NaN
+    /// where never seen.
     height: Vec<f32>,
     tan_max_slope: f32,
     clearance: f32,
     /// Per image column: the last ground point seen walking up (or NaN x when none yet).
     last: Vec<[f32; 3]>,
-    /// Per image column: its sector (the column's azimuth is fixed, so no atan2 per pixel).
-    col_sector: Vec<u16>,
+    /// Per image-order pixel: its ray's sector (the ray's azimuth is fixed for a mount, so
+    /// no atan2 per pixel and scan).
+    px_sector: Vec<u16>,
+    /// The sensor's height in the points' frame (0 in the sensor frame).
+    sensor_z: f32,
     /// Mean ground height near the sensor, and the points behind it.
     mean_z: f32,
     mean_n: u32,
@@ -40,19 +45,22 @@ const SEED_TOLERANCE_M: f32 = 0.35;
 const MEAN_RANGE_M: f32 = 15.0;
 
 impl GroundModel {
-    /// `col_azimuth(c)`: the azimuth (radians) of image column `c`.
+    /// `w` image columns; `pixel_azimuth(i)`: the azimuth (radians, points' frame) of
+    /// image-order pixel `i`'s ray, for `pixels` pixels.
     pub fn new(
         w: usize,
-        col_azimuth: impl Fn(usize) -> f32,
+        pixels: usize,
+        pixel_azimuth: impl Fn(usize) -> f32,
         cfg: &PerceptionConfig,
     ) -> GroundModel {
         let bins = (cfg.ground_max_range_m / cfg.ground_bin_m).ceil() as usize;
         let sectors = cfg.ground_sectors;
-        let col_sector = (0..w)
-            .map(|c| sector_of(col_azimuth(c), sectors) as u16)
+        let px_sector = (0..pixels)
+            .map(|i| sector_of(pixel_azimuth(i), sectors) as u16)
             .collect();
         GroundModel {
-            col_sector,
+            px_sector,
+            sensor_z: 0.0,
             mean_z: 0.0,
             mean_n: 0,
             sectors: cfg.ground_sectors,
@@ -69,6 +77,33 @@ impl GroundModel {
     pub fn set_tunables(&mut self, cfg: &PerceptionConfig) {
         self.tan_max_slope = cfg.ground_max_slope_deg.to_radians().tan();
         self.clearance = cfg.ground_clearance_m;
+    }
+
+    /// A new mount: the rays' azimuths (as in `new`), the sensor's height, and the map's
+    /// heights moved by `delta` (old frame -> new frame). Each cell keeps its place and
+    /// takes the height its centre's ground point has in the new frame: exact for a change
+    /// of height, close for the small turns of a refined estimate. Allocates nothing.
+    pub fn set_mount(&mut self, pixel_azimuth: impl Fn(usize) -> f32, sensor_z: f32, delta: &Pose) {
+        let sectors = self.sectors;
+        for (i, s) in self.px_sector.iter_mut().enumerate() {
+            *s = sector_of(pixel_azimuth(i), sectors) as u16;
+        }
+        self.sensor_z = sensor_z;
+        let tau = std::f32::consts::TAU;
+        for s in 0..self.sectors {
+            let az = (s as f32 + 0.5) / self.sectors as f32 * tau - std::f32::consts::PI;
+            let (sn, cs) = az.sin_cos();
+            for b in 0..self.bins {
+                let z = &mut self.height[s * self.bins + b];
+                if z.is_finite() {
+                    let r = (b as f32 + 0.5) * self.bin_m;
+                    *z = delta.apply([r * cs, r * sn, *z])[2];
+                }
+            }
+        }
+        if self.mean_n > 0 {
+            self.mean_z = delta.apply([0.0, 0.0, self.mean_z])[2];
+        }
     }
 
     fn cell(&self, x: f32, y: f32) -> Option<(usize, usize)> {
@@ -147,7 +182,7 @@ impl GroundModel {
                     dr > 0.0 && (p[2] - prev[2]).abs() <= self.tan_max_slope * dr
                 };
                 let bin = ((rxy / self.bin_m) as usize).min(self.bins);
-                let cell = self.col_sector[c] as usize * self.bins + bin;
+                let cell = self.px_sector[i] as usize * self.bins + bin;
                 let map = if bin < self.bins {
                     self.height[cell]
                 } else {
@@ -164,7 +199,7 @@ impl GroundModel {
                 // near ground is out of the beams' reach).
                 let seeds = !map.is_finite()
                     && prev[0].is_nan()
-                    && p[2] < SEED_BELOW_SENSOR_M
+                    && p[2] < self.sensor_z + SEED_BELOW_SENSOR_M
                     && (self.mean_n == 0 || (p[2] - self.mean_z).abs() <= SEED_TOLERANCE_M);
                 let on_map = map.is_finite() && (p[2] - map).abs() <= self.clearance;
                 let is_ground = match fg_ground {
@@ -230,7 +265,7 @@ mod tests {
         let h = col.len();
         // One column wide image: rows top-down, so reverse the bottom-up column.
         let pts: Vec<[f32; 3]> = col.iter().rev().copied().collect();
-        let mut g = GroundModel::new(1, |_| 0.0, &cfg);
+        let mut g = GroundModel::new(1, h, |_| 0.0, &cfg);
         let mut ground = vec![false; h];
         g.label(1, h, &pts, None, &mut ground);
         let n_obj = 6;

@@ -1,7 +1,11 @@
 //! Perception: scans in, people with stable ids and their recent points out.
 //!
 //! Per scan (all buffers allocated in [`Perception::new`]; steady state allocates nothing):
-//! 1. project the range image into image-order points ([`geometry`]);
+//! 0. the sensor's mount ([`mount`]): configured, or estimated from the ground and the IMU
+//!    ([`Perception::imu`]); until an estimate is confident, what is known (the IMU's
+//!    pitch and roll, or the level assumption);
+//! 1. project the range image into image-order points ([`geometry`]), in the world frame of
+//!    docs/frames.md once the mount is known (z up, ground at z = 0);
 //! 2. foreground = nearer than the per-pixel background ([`background`]);
 //! 3. drop ground pixels found by a slope walk up each column ([`ground`]);
 //! 4. connected components with a 3D distance test ([`cluster`]);
@@ -34,11 +38,13 @@ pub mod ground;
 pub mod hungarian;
 pub mod kalman;
 pub mod metrics;
+pub mod mount;
 pub mod synth;
 pub mod tracker;
 pub mod window;
 
 pub use config::{ConfigError, PerceptionConfig};
+pub use mount::{Mount, MountSource, MountSpec};
 pub use tracker::{Track, TrackState};
 pub use window::{TrackWindow, WindowFrame};
 
@@ -50,6 +56,7 @@ use cluster::Clusterer;
 use detect::PersonDetector;
 use geometry::ScanGeometry;
 use ground::GroundModel;
+use mount::{MountEstimator, MountTunables};
 use tracker::Tracker;
 use window::WindowPool;
 
@@ -84,6 +91,8 @@ pub struct ScanStats {
     /// Points split off people this scan as carried objects (see `carried`).
     pub carried_points: u32,
     pub confirmed_tracks: u32,
+    /// The mount in use this scan (see `Perception::mount`).
+    pub mount: Mount,
 }
 
 /// During learning, the fraction of a detection's pixels that must be nearer than their
@@ -115,6 +124,12 @@ pub struct Perception {
     carry: CarrySplitter,
     tracker: Tracker,
     windows: WindowPool,
+    /// Estimates the mount; consulted only while `estimating` (no mount configured, and
+    /// `mount_estimate`).
+    mount_estimator: MountEstimator,
+    estimating: bool,
+    /// The mount the points are in.
+    mount: Mount,
     fg: Vec<bool>,
     /// Foreground nearer than a settled background (see `BackgroundModel::foreground`).
     backed: Vec<bool>,
@@ -133,19 +148,27 @@ pub struct Perception {
 impl Perception {
     pub fn new(info: &SensorInfo, cfg: PerceptionConfig) -> Result<Perception, ConfigError> {
         cfg.validate()?;
-        let geom = ScanGeometry::new(info);
+        let mut geom = ScanGeometry::new(info);
         let n = geom.w * geom.h;
-        // A column's azimuth from its middle beam's ray.
-        let mid = geom.h / 2;
-        let ground = GroundModel::new(
-            geom.w,
-            |c| {
-                let d = geom.direction(mid * geom.w + c);
-                d[1].atan2(d[0])
-            },
-            &cfg,
+        let mount = match &cfg.mount {
+            Some(m) => m.to_mount(),
+            None => Mount::level(),
+        };
+        if mount.source == MountSource::Configured {
+            geom.set_mount(mount.pose());
+        }
+        let mount_estimator = MountEstimator::new(info, &geom, mount_tunables(&cfg));
+        let estimating = cfg.mount.is_none() && cfg.mount_estimate;
+        let mut ground = GroundModel::new(geom.w, n, |i| pixel_azimuth(&geom, i), &cfg);
+        ground.set_mount(
+            |i| pixel_azimuth(&geom, i),
+            geom.sensor_pos()[2],
+            &mount::Pose::IDENTITY,
         );
         Ok(Perception {
+            mount_estimator,
+            estimating,
+            mount,
             background: BackgroundModel::new(n, &cfg),
             ground,
             clusterer: Clusterer::new(n, &cfg),
@@ -210,8 +233,77 @@ impl Perception {
         self.clusterer.set_tunables(&cfg);
         self.ground.set_tunables(&cfg);
         self.tracker.set_tunables(&cfg);
+        self.mount_estimator.set_tunables(mount_tunables(&cfg));
+        let mount_changed =
+            cfg.mount != self.cfg.mount || cfg.mount_estimate != self.cfg.mount_estimate;
         self.cfg = cfg;
+        if mount_changed {
+            // A new configured mount (or none any more): use it from the next scan, or
+            // estimate afresh.
+            self.estimating = self.cfg.mount.is_none() && self.cfg.mount_estimate;
+            self.mount_estimator.reset();
+            let m = match self.cfg.mount.as_ref() {
+                Some(m) => m.to_mount(),
+                None => Mount::level(),
+            };
+            self.apply_mount(m);
+        }
         Ok(())
+    }
+
+    /// The mount the points are in (configured, estimated, or the level assumption): pitch,
+    /// roll, height, `sensor_to_world`, where it came from and how sure it is.
+    pub fn mount(&self) -> &Mount {
+        &self.mount
+    }
+
+    /// One IMU sample of this sensor (feeds the mount estimate's gravity).
+    pub fn imu(&mut self, s: &crate::ouster::packet::ImuRepr) {
+        if self.estimating {
+            self.mount_estimator.imu(s);
+        }
+    }
+
+    /// Puts the points, the ground map and the tracks in the frame of `m`.
+    fn apply_mount(&mut self, m: Mount) {
+        let new = m.pose();
+        let old = self.geom.to_world;
+        let delta = new.after(&old.inverse());
+        if new != old {
+            self.geom.set_mount(new);
+            let geom = &self.geom;
+            self.ground
+                .set_mount(|i| pixel_azimuth(geom, i), new.t[2], &delta);
+            self.tracker.transform(&delta);
+        }
+        if m.source != self.mount.source || m.moved_from(&self.mount, 0.5, 0.1) {
+            tracing::info!(
+                "mount: {} height {:.2} m, pitch {:.2} deg, roll {:.2} deg",
+                m.source.name(),
+                m.height_m,
+                m.pitch_deg,
+                m.roll_deg
+            );
+        }
+        self.mount = m;
+    }
+
+    /// Feeds the estimator this scan (projected, sensor frame available through the
+    /// rays) and takes its estimate when it moved enough.
+    fn update_mount(&mut self) {
+        if !self.estimating {
+            return;
+        }
+        let e = &mut self.mount_estimator;
+        e.observe(&self.geom);
+        let m = e.estimate();
+        let (deg, metres) = (self.cfg.mount_update_deg, self.cfg.mount_update_m);
+        if m.source != self.mount.source || m.moved_from(&self.mount, deg, metres) {
+            self.apply_mount(m);
+        } else {
+            // The same frame; fresher confidence numbers.
+            self.mount.confidence = m.confidence;
+        }
     }
 
     pub fn geometry(&self) -> &ScanGeometry {
@@ -223,6 +315,7 @@ impl Perception {
     pub fn process(&mut self, scan: &LidarScan) -> &[Track] {
         let time_ns = scan_time(scan, self.stats.timestamp_ns, self.cfg.default_dt_s);
         self.geom.project(&scan.range);
+        self.update_mount();
         let learning = self.background.learning();
         let changed = self
             .background
@@ -408,6 +501,7 @@ impl Perception {
                 .iter()
                 .filter(|t| t.state == TrackState::Confirmed)
                 .count() as u32,
+            mount: self.mount,
         };
         &self.tracker.tracks
     }
@@ -463,7 +557,7 @@ impl Perception {
             .map(|&i| self.geom.staggered[i as usize])
     }
 
-    /// A track's points this scan (metres, sensor frame).
+    /// A track's points this scan (metres, the mount's world frame: see `mount`).
     pub fn track_points<'a>(&'a self, t: &Track) -> impl Iterator<Item = [f32; 3]> + 'a {
         self.image_pixels(t)
             .iter()
@@ -485,6 +579,18 @@ impl Perception {
     /// Windows of all confirmed tracks.
     pub fn windows(&self) -> impl Iterator<Item = TrackWindow<'_>> {
         self.people().map(|t| self.window(t))
+    }
+}
+
+/// The world-frame azimuth of an image-order pixel's ray.
+fn pixel_azimuth(geom: &ScanGeometry, i: usize) -> f32 {
+    let d = geom.to_world.rotate(geom.direction(i));
+    d[1].atan2(d[0])
+}
+
+fn mount_tunables(cfg: &PerceptionConfig) -> MountTunables {
+    MountTunables {
+        max_rms_m: cfg.mount_max_rms_m,
     }
 }
 

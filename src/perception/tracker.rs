@@ -106,6 +106,25 @@ impl Tracker {
         }
     }
 
+    /// Moves every track into a new frame (`delta`: old frame -> new, a new mount): positions,
+    /// centroids, velocities and headings. Allocates nothing.
+    pub fn transform(&mut self, delta: &super::mount::Pose) {
+        for t in &mut self.tracks {
+            let p = delta.apply([t.kf.pos[0], t.kf.pos[1], t.centroid[2]]);
+            t.kf.pos = [p[0], p[1]];
+            let v = delta.rotate([t.kf.vel[0], t.kf.vel[1], 0.0]);
+            t.kf.vel = [v[0], v[1]];
+            t.centroid = delta.apply(t.centroid);
+            if let Some(h) = t.carried.heading {
+                let v = delta.rotate([h[0], h[1], 0.0]);
+                let n = (v[0] * v[0] + v[1] * v[1]).sqrt();
+                if n > 1e-6 {
+                    t.carried.heading = Some([v[0] / n, v[1] / n]);
+                }
+            }
+        }
+    }
+
     /// Predicted ground-plane positions of confirmed tracks (for splitting merged people).
     pub fn predicted_confirmed(&self, out: &mut Vec<[f32; 2]>) {
         out.clear();

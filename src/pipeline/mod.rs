@@ -182,6 +182,11 @@ impl Pipeline {
         &self.perception
     }
 
+    /// One IMU sample of the sensor (the perception's mount estimate reads gravity from it).
+    pub fn imu(&mut self, s: &crate::ouster::packet::ImuRepr) {
+        self.perception.imu(s);
+    }
+
     /// New perception tunables in place (tracks and background kept); an error when the change
     /// needs a rebuild (capacities), which the caller then does.
     pub fn set_perception_config(&mut self, cfg: PerceptionConfig) -> Result<(), PipelineError> {

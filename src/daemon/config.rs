@@ -415,6 +415,37 @@ mod tests {
     }
 
     #[test]
+    fn sensor_mount_reaches_perception_and_is_validated() {
+        let c = Config::parse(&format!(
+            "{}mount = {{ height_m = 4.0, pitch_deg = 6.0, roll_deg = -1.5 }}\n",
+            base()
+        ))
+        .unwrap();
+        let m = c.pipeline.perception.mount.as_ref().unwrap().to_mount();
+        assert_eq!((m.height_m, m.pitch_deg, m.roll_deg), (4.0, 6.0, -1.5));
+        let full =
+            "mount = { sensor_to_world = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 3.5, 0, 0, 0, 1] }\n";
+        let c = Config::parse(&format!("{}{full}", base())).unwrap();
+        let m = c.pipeline.perception.mount.as_ref().unwrap().to_mount();
+        assert_eq!((m.height_m, m.pitch_deg), (3.5, 0.0));
+        for (bad, want) in [
+            ("mount = { pitch_deg = 6.0 }", "needs height_m"),
+            (
+                "mount = { height_m = 4.0, pitch_deg = 95.0 }",
+                "sensor.mount.pitch_deg = 95",
+            ),
+            ("mount = { height_m = 4.0, yaw_deg = 5.0 }", "yaw_deg"),
+            (
+                "mount = { sensor_to_world = [2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 3.5, 0, 0, 0, 1] }",
+                "not a rotation",
+            ),
+        ] {
+            let e = Config::parse(&format!("{}{bad}\n", base())).unwrap_err();
+            assert!(e.contains(want), "{bad}: {e}");
+        }
+    }
+
+    #[test]
     fn unknown_keys_and_bad_values_name_the_key_and_what_is_allowed() {
         let e = Config::parse(&format!("{}[input]\nlidar_prot = 7502\n", base())).unwrap_err();
         assert!(e.contains("lidar_prot"), "{e}");

@@ -36,6 +36,13 @@ pub struct EvalArgs {
     /// the truth, if there is one.
     #[arg(long)]
     pub labels: Option<PathBuf>,
+    /// The true mount (mount.json of `simulate --random-scene`: `mount.sensor_to_world`).
+    /// Default: mount.json beside the truth, if there is one. Scans whose hypotheses are in
+    /// a world frame (the segmenter's `stats.mount.source` other than "level") are scored
+    /// against the truth moved into the true world frame (docs/frames.md); the truth is in
+    /// the sensor frame.
+    #[arg(long)]
+    pub mount: Option<PathBuf>,
     /// Largest ground-plane distance (m) for a match.
     #[arg(long, default_value_t = 1.0)]
     pub match_dist: f32,
@@ -102,7 +109,56 @@ fn xy(v: &Value) -> Option<[f32; 2]> {
 /// (`learning`: it looked for nobody this scan).
 struct HypFrame {
     learning: bool,
+    /// The positions are in a world frame (a mount in use), not the sensor frame.
+    world: bool,
     persons: Vec<HypPerson>,
+}
+
+/// Whether a segmenter line's positions are in a world frame: its mount's source is given
+/// and is not the level assumption.
+pub fn hyp_in_world_frame(line: &Value) -> bool {
+    line["stats"]["mount"]["source"]
+        .as_str()
+        .is_some_and(|s| s != "level")
+}
+
+/// The true `sensor_to_world` (row-major 4x4) of a mount.json (`mount.sensor_to_world`, or
+/// `sensor_to_world` at the top level).
+pub fn load_true_mount(p: &Path) -> Result<[f32; 16], CliError> {
+    let err = |m: String| CliError(format!("{}: {m}", p.display()));
+    let text = std::fs::read_to_string(p).map_err(|e| err(e.to_string()))?;
+    let v: Value = serde_json::from_str(&text).map_err(|e| err(e.to_string()))?;
+    let m = v["mount"]["sensor_to_world"]
+        .as_array()
+        .or_else(|| v["sensor_to_world"].as_array())
+        .ok_or_else(|| err("no mount.sensor_to_world".into()))?;
+    let vals: Vec<f32> = m
+        .iter()
+        .filter_map(|x| x.as_f64())
+        .map(|x| x as f32)
+        .collect();
+    let out: [f32; 16] = vals
+        .try_into()
+        .map_err(|_| err("sensor_to_world: expected 16 numbers".into()))?;
+    if out.iter().any(|x| !x.is_finite()) {
+        return Err(err("sensor_to_world: not finite".into()));
+    }
+    Ok(out)
+}
+
+/// `m` (row-major 4x4) applied to a point.
+pub fn apply4(m: &[f32; 16], p: [f32; 3]) -> [f32; 3] {
+    std::array::from_fn(|r| {
+        m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3]
+    })
+}
+
+pub fn xyz(v: &Value) -> Option<[f32; 3]> {
+    Some([
+        v.get(0)?.as_f64()? as f32,
+        v.get(1)?.as_f64()? as f32,
+        v.get(2)?.as_f64()? as f32,
+    ])
 }
 
 fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
@@ -121,6 +177,7 @@ fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
             Some(detecting) => !detecting,
             None => stats["learning"].as_bool().unwrap_or(false),
         };
+        let world = hyp_in_world_frame(&v);
         let mut persons = Vec::new();
         for q in v["persons"].as_array().map(|a| a.as_slice()).unwrap_or(&[]) {
             // Coasting tracks (no points this scan) are predictions, not detections.
@@ -137,7 +194,14 @@ fn read_hyps(p: &Path) -> Result<HashMap<u32, HypFrame>, CliError> {
             pixels.sort_unstable();
             persons.push(HypPerson { id, pos, pixels });
         }
-        out.insert(frame, HypFrame { learning, persons });
+        out.insert(
+            frame,
+            HypFrame {
+                learning,
+                world,
+                persons,
+            },
+        );
     }
     Ok(out)
 }
@@ -225,6 +289,11 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
         p.exists().then_some(p)
     });
     let mut labels = label_path.as_deref().map(Labels::open).transpose()?;
+    let mount_path = args.mount.clone().or_else(|| {
+        let p = args.truth.with_file_name("mount.json");
+        p.exists().then_some(p)
+    });
+    let true_mount = mount_path.as_deref().map(load_true_mount).transpose()?;
     let options = EvalOptions {
         match_dist_m: args.match_dist,
         min_points: args.min_points,
@@ -234,6 +303,7 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
     let (mut evaluated, mut skipped, mut k) = (0u64, 0u64, 0usize);
     let empty = HypFrame {
         learning: false,
+        world: false,
         persons: Vec::new(),
     };
     for (n, line) in open_lines(&args.truth)? {
@@ -258,9 +328,18 @@ pub fn evaluate(args: &EvalArgs) -> Result<EvalReport, CliError> {
             let id = q["track_id"]
                 .as_u64()
                 .ok_or_else(|| bad("person without track_id"))? as u32;
-            let pos = xy(&q["joints"][0])
-                .or_else(|| xy(&q["translation"]))
-                .ok_or_else(|| bad("person without joints or translation"))?;
+            let pos = match (true_mount.as_ref(), hyp.world) {
+                (Some(m), true) => {
+                    xyz(&q["joints"][0])
+                        .or_else(|| xyz(&q["translation"]))
+                        .map(|p| {
+                            let w = apply4(m, p);
+                            [w[0], w[1]]
+                        })
+                }
+                _ => xy(&q["joints"][0]).or_else(|| xy(&q["translation"])),
+            }
+            .ok_or_else(|| bad("person without joints or translation"))?;
             let pixels = match (&frame_labels, q["pixels"].as_array()) {
                 (Some(l), _) => Some(l.get(&id).cloned().unwrap_or_default()),
                 (None, Some(a)) => {

@@ -76,7 +76,26 @@ fn parse_config(text: &str) -> Result<PerceptionConfig, String> {
     Ok(cfg)
 }
 
+/// What a segmentation run did.
+#[derive(Debug, Clone, Default)]
+pub struct SegmentSummary {
+    pub scans: u64,
+    pub max_people: usize,
+    /// Thread CPU time of the perception stage (`Perception::process`) per scan (ms).
+    pub process_ms: Vec<f64>,
+}
+
 pub fn run(args: SegmentArgs) -> Result<(), CliError> {
+    let s = segment(&args)?;
+    eprintln!(
+        "segment: {} scans, at most {} people at once",
+        s.scans, s.max_people
+    );
+    Ok(())
+}
+
+/// Segments `args.capture` into `args.out` (stdout without), as `livehps segment` does.
+pub fn segment(args: &SegmentArgs) -> Result<SegmentSummary, CliError> {
     let infos = load_metas(&args.capture, args.meta.as_slice())?;
     let cfg = load_config(&args.config)?;
     let info = infos[0].clone();
@@ -93,6 +112,7 @@ pub fn run(args: SegmentArgs) -> Result<(), CliError> {
     let mut io_error: Option<std::io::Error> = None;
     let (mut scans, mut max_people) = (0u64, 0usize);
     let mut pixels: Vec<u32> = Vec::new();
+    let mut process_ms = Vec::new();
     let mut on_event = |sensor: usize, ev: SensorEvent<'_>| {
         if sensor != 0 {
             return;
@@ -104,7 +124,9 @@ pub fn run(args: SegmentArgs) -> Result<(), CliError> {
                 return;
             }
         };
+        let t0 = crate::cputime::thread_cpu_s();
         perception.process(s);
+        process_ms.push((crate::cputime::thread_cpu_s() - t0) * 1e3);
         scans += 1;
         let mut persons = Vec::new();
         for t in perception
@@ -154,8 +176,11 @@ pub fn run(args: SegmentArgs) -> Result<(), CliError> {
     if let (Some(tv), Some(p)) = (top, &args.png) {
         tv.write(p)?;
     }
-    eprintln!("segment: {scans} scans, at most {max_people} people at once");
-    Ok(())
+    Ok(SegmentSummary {
+        scans,
+        max_people,
+        process_ms,
+    })
 }
 
 #[cfg(test)]

@@ -1,18 +1,29 @@
 //! `livehps simulate --scene SCENE.toml --out DIR`: a simulated capture with ground truth.
+//! `livehps simulate --random-scene SEED --out DIR [--duration S]`: a random scene (sensor,
+//! mount, people, clutter; `sim::random_scene`), written as DIR/scene.toml beside its capture,
+//! with the true mount in DIR/mount.json.
 //! `livehps simulate --dataset --out DIR ...`: per-person training sequences (npz shards).
 
 use super::CliError;
 use crate::sim::frame::SceneSim;
+use crate::sim::random_scene::{RandomScene, RandomSceneOptions, random_scene};
 use crate::sim::record::record;
 use crate::sim::scene::SceneSpec;
 use std::net::IpAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
     /// Scene file (TOML; see scenes/README.md).
     #[arg(long)]
     pub scene: Option<PathBuf>,
+    /// A random scene from this seed instead of a scene file: written as OUT/scene.toml
+    /// (rerun it with --scene), the true mount in OUT/mount.json.
+    #[arg(long, value_name = "SEED")]
+    pub random_scene: Option<u64>,
+    /// Random scene: its duration (s).
+    #[arg(long, default_value_t = 8.0)]
+    pub duration: f32,
     /// Output directory: capture.pcap, metadata.json, truth.jsonl (and labels.npy).
     #[arg(long)]
     pub out: PathBuf,
@@ -58,7 +69,8 @@ pub struct SimulateArgs {
     /// counts, printed).
     #[arg(long)]
     pub split: Option<String>,
-    /// Dataset: directory of BVH clips (with MANIFEST.tsv naming subjects).
+    /// Dataset: directory of BVH clips (with MANIFEST.tsv naming subjects). Random scene:
+    /// where its in-place clips are (people who would play one stand without it).
     #[arg(long, default_value = "../shared/data/cmu-mocap")]
     pub mocap_dir: PathBuf,
     /// Dataset: sensor of the sequences.
@@ -158,10 +170,15 @@ fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
     let sensor_height_m = range_arg("--sensor-height", &args.sensor_height, 50.0)?;
     let pitch_down_deg = range_arg("--pitch-down", &args.pitch_down, 60.0)?;
     if sensor_height_m[0] < 0.2 {
-        return Err(CliError("--sensor-height: the minimum must be >= 0.2 m".into()));
+        return Err(CliError(
+            "--sensor-height: the minimum must be >= 0.2 m".into(),
+        ));
     }
     if !(0.0..=30.0).contains(&args.roll) {
-        return Err(CliError(format!("--roll: {} is not in 0..=30 degrees", args.roll)));
+        return Err(CliError(format!(
+            "--roll: {} is not in 0..=30 degrees",
+            args.roll
+        )));
     }
     if args.speeds.is_empty() || args.speeds.iter().any(|s| !(0.25..=4.0).contains(s)) {
         return Err(CliError(format!(
@@ -217,21 +234,75 @@ fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Writes the random scene of `seed` into `out` (scene.toml, mount.json) and returns it with
+/// the spec parsed from that file.
+pub fn write_random_scene(
+    seed: u64,
+    out: &Path,
+    opts: &RandomSceneOptions,
+) -> Result<(RandomScene, SceneSpec), CliError> {
+    if !(opts.duration_s.is_finite() && opts.duration_s > 0.0 && opts.duration_s <= 3600.0) {
+        return Err(CliError(format!(
+            "--duration {}: must be in (0, 3600] s",
+            opts.duration_s
+        )));
+    }
+    let scene = random_scene(seed, opts);
+    std::fs::create_dir_all(out).map_err(|e| CliError(format!("{}: {e}", out.display())))?;
+    let path = out.join("scene.toml");
+    std::fs::write(&path, &scene.toml).map_err(|e| CliError(format!("{}: {e}", path.display())))?;
+    let mount = out.join("mount.json");
+    std::fs::write(&mount, scene.mount_json())
+        .map_err(|e| CliError(format!("{}: {e}", mount.display())))?;
+    let spec = SceneSpec::load(&path)?;
+    Ok((scene, spec))
+}
+
 pub fn run(args: SimulateArgs) -> Result<(), CliError> {
+    let sources = [
+        args.dataset,
+        args.scene.is_some(),
+        args.random_scene.is_some(),
+    ];
+    if sources.iter().filter(|x| **x).count() > 1 {
+        return Err(CliError(
+            "simulate: --scene, --random-scene and --dataset are exclusive".into(),
+        ));
+    }
     if args.dataset {
-        if args.scene.is_some() {
-            return Err(CliError(
-                "simulate: --scene and --dataset are exclusive".into(),
-            ));
-        }
         return run_dataset(&args);
     }
-    let Some(scene) = &args.scene else {
-        return Err(CliError(
-            "simulate: pass --scene SCENE.toml or --dataset".into(),
-        ));
+    let (spec, scene) = match (&args.scene, args.random_scene) {
+        (Some(scene), _) => (SceneSpec::load(scene)?, scene.clone()),
+        (None, Some(seed)) => {
+            let opts = RandomSceneOptions {
+                duration_s: args.duration,
+                mocap_dir: Some(args.mocap_dir.clone()),
+            };
+            let (r, spec) = write_random_scene(seed, &args.out, &opts)?;
+            let m = &r.mount;
+            println!(
+                "random scene {seed}: {} {} {}, mount {:.2} m pitch {:.1} roll {:.1} yaw {:.1} deg, {} people, {} objects -> {}",
+                r.prod_line,
+                r.mode,
+                r.profile,
+                m.height_m,
+                m.pitch_deg,
+                m.roll_deg,
+                m.yaw_deg,
+                r.roles.len(),
+                r.objects,
+                args.out.join("scene.toml").display()
+            );
+            (spec, args.out.join("scene.toml"))
+        }
+        (None, None) => {
+            return Err(CliError(
+                "simulate: pass --scene SCENE.toml, --random-scene SEED or --dataset".into(),
+            ));
+        }
     };
-    let spec = SceneSpec::load(scene)?;
+    let scene = &scene;
     let mut sim = SceneSim::new(&spec, &args.body_model)
         .map_err(|e| CliError(format!("{}: {e}", scene.display())))?;
     let ip = |s: &str| {

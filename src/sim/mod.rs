@@ -17,6 +17,7 @@ pub mod http;
 pub mod motion;
 pub mod packets;
 pub mod person;
+pub mod random_scene;
 pub mod record;
 pub mod render;
 pub mod rng;

@@ -80,6 +80,7 @@ pub struct Person {
     path: GroundPath,
     speed: f32,
     start_s: f32,
+    stand_s: f32,
     end: PathEnd,
     heading0: f32,
     out: BodyOutput,
@@ -152,6 +153,7 @@ impl Person {
             path: GroundPath::new(&spec.path),
             speed,
             start_s: spec.start_s,
+            stand_s: spec.stand_s,
             end: spec.end,
             heading0: spec.heading_deg.to_radians(),
             out: model.new_output(true),
@@ -177,7 +179,22 @@ impl Person {
                 kind: MotionKind::Stand,
             });
         }
-        let travelled = dt * self.speed;
+        if dt < self.stand_s {
+            // Standing at the start, facing along the path, before walking off.
+            let (a, b) = (self.path.at(0.0), self.path.at(0.4));
+            let heading = (b[1] - a[1]).atan2(b[0] - a[0]);
+            return Some(Placement {
+                xy: a,
+                heading: if heading.is_finite() {
+                    heading
+                } else {
+                    self.heading0
+                },
+                phase: 0.0,
+                kind: MotionKind::Stand,
+            });
+        }
+        let travelled = (dt - self.stand_s) * self.speed;
         let (s, dir, walking) = match self.end {
             PathEnd::Bounce => {
                 let k = (travelled / len).floor();

@@ -202,6 +202,10 @@ pub struct PersonSpec {
     /// When the person enters the scene (seconds from the start).
     #[serde(default)]
     pub start_s: f32,
+    /// Seconds the person stands at `path[0]` (facing along the path) after `start_s`
+    /// before walking off (walkers and runners).
+    #[serde(default)]
+    pub stand_s: f32,
     /// What happens at the end of the path.
     #[serde(default = "bounce")]
     pub end: PathEnd,
@@ -437,6 +441,12 @@ impl SceneSpec {
                 h.start_s.is_finite() && h.start_s >= 0.0,
                 p,
                 &key("start_s"),
+                "must be >= 0",
+            )?;
+            check(
+                h.stand_s.is_finite() && h.stand_s >= 0.0,
+                p,
+                &key("stand_s"),
                 "must be >= 0",
             )?;
             check(

@@ -7,12 +7,28 @@
 //!   (`DIR/capture.pcap` + `DIR/metadata.json`, e.g. `livehps simulate --scene
 //!   scenes/crowd.toml --out DIR`): its decoded scans, replayed through the stage.
 //!
+//! - random scenes (`livehps simulate --random-scene SEED`, `sim::random_scene`): any
+//!   sensor, mode and mount, 1-25 people, clutter; each simulated, segmented and scored as
+//!   `livehps simulate`, `segment` and `eval --seg` do (the same library functions), one
+//!   table row per seed, then the median and 10th percentile of MOTA. `LIVEHPS_SEEDS`
+//!   (30; 0: none), `LIVEHPS_SEED0` (first seed, 1), `LIVEHPS_DURATION` (scene seconds, 6),
+//!   `LIVEHPS_RANDOM_DIR` (where the scenes are written, target/random-scenes),
+//!   `LIVEHPS_PERCEPTION_CONFIG` (a perception TOML as `segment --config` takes).
+//!   "missed" counts people within 20 m with at least 30 points not tracked within 1 s of
+//!   coming into view (`eval::missed`); "mount" is the segmenter's mount at the last scan
+//!   against the truth (mount.json): its source, height error (m), pitch and roll errors
+//!   (degrees).
+//!
 //! Only `Perception::process` is timed (thread CPU time), after the background learning
-//! scans.
+//! scans (random scenes: every scan).
 //! Run: cargo bench --bench perception
 
 use livehps::capture::pcap::PcapReader;
 use livehps::capture::{DatagramSource, Next};
+use livehps::cli::eval::{EvalArgs, evaluate};
+use livehps::cli::segment::{SegmentArgs, segment};
+use livehps::cli::simulate::write_random_scene;
+use livehps::eval::missed::{MissedOptions, missed_people};
 use livehps::ouster::decoder::DecodeOptions;
 use livehps::ouster::lut::XyzLut;
 use livehps::ouster::metadata::{SensorInfo, synthetic_sensor};
@@ -21,7 +37,10 @@ use livehps::ouster::scan::LidarScan;
 use livehps::ouster::sensors::{SensorEvent, SensorSet};
 use livehps::perception::synth::{SynthPerson, SynthScene};
 use livehps::perception::{Perception, PerceptionConfig};
-use std::path::Path;
+use livehps::sim::frame::SceneSim;
+use livehps::sim::random_scene::RandomSceneOptions;
+use livehps::sim::record::record;
+use std::path::{Path, PathBuf};
 
 /// CPU time of this thread (ms): the box is shared, so wall time measures the neighbours.
 fn thread_cpu_ms() -> f64 {
@@ -140,6 +159,205 @@ fn time_scans(name: &str, info: &SensorInfo, scans: &[LidarScan]) {
     );
 }
 
+fn env_or<T: std::str::FromStr>(name: &str, default: T) -> T {
+    match std::env::var(name) {
+        Ok(v) => match v.trim().parse() {
+            Ok(x) => x,
+            Err(_) => {
+                eprintln!("{name}={v:?} is not a valid value: using the default");
+                default
+            }
+        },
+        Err(_) => default,
+    }
+}
+
+/// The segmenter's mount at its last scan: source, height, pitch, roll.
+fn last_mount(seg: &Path) -> Option<(String, f32, f32, f32)> {
+    let text = std::fs::read_to_string(seg).ok()?;
+    let v: serde_json::Value = serde_json::from_str(text.lines().last()?).ok()?;
+    let m = &v["stats"]["mount"];
+    let f = |k: &str| m[k].as_f64().map(|x| x as f32);
+    Some((
+        m["source"].as_str()?.to_string(),
+        f("height_m")?,
+        f("pitch_deg")?,
+        f("roll_deg")?,
+    ))
+}
+
+struct Row {
+    mota: Option<f64>,
+    missed: usize,
+    eligible: usize,
+}
+
+/// One random scene: simulate, segment, evaluate; prints its row.
+fn random_seed(
+    seed: u64,
+    dir: &Path,
+    opts: &RandomSceneOptions,
+    config: &Option<PathBuf>,
+) -> Result<Row, String> {
+    let out = dir.join(format!("seed-{seed}"));
+    let (scene, spec) = write_random_scene(seed, &out, opts).map_err(|e| e.0)?;
+    let body = Path::new("models/body/open-body.npz");
+    let t0 = thread_cpu_ms();
+    let mut sim = SceneSim::new(&spec, body).map_err(|e| format!("seed {seed}: {e}"))?;
+    let ip = |s: &str| {
+        s.parse::<std::net::IpAddr>()
+            .map_err(|e| format!("seed {seed}: {e}"))
+    };
+    let (src, dst) = (ip(&spec.sensor.ip)?, ip(&spec.sensor.dest_ip)?);
+    let fps = sim.info.fps as f64;
+    record(&mut sim, &out, None, false, src, dst, spec.sensor.imu).map_err(|e| e.to_string())?;
+    let sim_s = (thread_cpu_ms() - t0) * 1e-3;
+    drop(sim);
+    let seg_path = out.join("seg.jsonl");
+    let seg = segment(&SegmentArgs {
+        capture: out.join("capture.pcap"),
+        meta: None,
+        config: config.clone(),
+        out: Some(seg_path.clone()),
+        png: None,
+        no_pixels: false,
+    })
+    .map_err(|e| e.0)?;
+    let truth = out.join("truth.jsonl");
+    let r = evaluate(&EvalArgs {
+        truth: truth.clone(),
+        seg: Some(seg_path.clone()),
+        results: None,
+        labels: None,
+        mount: None,
+        match_dist: 1.0,
+        min_points: 10,
+        seg_range: 25.0,
+        json: false,
+        body_model: body.to_path_buf(),
+        fps,
+    })
+    .map_err(|e| e.0)?;
+    let missed = missed_people(
+        &truth,
+        &seg_path,
+        Some(&scene.mount.sensor_to_world),
+        MissedOptions::default(),
+    )?;
+    let t = &r.tracking;
+    let mount_err = last_mount(&seg_path)
+        .map(|(src, h, p, r)| {
+            let m = &scene.mount;
+            format!(
+                "{src:<10} {:>5.2} {:>5.2} {:>5.2}",
+                h - m.height_m,
+                p - m.pitch_deg,
+                r - m.roll_deg
+            )
+        })
+        .unwrap_or_else(|| "-".into());
+    let ms = seg.process_ms.iter().sum::<f64>() / seg.process_ms.len().max(1) as f64;
+    let m = &scene.mount;
+    let mota = (t.gt > 0).then_some(t.mota);
+    let opt = |x: Option<f64>| x.map_or("   -  ".into(), |v| format!("{v:6.3}"));
+    println!(
+        "{seed:>5} {:<9} {:<7} {:>4.1} {:>5.1} {:>5.1} {:>3} {:>5} {} {:>4} {} {} {:>6.2} {:>3}/{:<3} {:>5.1}  {mount_err}",
+        scene.prod_line,
+        scene.mode,
+        m.height_m,
+        m.pitch_deg,
+        m.roll_deg,
+        scene.roles.len(),
+        t.gt,
+        opt(mota),
+        t.id_switches,
+        opt(t.point_precision),
+        opt(t.point_recall),
+        ms,
+        missed.missed,
+        missed.eligible,
+        sim_s
+    );
+    Ok(Row {
+        mota,
+        missed: missed.missed,
+        eligible: missed.eligible,
+    })
+}
+
+fn random_scenes() {
+    let seeds: u64 = env_or("LIVEHPS_SEEDS", 30);
+    if seeds == 0 {
+        return;
+    }
+    let seed0: u64 = env_or("LIVEHPS_SEED0", 1);
+    let duration: f32 = env_or("LIVEHPS_DURATION", 6.0);
+    let dir = PathBuf::from(env_or(
+        "LIVEHPS_RANDOM_DIR",
+        "target/random-scenes".to_string(),
+    ));
+    let config = std::env::var_os("LIVEHPS_PERCEPTION_CONFIG").map(PathBuf::from);
+    let opts = RandomSceneOptions {
+        duration_s: duration,
+        mocap_dir: Some(PathBuf::from("../shared/data/cmu-mocap")),
+    };
+    println!(
+        "\nrandom scenes {seed0}..{} ({duration} s each, {}; config {}): MOTA, id switches, point precision/recall within 25 m, perception ms/scan (all scans), missed = people within 20 m with >= 30 points not tracked within 1 s of coming into view / such people, simulation CPU s",
+        seed0 + seeds - 1,
+        dir.display(),
+        config
+            .as_ref()
+            .map_or("default".into(), |c| c.display().to_string())
+    );
+    println!(
+        "{:>5} {:<9} {:<7} {:>4} {:>5} {:>5} {:>3} {:>5} {:>6} {:>4} {:>6} {:>6} {:>6} {:>7} {:>5}",
+        "seed",
+        "sensor",
+        "mode",
+        "h_m",
+        "pitch",
+        "roll",
+        "ppl",
+        "gt",
+        "MOTA",
+        "idsw",
+        "prec",
+        "rec",
+        "ms",
+        "missed",
+        "sim_s"
+    );
+    println!(
+        "{:>96}  mount at the last scan: source, dh_m, dpitch, droll (deg)",
+        ""
+    );
+    let mut rows = Vec::new();
+    for seed in seed0..seed0 + seeds {
+        match random_seed(seed, &dir, &opts, &config) {
+            Ok(r) => rows.push(r),
+            Err(e) => println!("{seed:>5} failed: {e}"),
+        }
+    }
+    let mut motas: Vec<f64> = rows.iter().filter_map(|r| r.mota).collect();
+    motas.sort_by(f64::total_cmp);
+    let (missed, eligible) = rows
+        .iter()
+        .fold((0, 0), |(m, e), r| (m + r.missed, e + r.eligible));
+    if motas.is_empty() {
+        return println!("no scene had a visible person");
+    }
+    let q = |f: f64| motas[((motas.len() - 1) as f64 * f).round() as usize];
+    println!(
+        "MOTA over {} scenes: median {:.3}  p10 {:.3}  min {:.3}  mean {:.3};  missed > 1 s: {missed} of {eligible} people ({} scenes with any)",
+        motas.len(),
+        q(0.5),
+        q(0.1),
+        motas[0],
+        motas.iter().sum::<f64>() / motas.len() as f64,
+        rows.iter().filter(|r| r.missed > 0).count()
+    );
+}
+
 fn main() {
     let cpu = pin_to_one_cpu();
     println!("perception per scan (thread CPU time), pinned to cpu {cpu:?}");
@@ -157,4 +375,5 @@ fn main() {
             Err(e) => eprintln!("{}: {e}", dir.display()),
         }
     }
+    random_scenes();
 }

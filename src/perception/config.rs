@@ -215,8 +215,12 @@ pub struct PerceptionConfig {
     /// `birth_hits`: a strong detection is less likely to be clutter).
     pub strong_birth_hits: u16,
     /// Sensors whose mean beam spacing exceeds this (degrees) never give strong
-    /// detections: their heads are a couple of beams at any range (128-beam sensors are
-    /// about 0.35 degrees, 32-beam OS1 1.4).
+    /// detections: their heads are a couple of beams at any range (128-beam OS1 and OS2
+    /// are about 0.35 and 0.18 degrees; 64-beam OS1 0.53-0.71 and 128-beam OS0 0.7 are
+    /// admitted, the per-range beam counts of the head tests deciding; 32-beam OS1 is 1.4,
+    /// 0.9 with gradient beams, and its static street capture shows a person-shaped thing
+    /// a few metres out, scan after scan). Was 0.5, which left every 64-beam OS1 without a
+    /// shape test: two people standing together from the first scan were never found.
     pub strong_max_beam_step_deg: f32,
 
     // ---- the sensor's mount (see `mount`) ----
@@ -345,7 +349,7 @@ impl Default for PerceptionConfig {
             strong_head_m: 0.25,
             strong_head_ratio: 0.65,
             strong_birth_hits: 2,
-            strong_max_beam_step_deg: 0.5,
+            strong_max_beam_step_deg: 0.8,
             mount: None,
             mount_estimate: true,
             mount_max_rms_m: 0.06,

@@ -464,7 +464,11 @@ impl Perception {
                 Some(d) => detector.pixels(&detector.detections[d as usize]),
                 None => &[],
             };
-            let confirmed = t.state == TrackState::Confirmed;
+            // A confirmed track protects its pixels only with evidence of a person beyond
+            // having appeared (`Track::person_evidence`): a bench put down is believed (it
+            // stands nearer than the wall behind) but never moves and shows no body, and is
+            // absorbed like any new static thing.
+            let confirmed = t.state == TrackState::Confirmed && t.person_evidence;
             for &i in px {
                 self.tracked[i as usize] = confirmed || learning || background.held(i as usize);
             }

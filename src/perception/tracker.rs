@@ -51,7 +51,21 @@ pub struct Track {
     pub slot: u16,
     /// Evidence of a carried object (see `carried`).
     pub carried: CarriedState,
+    /// Where the track was born (ground plane), to tell whether it ever moved.
+    pub origin: [f32; 2],
+    /// Evidence beyond "something appeared": the track moved more than `MOVED_M` from where
+    /// it was born (someone walked in), or one of its detections showed a body's shape
+    /// (strong, or the static test). A confirmed track with it keeps its pixels out of the
+    /// background for `bg_absorb_tracked_scans` (a person standing for minutes); one
+    /// without it (a bench or a box put down, believed only because it stands nearer than
+    /// what was there) is absorbed at the untracked rate, and its track then ends.
+    pub person_evidence: bool,
 }
+
+/// How far (m, ground plane) a track must move from where it was born to count as having
+/// walked in: more than a body's footprint, so the centroid of a static object, which shifts
+/// by centimetres with noise and partial occlusion, never does.
+pub const MOVED_M: f32 = 1.0;
 
 /// Extra assignment cost per missed scan, up to a few scans.
 const COAST_PENALTY_M: f32 = 0.05;
@@ -115,6 +129,8 @@ impl Tracker {
             let v = delta.rotate([t.kf.vel[0], t.kf.vel[1], 0.0]);
             t.kf.vel = [v[0], v[1]];
             t.centroid = delta.apply(t.centroid);
+            let o = delta.apply([t.origin[0], t.origin[1], t.centroid[2]]);
+            t.origin = [o[0], o[1]];
             if let Some(h) = t.carried.heading {
                 let v = delta.rotate([h[0], h[1], 0.0]);
                 let n = (v[0] * v[0] + v[1] * v[1]).sqrt();
@@ -200,6 +216,10 @@ impl Tracker {
                     t.hits += 1;
                     t.misses = 0;
                     t.all_strong &= d.strong;
+                    let moved2 = (t.kf.pos[0] - t.origin[0]).powi(2)
+                        + (t.kf.pos[1] - t.origin[1]).powi(2);
+                    t.person_evidence |=
+                        d.strong || d.static_plausible || moved2 > MOVED_M * MOVED_M;
                     t.static_run = if d.static_plausible {
                         t.static_run.saturating_add(1)
                     } else {
@@ -298,6 +318,8 @@ impl Tracker {
                 age: 0,
                 slot,
                 carried: CarriedState::default(),
+                origin: [d.centroid[0], d.centroid[1]],
+                person_evidence: d.strong || d.static_plausible,
             });
             if confirm {
                 if let Some(t) = self.tracks.last_mut() {

@@ -34,6 +34,10 @@ export LIVEHPS_PYTHON="$PWD/$VENV/bin/python"
 # no incremental cache (it would add ~0.6 GB to a CI machine's disk for nothing).
 CARGO_INCREMENTAL=0 cargo test --all-features
 
+# The Python client's helpers and ctypes mirror (its layout against Rust's is in
+# tests/e2e_subscribers.rs).
+"$VENV/bin/python" -m pytest -q clients/python
+
 if [ -d training/tests ]; then
     "$VENV/bin/python" -m pytest -q training/tests
 fi

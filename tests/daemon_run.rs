@@ -59,6 +59,10 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
         s.lidar_packets > 0 && s.frames_published > 0 && s.scans_complete > 0,
         "{s:?}"
     );
+    // The mount perception uses: a known source and a filled sensor_to_world.
+    assert_eq!(s.layout_version, livehps::ipc::LAYOUT_VERSION);
+    assert!(s.mount_source < 5, "{s:?}");
+    assert_eq!(s.mount_sensor_to_world[15], 1.0, "{s:?}");
     // `livehps status` reads the same service.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_livehps"))
         .args(["status", "--sensor", &name])
@@ -66,7 +70,10 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
         .unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
-        o.status.success() && text.contains("frames published") && text.contains("p99 ms"),
+        o.status.success()
+            && text.contains("frames published")
+            && text.contains("p99 ms")
+            && text.contains("mount        "),
         "{text}"
     );
     assert!(!text.contains("frames published 0"), "{text}");

@@ -216,3 +216,116 @@ fn python_ctypes_layout_equals_the_rust_layout() {
         }
     }
 }
+
+/// The Python client reads what the Rust side publishes for a tilted sensor: the frame code,
+/// the transform (and with `--sensor-frame`, the joints back in the sensor frame), and the
+/// stats' mount with its confidence numbers.
+#[test]
+fn python_client_reads_the_world_frame_transform_and_the_mount() {
+    use livehps::ipc::types::FRAME_WORLD;
+    use livehps::ipc::{HumanFrame, HumanPublisher, Person, Stats};
+    use livehps::perception::mount::{Mount, MountConfidence, MountSource};
+    let Some(py) = python() else { return };
+    let sensor = format!("e2e-mount-{}", std::process::id());
+    let m = Mount::new(
+        4.0,
+        6.0,
+        -2.0,
+        MountSource::ImuGround,
+        MountConfidence {
+            confident: true,
+            ground_candidates: 1500,
+            ground_inliers: 1234,
+            ground_rms_m: 0.012,
+            imu_samples: 400,
+            imu_ground_deg: 0.25,
+        },
+    );
+    let pose = m.pose();
+    let (pelvis, head) = ([6.0f32, 0.5, -3.1], [6.1f32, 0.45, -2.5]);
+    let mut f = HumanFrame::EMPTY;
+    f.sensor_id = 992;
+    f.n_persons = 1;
+    f.set_mount(&m);
+    let mut p = Person::ZERO;
+    p.track_id = 5;
+    p.translation = pose.apply(pelvis);
+    p.joints[0] = pose.apply(pelvis);
+    p.joints[15] = pose.apply(head);
+    f.persons[0] = p;
+    assert_eq!(f.frame, FRAME_WORLD);
+    let mut stats = Stats::default();
+    stats.layout_version = livehps::ipc::LAYOUT_VERSION;
+    stats.set_mount(&m);
+    let mut publisher = HumanPublisher::new(&sensor, false).unwrap();
+    let client = root().join("clients/python/livehps_client.py");
+    let spawn = |args: &[&str]| {
+        Command::new(&py)
+            .arg(&client)
+            .args(["--sensor", &sensor])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let mut frames = spawn(&["--json", "--count", "1"]);
+    let mut sensor_frames = spawn(&["--json", "--sensor-frame", "--count", "1"]);
+    let mut st = spawn(&["--stats", "--timeout", "20"]);
+    // Publish until every client has what it waits for (they connect at their own pace).
+    let deadline = std::time::Instant::now() + Duration::from_secs(25);
+    let mut i = 0u64;
+    loop {
+        let done = [&mut frames, &mut sensor_frames, &mut st]
+            .iter_mut()
+            .all(|c| c.try_wait().ok().flatten().is_some());
+        if done || std::time::Instant::now() > deadline {
+            break;
+        }
+        f.frame_id = i;
+        i += 1;
+        assert!(publisher.publish_humans(&f));
+        assert!(publisher.publish_stats(&stats));
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut outs = Vec::new();
+    for c in [frames, sensor_frames, st] {
+        let mut c = c;
+        let _ = c.kill();
+        let o = c.wait_with_output().unwrap();
+        assert!(
+            o.status.success(),
+            "python client: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let l = lines(&String::from_utf8_lossy(&o.stdout));
+        assert_eq!(l.len(), 1, "{l:?}");
+        outs.push(l[0].clone());
+    }
+    let (world, back, s) = (&outs[0], &outs[1], &outs[2]);
+    assert_eq!(world["frame"], "world");
+    assert_eq!(world["mount_source"], "imu+ground");
+    let want: Vec<Value> = m.sensor_to_world.iter().map(|v| Value::from(*v)).collect();
+    assert!(same(&world["sensor_to_world"], &Value::from(want.clone())));
+    assert!(same(
+        &world["persons"][0]["joints"][15],
+        &serde_json::json!(pose.apply(head))
+    ));
+    assert_eq!(back["frame"], "sensor");
+    let near = |v: &Value, want: [f32; 3]| {
+        (0..3).all(|k| (v[k].as_f64().unwrap_or(f64::NAN) - want[k] as f64).abs() < 1e-5)
+    };
+    let q = &back["persons"][0];
+    assert!(near(&q["joints"][15], head), "{q}");
+    assert!(near(&q["joints"][0], pelvis), "{q}");
+    assert!(near(&q["translation"], pelvis), "{q}");
+    let mount = &s["mount"];
+    assert_eq!(mount["source"], "imu+ground", "{s}");
+    assert_eq!(mount["confident"], true);
+    assert_eq!(mount["height_m"], 4.0);
+    assert_eq!(mount["ground_inliers"], 1234);
+    assert_eq!(mount["ground_candidates"], 1500);
+    assert_eq!(mount["imu_samples"], 400);
+    assert!(same(&mount["imu_ground_deg"], &Value::from(0.25)));
+    assert!(same(&mount["sensor_to_world"], &Value::from(want)));
+}

@@ -6,6 +6,13 @@ offsets against `livehps echo --layout`.
 
     python clients/python/livehps_client.py --sensor default            # text
     python clients/python/livehps_client.py --sensor default --json     # results.jsonl lines
+    python clients/python/livehps_client.py --sensor default --json --sensor-frame
+    python clients/python/livehps_client.py --sensor default --stats    # one stats sample
+
+Persons are in the frame `HumanFrame.frame` names: FRAME_WORLD (the gravity-aligned world
+frame of docs/frames.md, when the daemon knows the sensor's mount) or FRAME_SENSOR (the
+level assumption). `sensor_to_world(frame)` is the 4x4 used for that scan and
+`to_sensor(frame, points)` takes points back to the sensor frame (p_sensor = R^T (p - t)).
 
 Needs the PyPI package iceoryx2==0.10.0.
 """
@@ -14,13 +21,26 @@ from __future__ import annotations
 import argparse
 import ctypes
 import json
+import numbers
 import sys
 import time
 
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 MAX_PERSONS = 32
 NUM_JOINTS = 24
 NUM_BETAS = 10
+
+# HumanFrame.frame
+FRAME_SENSOR = 0
+FRAME_WORLD = 1
+FRAME_NAMES = {FRAME_SENSOR: "sensor", FRAME_WORLD: "world"}
+# HumanFrame.mount_source and Stats.mount_source
+MOUNT_SOURCES = ("level", "configured", "imu", "ground", "imu+ground")
+STAGES = ("decode", "segment", "track", "infer", "body", "publish")
+
+
+class LayoutMismatch(RuntimeError):
+    """A message of another layout version than this client's (update one of the two)."""
 
 Vec3 = ctypes.c_float * 3
 
@@ -52,6 +72,10 @@ class HumanFrame(ctypes.Structure):
         ("timestamp_ns", ctypes.c_uint64),
         ("latency_ns", ctypes.c_uint64),
         ("persons", Person * MAX_PERSONS),
+        # layout version 3
+        ("frame", ctypes.c_uint32),
+        ("mount_source", ctypes.c_uint32),
+        ("sensor_to_world", ctypes.c_float * 16),
     ]
 
     @staticmethod
@@ -109,6 +133,18 @@ class Stats(ctypes.Structure):
         ("pixels_per_column", ctypes.c_uint32),
         ("frames_per_s", ctypes.c_uint32),
         ("init_id", ctypes.c_uint32),
+        # layout version 3: the mount perception uses and how sure it is
+        ("mount_height_m", ctypes.c_float),
+        ("mount_pitch_deg", ctypes.c_float),
+        ("mount_roll_deg", ctypes.c_float),
+        ("mount_source", ctypes.c_uint32),
+        ("mount_confident", ctypes.c_uint32),
+        ("mount_ground_candidates", ctypes.c_uint32),
+        ("mount_ground_inliers", ctypes.c_uint32),
+        ("mount_ground_rms_m", ctypes.c_float),
+        ("mount_imu_samples", ctypes.c_uint32),
+        ("mount_imu_ground_deg", ctypes.c_float),
+        ("mount_sensor_to_world", ctypes.c_float * 16),
     ]
 
     @staticmethod
@@ -130,20 +166,130 @@ def layout() -> dict:
     }
 
 
-def frame_dict(f: HumanFrame) -> dict:
-    """A frame as one results.jsonl object (the format `livehps replay --out` writes)."""
-    persons = []
-    for p in f.persons[: min(f.n_persons, MAX_PERSONS)]:
-        persons.append({
-            "track_id": p.track_id,
-            "num_points": p.num_points,
-            "confidence": p.confidence,
-            "pose_aa": [c for v in p.pose_aa for c in v],
-            "betas": list(p.betas),
-            "translation": list(p.translation),
-            "joints": [list(j) for j in p.joints],
-        })
-    return {"frame_id": f.frame_id, "timestamp_ns": f.timestamp_ns, "latency_ns": f.latency_ns, "persons": persons}
+def check_version(msg) -> None:
+    """Raises LayoutMismatch unless a HumanFrame or Stats is of this client's layout version."""
+    if msg.layout_version != LAYOUT_VERSION:
+        raise LayoutMismatch(
+            f"{type(msg).__name__} of layout version {msg.layout_version}, this client reads {LAYOUT_VERSION}"
+        )
+
+
+def frame_name(code: int) -> str:
+    return FRAME_NAMES.get(code, "unknown")
+
+
+def mount_source_name(code: int) -> str:
+    return MOUNT_SOURCES[code] if 0 <= code < len(MOUNT_SOURCES) else "unknown"
+
+
+def _matrix4(m) -> list:
+    return [[float(m[4 * r + c]) for c in range(4)] for r in range(4)]
+
+
+def sensor_to_world(f: HumanFrame) -> list:
+    """The 4x4 [R t; 0 1] (rows of floats) used for this scan: p_world = R p_sensor + t.
+    The identity when the frame is FRAME_SENSOR."""
+    return _matrix4(f.sensor_to_world)
+
+
+def world_to_sensor(f: HumanFrame) -> list:
+    """The inverse 4x4 [R^T -R^T t; 0 1]: takes the frame's persons to the sensor frame."""
+    m = sensor_to_world(f)
+    rt = [[m[c][r] for c in range(3)] for r in range(3)]
+    t = [m[r][3] for r in range(3)]
+    ti = [-sum(rt[r][k] * t[k] for k in range(3)) for r in range(3)]
+    return [rt[0] + [ti[0]], rt[1] + [ti[1]], rt[2] + [ti[2]], [0.0, 0.0, 0.0, 1.0]]
+
+
+def to_sensor(f: HumanFrame, points) -> list:
+    """Points of the frame's persons (joints, translations: an iterable of (x, y, z), or one
+    point) in the sensor frame: p_sensor = R^T (p - t). Returns lists of floats, or one list
+    for one point."""
+    m = sensor_to_world(f)
+    pts = list(points)
+    one = len(pts) == 3 and all(isinstance(c, numbers.Real) for c in pts)
+    if one:
+        pts = [pts]
+    out = []
+    for p in pts:
+        d = [float(p[k]) - m[k][3] for k in range(3)]
+        out.append([sum(m[k][r] * d[k] for k in range(3)) for r in range(3)])
+    return out[0] if one else out
+
+
+def rotation_to_sensor(f: HumanFrame, rotmat) -> list:
+    """A global rotation (row-major 3x3 as 9 numbers or 3 rows, e.g. Person.rotmats[0], the
+    global orientation) in the sensor frame: R^T M. Returns 3 rows."""
+    m = sensor_to_world(f)
+    flat = [float(v) for row in rotmat for v in (row if hasattr(row, "__len__") else [row])]
+    mm = [flat[0:3], flat[3:6], flat[6:9]]
+    return [[sum(m[k][r] * mm[k][c] for k in range(3)) for c in range(3)] for r in range(3)]
+
+
+def person_dict(p: Person) -> dict:
+    return {
+        "track_id": p.track_id,
+        "num_points": p.num_points,
+        "confidence": p.confidence,
+        "pose_aa": [c for v in p.pose_aa for c in v],
+        "betas": list(p.betas),
+        "translation": list(p.translation),
+        "joints": [list(j) for j in p.joints],
+    }
+
+
+def frame_dict(f: HumanFrame, sensor_frame: bool = False) -> dict:
+    """A frame as one results.jsonl object (the format `livehps replay --out` writes).
+
+    With sensor_frame, translations and joints are moved to the sensor frame (and "frame"
+    says "sensor", "sensor_to_world" is the identity); the pose's axis-angles stay as they
+    came (joint 0 still the global orientation in the published frame)."""
+    persons = [person_dict(p) for p in f.persons[: min(f.n_persons, MAX_PERSONS)]]
+    d = {
+        "frame_id": f.frame_id,
+        "timestamp_ns": f.timestamp_ns,
+        "latency_ns": f.latency_ns,
+        "frame": frame_name(f.frame),
+        "mount_source": mount_source_name(f.mount_source),
+        "sensor_to_world": list(f.sensor_to_world),
+        "persons": persons,
+    }
+    if sensor_frame:
+        for q in persons:
+            q["translation"] = to_sensor(f, q["translation"])
+            q["joints"] = to_sensor(f, q["joints"])
+        d["frame"] = "sensor"
+        d["sensor_to_world"] = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    return d
+
+
+def mount_dict(s: Stats) -> dict:
+    """The mount perception uses and how sure it is (the "mount" of `livehps status --json`)."""
+    source = mount_source_name(s.mount_source)
+    return {
+        "source": source,
+        "height_m": s.mount_height_m,
+        "pitch_deg": s.mount_pitch_deg,
+        "roll_deg": s.mount_roll_deg,
+        "sensor_to_world": list(s.mount_sensor_to_world),
+        "confident": s.mount_confident != 0,
+        "ground_candidates": s.mount_ground_candidates,
+        "ground_inliers": s.mount_ground_inliers,
+        "ground_rms_m": s.mount_ground_rms_m,
+        "imu_samples": s.mount_imu_samples,
+        "imu_ground_deg": s.mount_imu_ground_deg if source == "imu+ground" and s.mount_imu_ground_deg >= 0 else None,
+    }
+
+
+def stats_dict(s: Stats) -> dict:
+    """Every Stats field by name (arrays as lists), with the mount as `mount_dict` under "mount"."""
+    d = {}
+    for name, _ in Stats._fields_:
+        v = getattr(s, name)
+        d[name] = list(v) if hasattr(v, "__len__") else v
+    d["latency_us"] = {n: {"p50": s.latency_p50_us[i], "p99": s.latency_p99_us[i]} for i, n in enumerate(STAGES)}
+    d["mount"] = mount_dict(s)
+    return d
 
 
 class HumanSubscriber:
@@ -166,19 +312,40 @@ class HumanSubscriber:
             .open_or_create()
         )
         self.subscriber = svc.subscriber_builder().buffer_size(8).create()
+        stats = (
+            self.node.service_builder(iox.ServiceName.new(f"livehps/{sensor}/stats"))
+            .publish_subscribe(Stats)
+            .enable_safe_overflow(True)
+            .subscriber_max_buffer_size(8)
+            .history_size(1)
+            .max_subscribers(16)
+            .max_publishers(2)
+            .open_or_create()
+        )
+        self.stats_subscriber = stats.subscriber_builder().create()
         ev = self.node.service_builder(iox.ServiceName.new(f"livehps/{sensor}/events")).event().open_or_create()
         self.listener = ev.listener_builder().create()
 
-    def frames(self, timeout_s: float = 0.2):
-        """Waits up to timeout_s for an event, then yields every pending frame (a copy)."""
-        self.listener.timed_wait(self._iox.Duration.from_secs_f64(timeout_s))
+    def _drain(self, sub, t):
         while True:
-            sample = self.subscriber.receive()
+            sample = sub.receive()
             if sample is None:
                 return
-            frame = HumanFrame.from_buffer_copy(sample.payload().contents)
+            msg = t.from_buffer_copy(sample.payload().contents)
             del sample
-            yield frame
+            check_version(msg)
+            yield msg
+
+    def frames(self, timeout_s: float = 0.2):
+        """Waits up to timeout_s for an event, then yields every pending frame (a copy).
+        Raises LayoutMismatch on a frame of another layout version."""
+        self.listener.timed_wait(self._iox.Duration.from_secs_f64(timeout_s))
+        yield from self._drain(self.subscriber, HumanFrame)
+
+    def stats(self, timeout_s: float = 0.2):
+        """Waits up to timeout_s for an event, then yields every pending Stats (a copy)."""
+        self.listener.timed_wait(self._iox.Duration.from_secs_f64(timeout_s))
+        yield from self._drain(self.stats_subscriber, Stats)
 
 
 def main(argv=None) -> int:
@@ -187,12 +354,26 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="results.jsonl lines")
     ap.add_argument("--count", type=int, help="exit after this many frames")
     ap.add_argument("--idle-timeout", type=float, help="exit after this many seconds without a frame (after the first)")
+    ap.add_argument("--sensor-frame", action="store_true", help="translations and joints in the sensor frame")
+    ap.add_argument("--stats", action="store_true", help="print one stats sample as JSON and exit")
+    ap.add_argument("--timeout", type=float, default=3.0, help="--stats: seconds to wait for a sample")
     ap.add_argument("--layout", action="store_true", help="print the ctypes layout as JSON and exit")
     a = ap.parse_args(argv)
     if a.layout:
         print(json.dumps(layout()))
         return 0
     sub = HumanSubscriber(a.sensor)
+    if a.stats:
+        deadline = time.monotonic() + a.timeout
+        while time.monotonic() < deadline:
+            latest = None
+            for s in sub.stats():
+                latest = s
+            if latest is not None:
+                print(json.dumps(stats_dict(latest)), flush=True)
+                return 0
+        print(f"no stats on livehps/{a.sensor}/stats within {a.timeout} s", file=sys.stderr)
+        return 1
     n = 0
     last = time.monotonic()
     while True:
@@ -200,10 +381,10 @@ def main(argv=None) -> int:
             n += 1
             last = time.monotonic()
             if a.json:
-                print(json.dumps(frame_dict(f)), flush=True)
+                print(json.dumps(frame_dict(f, a.sensor_frame)), flush=True)
             else:
                 people = ", ".join(f"#{p.track_id} {p.num_points} pts" for p in f.persons[: f.n_persons])
-                print(f"frame {f.frame_id} ({f.n_persons} persons) {people}", flush=True)
+                print(f"frame {f.frame_id} ({f.n_persons} persons, {frame_name(f.frame)} frame) {people}", flush=True)
             if a.count and n >= a.count:
                 return 0
         if n and a.idle_timeout is not None and time.monotonic() - last > a.idle_timeout:

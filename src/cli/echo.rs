@@ -1,5 +1,6 @@
 //! `livehps echo [--sensor NAME] [--json] [--count N] [--layout]`: subscribe to what the daemon
-//! publishes and print each frame's persons.
+//! publishes and print each frame's persons (in the frame the message names: world or sensor;
+//! `--json` carries its `sensor_to_world`).
 
 use super::CliError;
 use crate::ipc::HumanSubscriber;
@@ -50,7 +51,12 @@ pub fn run(args: EchoArgs) -> Result<(), CliError> {
                 let r = if args.json {
                     writeln!(out, "{}", frame_json(f))
                 } else {
-                    let mut line = format!("frame {} ({} persons)", f.frame_id, f.n_persons);
+                    let mut line = format!(
+                        "frame {} ({} persons, {} frame)",
+                        f.frame_id,
+                        f.n_persons,
+                        crate::ipc::types::frame_name(f.frame)
+                    );
                     for p in f.persons() {
                         let t = p.translation;
                         line.push_str(&format!(

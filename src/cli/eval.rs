@@ -114,12 +114,14 @@ struct HypFrame {
     persons: Vec<HypPerson>,
 }
 
-/// Whether a segmenter line's positions are in a world frame: its mount's source is given
-/// and is not the level assumption.
+/// Whether a hypothesis line's positions are in a world frame: a segmenter line whose
+/// mount's source is given and is not the level assumption, or a results line (ipc layout 3,
+/// `ipc::json::frame_json`) whose `frame` is "world".
 pub fn hyp_in_world_frame(line: &Value) -> bool {
     line["stats"]["mount"]["source"]
         .as_str()
         .is_some_and(|s| s != "level")
+        || line["frame"].as_str() == Some("world")
 }
 
 /// The true `sensor_to_world` (row-major 4x4) of a mount.json (`mount.sensor_to_world`, or

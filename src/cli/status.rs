@@ -2,7 +2,8 @@
 //! running daemon, read from its `livehps/<sensor>/stats` service.
 
 use super::CliError;
-use crate::ipc::{HumanSubscriber, Stats, types::STAGES};
+use crate::ipc::types::{STAGES, mount_source_name};
+use crate::ipc::{HumanSubscriber, Stats};
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
@@ -51,7 +52,57 @@ fn json(s: &Stats) -> serde_json::Value {
         },
         "errors": {"socket": s.socket_errors, "publish": s.publish_failures, "pipeline": s.pipeline_errors},
         "latency": lat,
+        "mount": mount_json(s),
     })
+}
+
+/// The mount perception uses and how sure it is (`Stats::mount_*`).
+fn mount_json(s: &Stats) -> serde_json::Value {
+    serde_json::json!({
+        "source": mount_source_name(s.mount_source),
+        "height_m": s.mount_height_m, "pitch_deg": s.mount_pitch_deg, "roll_deg": s.mount_roll_deg,
+        "sensor_to_world": s.mount_sensor_to_world,
+        "confident": s.mount_confident != 0,
+        "ground_candidates": s.mount_ground_candidates, "ground_inliers": s.mount_ground_inliers,
+        "ground_rms_m": s.mount_ground_rms_m,
+        "imu_samples": s.mount_imu_samples,
+        "imu_ground_deg": imu_ground_deg(s),
+    })
+}
+
+/// The angle between the IMU's up and the ground's normal: only with both (imu+ground).
+fn imu_ground_deg(s: &Stats) -> Option<f32> {
+    (mount_source_name(s.mount_source) == "imu+ground" && s.mount_imu_ground_deg >= 0.0)
+        .then_some(s.mount_imu_ground_deg)
+}
+
+/// One line: the mount, then what it rests on.
+fn mount_line(s: &Stats) -> String {
+    let source = mount_source_name(s.mount_source);
+    let mut line = format!(
+        "{source}: height {:.2} m  pitch {:.2} deg  roll {:.2} deg  ({})",
+        s.mount_height_m,
+        s.mount_pitch_deg,
+        s.mount_roll_deg,
+        if s.mount_confident != 0 {
+            "confident"
+        } else {
+            "not confident"
+        }
+    );
+    if s.mount_ground_candidates > 0 || s.mount_ground_rms_m > 0.0 {
+        line.push_str(&format!(
+            "; ground rms {:.3} m, {} of {} inliers",
+            s.mount_ground_rms_m, s.mount_ground_inliers, s.mount_ground_candidates
+        ));
+    }
+    if s.mount_imu_samples > 0 {
+        line.push_str(&format!("; imu {} still samples", s.mount_imu_samples));
+    }
+    if let Some(d) = imu_ground_deg(s) {
+        line.push_str(&format!("; imu vs ground {d:.2} deg"));
+    }
+    line
 }
 
 pub fn run(args: StatusArgs) -> Result<(), CliError> {
@@ -91,6 +142,7 @@ pub fn run(args: StatusArgs) -> Result<(), CliError> {
     } else {
         println!("mode         (no sensor metadata yet)");
     }
+    println!("mount        {}", mount_line(&s));
     println!(
         "packets      datagrams {}  lidar {}  imu {}",
         s.datagrams, s.lidar_packets, s.imu_packets
@@ -138,4 +190,47 @@ pub fn run(args: StatusArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::perception::mount::{Mount, MountConfidence, MountSource};
+
+    #[test]
+    fn ipc_status_shows_the_mount_and_how_sure_it_is() {
+        let mut s = Stats::default();
+        s.set_mount(&Mount::new(
+            4.0,
+            6.0,
+            -2.0,
+            MountSource::ImuGround,
+            MountConfidence {
+                confident: true,
+                ground_candidates: 1500,
+                ground_inliers: 1234,
+                ground_rms_m: 0.012,
+                imu_samples: 400,
+                imu_ground_deg: 0.25,
+            },
+        ));
+        let line = mount_line(&s);
+        assert_eq!(
+            line,
+            "imu+ground: height 4.00 m  pitch 6.00 deg  roll -2.00 deg  (confident); \
+             ground rms 0.012 m, 1234 of 1500 inliers; imu 400 still samples; imu vs ground 0.25 deg"
+        );
+        let j = json(&s);
+        assert_eq!(j["mount"]["source"], "imu+ground");
+        assert_eq!(j["mount"]["confident"], true);
+        assert_eq!(j["mount"]["ground_inliers"], 1234);
+        assert_eq!(j["mount"]["sensor_to_world"][11], 4.0);
+        let mut level = Stats::default();
+        level.set_mount(&Mount::level());
+        assert_eq!(
+            mount_line(&level),
+            "level: height 0.00 m  pitch 0.00 deg  roll 0.00 deg  (not confident)"
+        );
+        assert!(json(&level)["mount"]["imu_ground_deg"].is_null());
+    }
 }

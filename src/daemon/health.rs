@@ -6,6 +6,7 @@ use super::source::ReaderCounters;
 use crate::ipc::{LAYOUT_VERSION, Stats};
 use crate::ouster::decoder::DecodeStats;
 use crate::ouster::metadata::SensorInfo;
+use crate::perception::Mount;
 use crate::pipeline::StageLatency;
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -85,13 +86,15 @@ impl Snapshot {
         }
     }
 
-    /// The shared-memory form: every counter of the log line, and the sensor's current mode
-    /// (`info`, None before the first metadata).
+    /// The shared-memory form: every counter of the log line, the sensor's current mode
+    /// (`info`, None before the first metadata) and the mount perception uses (`mount`, None
+    /// before the first pipeline: the level assumption).
     pub fn to_stats(
         &self,
         info: Option<&SensorInfo>,
         started: Instant,
         latency: Option<&StageLatency>,
+        mount: Option<&Mount>,
     ) -> Stats {
         let dm = &self.daemon;
         let d = &self.decode;
@@ -136,6 +139,7 @@ impl Snapshot {
             init_id: info.map_or(0, |i| i.init_id),
             ..Stats::default()
         };
+        s.set_mount(mount.unwrap_or(&Mount::level()));
         if let Some(l) = latency {
             // Order of ipc::types::STAGES: decode, segment, track, infer, body, publish. The
             // pipeline times segmentation and tracking as one stage: it is reported as

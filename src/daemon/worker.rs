@@ -164,6 +164,7 @@ impl Worker {
                 self.link.info.as_ref(),
                 self.started,
                 self.link.pipeline.as_ref().map(|p| &p.latency),
+                self.link.pipeline.as_ref().map(|p| p.perception().mount()),
             );
             if !self.out.publisher.publish_stats(&stats) {
                 self.out.counters.publish_failures += 1;
@@ -282,6 +283,7 @@ impl Worker {
             self.link.info.as_ref(),
             self.started,
             self.link.pipeline.as_ref().map(|p| &p.latency),
+            self.link.pipeline.as_ref().map(|p| p.perception().mount()),
         );
         self.out.publisher.publish_stats(&stats);
         tracing::info!(

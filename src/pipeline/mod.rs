@@ -279,6 +279,8 @@ impl Pipeline {
             .find(|&t| t != 0)
             .unwrap_or(0);
         frame.n_persons = n as u32;
+        // The persons are in the frame of the points perception used for this scan.
+        frame.set_mount(self.perception.mount());
         for k in 0..n {
             let (id, num_points, confidence, frames) = self.ids[k];
             let mut est = self.estimates[k];

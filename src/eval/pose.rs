@@ -92,6 +92,31 @@ fn parse_person(p: &Value) -> Result<Body, String> {
 pub struct Frames {
     pub name: String,
     pub frames: BTreeMap<u64, Vec<Value>>,
+    /// Frames published in the world frame (`"frame": "world"`, ipc layout 3): their
+    /// `sensor_to_world` (row-major 4x4). The truth is in the sensor frame, so these
+    /// persons are moved back into it before they are compared.
+    pub to_world: BTreeMap<u64, [f32; 16]>,
+}
+
+/// A body given in the world frame, moved into the sensor frame of `m` (p_world = R p + t):
+/// joints p -> R^T (p - t), the global orientation G0 -> R^T G0, and SMPL's translation so
+/// that the shaped rest pelvis j0 + trans moves like a point.
+fn body_to_sensor(b: &mut Body, m: &[f32; 16], model: &BodyModel) {
+    let r = [[m[0], m[1], m[2]], [m[4], m[5], m[6]], [m[8], m[9], m[10]]];
+    let t = [m[3], m[7], m[11]];
+    let back = |p: [f32; 3]| -> [f32; 3] {
+        let d = [p[0] - t[0], p[1] - t[1], p[2] - t[2]];
+        std::array::from_fn(|i| r[0][i] * d[0] + r[1][i] * d[1] + r[2][i] * d[2])
+    };
+    for j in b.joints.iter_mut() {
+        *j = back(*j);
+    }
+    let j0 = model.rest_joints(&b.betas)[0];
+    let root = back([j0[0] + b.trans[0], j0[1] + b.trans[1], j0[2] + b.trans[2]]);
+    b.trans = [root[0] - j0[0], root[1] - j0[1], root[2] - j0[2]];
+    let g = b.pose[0];
+    b.pose[0] =
+        std::array::from_fn(|i| std::array::from_fn(|k| (0..3).map(|q| r[q][i] * g[q][k]).sum()));
 }
 
 impl Frames {
@@ -111,6 +136,7 @@ impl Frames {
 pub fn read_frames(path: &std::path::Path) -> Result<Frames, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = BTreeMap::new();
+    let mut to_world = BTreeMap::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
@@ -120,12 +146,18 @@ pub fn read_frames(path: &std::path::Path) -> Result<Frames, String> {
         let id = v["frame_id"]
             .as_u64()
             .ok_or_else(|| format!("{}:{}: no frame_id", path.display(), i + 1))?;
+        if v["frame"].as_str() == Some("world") {
+            let m = floats(&v["sensor_to_world"], 16, "sensor_to_world")
+                .map_err(|e| format!("{}:{}: {e}", path.display(), i + 1))?;
+            to_world.insert(id, std::array::from_fn(|k| m[k]));
+        }
         let persons = v["persons"].as_array().cloned().unwrap_or_default();
         out.insert(id, persons);
     }
     Ok(Frames {
         name: path.display().to_string(),
         frames: out,
+        to_world,
     })
 }
 
@@ -157,7 +189,12 @@ pub fn evaluate(
         r.frames += 1;
         let truth_bodies =
             truth.bodies(fid, |p| p["num_points"].as_u64().unwrap_or(0) >= min_points)?;
-        let preds = results.bodies(fid, |_| true)?;
+        let mut preds = results.bodies(fid, |_| true)?;
+        if let Some(m) = results.to_world.get(&fid) {
+            for p in preds.iter_mut() {
+                body_to_sensor(p, m, body);
+            }
+        }
         for p in &preds {
             tracks.entry(p.track_id).or_default().push((fid, p.joints));
         }
@@ -308,6 +345,48 @@ mod tests {
     }
 
     #[test]
+    fn world_frame_results_are_scored_in_the_sensor_frame() {
+        // The daemon publishes in the world frame of a pitched, rolled mount 4 m up; the
+        // truth is in the sensor frame. The same bodies must score (almost) zero error.
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/body/open-body.npz");
+        let body = BodyModel::load(&path).unwrap();
+        let s2w = crate::sim::geom::Rigid::from_ypr([0.0, 0.0, 4.0], 0.0, 0.12, -0.04);
+        let m = s2w.to_matrix4();
+        let (mut truth, mut res) = (Frames::default(), Frames::default());
+        let aa_s = [0.3f32, -0.2, 1.0];
+        let trans_s = [6.0f32, -1.0, -3.0];
+        truth
+            .frames
+            .insert(0, vec![person(1, aa_s, trans_s, &body)]);
+        // The same person in the world frame: G0 -> R G0, j0 + trans moves as a point.
+        let betas = [0.0; NUM_BETAS];
+        let j0 = body.rest_joints(&betas)[0];
+        let root = s2w.apply([j0[0] + trans_s[0], j0[1] + trans_s[1], j0[2] + trans_s[2]]);
+        let trans_w = [root[0] - j0[0], root[1] - j0[1], root[2] - j0[2]];
+        let g_w = crate::body::rotation::mat_mul(&s2w.r, &axis_angle_to_matrix(aa_s));
+        let aa_w = crate::body::rotation::matrix_to_axis_angle(&g_w);
+        let mut p = person(2, aa_w, trans_w, &body);
+        let j: Vec<[f32; 3]> = serde_json::from_value(p["joints"].clone()).unwrap();
+        let want: Vec<[f32; 3]> =
+            serde_json::from_value(truth.frames[&0][0]["joints"].clone()).unwrap();
+        assert!(
+            (s2w.apply(want[15])[2] - j[15][2]).abs() < 1e-4,
+            "the world copy is consistent"
+        );
+        p["joints"] = serde_json::json!(j);
+        res.frames.insert(0, vec![p]);
+        // Scored as if in the sensor frame it is far off (4 m of height alone) ...
+        let r = evaluate(&res, &truth, &body, 10.0, 10, 10.0).unwrap();
+        assert!(r.matched == 0 || r.j_err_pst_mm > 500.0, "{r:?}");
+        // ... and with its transform it is the truth.
+        res.to_world.insert(0, m);
+        let r = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap();
+        assert_eq!(r.matched, 1);
+        assert!(r.j_err_pst_mm < 0.5 && r.ang_err_deg < 0.05, "{r:?}");
+    }
+
+    #[test]
     fn malformed_persons_are_errors_naming_file_frame_and_field() {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/body/open-body.npz");
@@ -316,6 +395,7 @@ mod tests {
         let truth = Frames {
             name: "truth.jsonl".into(),
             frames: BTreeMap::from([(4, vec![good.clone()])]),
+            ..Frames::default()
         };
         let mut bad_number = good.clone();
         bad_number["betas"][3] = Value::String("x".into());
@@ -331,6 +411,7 @@ mod tests {
             let res = Frames {
                 name: "results.jsonl".into(),
                 frames: BTreeMap::from([(4, vec![p])]),
+                ..Frames::default()
             };
             let e = evaluate(&res, &truth, &body, 1.0, 10, 10.0).unwrap_err();
             assert!(

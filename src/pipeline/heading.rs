@@ -71,7 +71,11 @@ impl Heading {
         // not commute with mixing the two rows, and turning the raw rows put the root 2.2 deg
         // (median) off the rotation training scores (batches.outputs_to_sensor does the same).
         let m = sixd_to_matrix(&e.pose6d[0]);
-        let rt = [[self.c, -self.s, 0.0], [self.s, self.c, 0.0], [0.0, 0.0, 1.0]];
+        let rt = [
+            [self.c, -self.s, 0.0],
+            [self.s, self.c, 0.0],
+            [0.0, 0.0, 1.0],
+        ];
         e.pose6d[0] = matrix_to_sixd(&mat_mul(&rt, &m));
     }
 }

@@ -12,8 +12,8 @@ from .config import ModelConfig
 from .evaluate import markdown_table
 from .model import count_parameters
 
-LIMITS = """- Trained on simulated OS1-128 sequences of CMU/ACCAD motions only (no real captures); the
-  test subjects are held out, the sensor model is not.
+LIMITS = """- Trained on simulated sequences of CMU/ACCAD motions only (no real captures); the test
+  subjects are held out, the sensor model is not.
 - Static people: with little motion in the window the global orientation can flip front/back
   (the paper's own limitation).
 - Frames with very few points (far or occluded people) are much worse; see the points table.
@@ -74,6 +74,8 @@ def write_card(run: Path, out: Path, f32_eval: Path | None = None, int8_eval: Pa
         "", "## Data", "",
         f"- `livehps simulate --dataset`, seed {d.get('seed')}, counts {d.get('counts')}, T {d.get('T')}, fps {d.get('fps')}",
         f"- options: `{json.dumps(d.get('options'))}`",
+        *(f"- and `{o.get('dir')}`: counts {o.get('counts')}, T {o.get('T')}, fps {o.get('fps')}, options "
+          f"`{json.dumps(o.get('options'))}`" for o in d.get("others", [])),
         "", "## Recipe", "",
         *(f"- {'then, warm-started from the above: ' if i else ''}`{json.dumps(st)}`"
           for i, (_, st) in enumerate(_stages(run))),
@@ -89,6 +91,8 @@ def write_card(run: Path, out: Path, f32_eval: Path | None = None, int8_eval: Pa
         lines += ["", "### Input length (frames)", "", markdown_table({f"T={k}": v for k, v in final["lengths"].items()})]
     if "points" in final:
         lines += ["", "### Points on the body per frame", "", markdown_table(final["points"])]
+    if (run / "diagnose.md").exists():  # python -m livehps_train diagnose RUN
+        lines += ["", "## Diagnosis (`python -m livehps_train diagnose`)", "", (run / "diagnose.md").read_text().strip()]
     lines += ["", "## Known limits", "", LIMITS, ""]
     text = "\n".join(lines)
     out.write_text(text)

@@ -211,7 +211,10 @@ const TWISTED_CAPTURES: [&str; 4] = ["01_12", "05_05", "05_06", "Female1_C18_Run
 
 /// Every clip in the folder retargets and passes the checks of `livehps mocap --report`
 /// (bone directions, feet, flips, twist), but for [`TWISTED_CAPTURES`], which fail the twist
-/// check only. At 20 Hz, as the report: minutes in a debug build.
+/// check only. The full folder takes many minutes in a debug build, so the test retargets
+/// every 6th clip by name, one clip of each rare skeleton variant (Daz, raw AMC, re-saved)
+/// and the known twisted captures (at 20 Hz, as the report); `livehps mocap DIR --report`
+/// and `simulate --dataset` check all of them.
 #[test]
 fn every_clip_retargets_and_passes_the_checks() {
     let Some(dir) = clips_dir() else { return };
@@ -222,8 +225,15 @@ fn every_clip_retargets_and_passes_the_checks() {
         .filter(|p| p.extension().is_some_and(|x| x == "bvh"))
         .collect();
     files.sort();
+    assert!(files.len() >= 200, "{} clips", files.len());
     let mut bad = Vec::new();
-    for f in &files {
+    let sample = files.iter().enumerate().filter(|(i, f)| {
+        let name = f.file_stem().and_then(|s| s.to_str()).unwrap_or("");
+        i % 6 == 0
+            || TWISTED_CAPTURES.contains(&name)
+            || ["12_01", "61_01", "16_01", "16_11"].contains(&name)
+    });
+    for (_, f) in sample {
         let name = f.file_stem().and_then(|s| s.to_str()).unwrap_or("");
         match retarget_file(f, &m, 20.0) {
             Err(e) => bad.push(format!("{name}: {e}")),
@@ -239,7 +249,6 @@ fn every_clip_retargets_and_passes_the_checks() {
             }
         }
     }
-    assert!(files.len() >= 200, "{} clips", files.len());
     assert!(bad.is_empty(), "clips failing: {bad:#?}");
 }
 

@@ -9,32 +9,10 @@
 //! near the sensor 4 m up the beams see the upper body only.
 
 use serde_json::Value;
-use std::path::PathBuf;
-use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin() -> PathBuf {
-    std::env::var_os("LIVEHPS_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_livehps")))
-}
-
-fn livehps(args: &[&str]) -> Vec<u8> {
-    let out = Command::new(bin())
-        .current_dir(root())
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "livehps {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out.stdout
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{f, found, livehps, root};
 
 /// The walkway scene with the sensor at 4 m, pitched and rolled; relative paths made
 /// absolute (the copy lives elsewhere).
@@ -55,22 +33,6 @@ fn last_mount(seg: &str) -> Value {
     let last = text.lines().last().unwrap();
     let v: Value = serde_json::from_str(last).unwrap();
     v["stats"]["mount"].clone()
-}
-
-fn f(t: &Value, key: &str) -> f64 {
-    t[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("{key} missing in {t}"))
-}
-
-/// People tracked in at least one scan.
-fn found(t: &Value) -> usize {
-    t["per_person"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|p| p["tracked_frames"].as_u64().unwrap_or(0) > 0)
-        .count()
 }
 
 fn tracking(truth: &str, seg: &str) -> Value {

@@ -10,33 +10,12 @@
 //! without it the test skips court.
 
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The `livehps` binary: this build's, or `LIVEHPS_BIN` (a target directory shared between
-/// checkouts may hold another checkout's build under the same name).
-fn bin() -> PathBuf {
-    std::env::var_os("LIVEHPS_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_livehps")))
-}
-
-fn livehps(args: &[&str]) {
-    let out = Command::new(bin())
-        .current_dir(root())
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "livehps {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{bin, f, found, livehps, root};
 
 /// Simulates, segments and evaluates a scene; returns the eval report's `tracking`.
 fn score(scene: &str) -> Value {
@@ -70,22 +49,6 @@ fn score(scene: &str) -> Value {
     let report: Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("{scene}: {}", report["tracking"]);
     report["tracking"].clone()
-}
-
-fn f(t: &Value, key: &str) -> f64 {
-    t[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("{key} missing in {t}"))
-}
-
-/// People tracked in at least one scan.
-fn found(t: &Value) -> usize {
-    t["per_person"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|p| p["tracked_frames"].as_u64().unwrap_or(0) > 0)
-        .count()
 }
 
 #[test]

@@ -15,38 +15,17 @@
 
 use serde_json::Value;
 use std::io::{Read, Write};
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
+
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{livehps, root};
 
 const FRAMES: usize = 600;
 const SPLICE_S: f64 = 20.0;
 const RATE_HZ: f64 = 10.0;
 /// The last scans scored on their own (after the bench has been absorbed).
 const TAIL_FRAMES: usize = 200;
-
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn bin() -> PathBuf {
-    std::env::var_os("LIVEHPS_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_livehps")))
-}
-
-fn livehps(args: &[&str]) -> Vec<u8> {
-    let out = Command::new(bin())
-        .current_dir(root())
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "livehps {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out.stdout
-}
 
 /// pcap records: (timestamp s, the whole record with its header).
 fn records(path: &Path) -> (Vec<u8>, Vec<(f64, Vec<u8>)>) {
@@ -95,7 +74,12 @@ fn splice(a: &Path, b: &Path, out: &Path, t_s: f64) {
     };
     let (la, lb) = (lines(a), lines(b));
     let k = (t_s * RATE_HZ).round() as usize;
-    let truth: Vec<String> = la.iter().take(k).chain(lb.iter().skip(k)).cloned().collect();
+    let truth: Vec<String> = la
+        .iter()
+        .take(k)
+        .chain(lb.iter().skip(k))
+        .cloned()
+        .collect();
     std::fs::write(out.join("truth.jsonl"), truth.join("\n") + "\n").unwrap();
     std::fs::copy(a.join("metadata.json"), out.join("metadata.json")).unwrap();
 }
@@ -185,8 +169,16 @@ fn people_standing_for_long_are_kept_and_parked_things_are_not_people() {
     assert!(frac(person(&all, 4)) >= 0.9, "passer {}", person(&all, 4));
     assert_eq!(all["id_switches"].as_f64(), Some(0.0));
     // Standing still to the end: tracked on (almost) every one of the last scans.
-    assert!(frac(person(&tail, 1)) >= 0.98, "pair-a {}", person(&tail, 1));
-    assert!(frac(person(&tail, 3)) >= 0.98, "stopper {}", person(&tail, 3));
+    assert!(
+        frac(person(&tail, 1)) >= 0.98,
+        "pair-a {}",
+        person(&tail, 1)
+    );
+    assert!(
+        frac(person(&tail, 3)) >= 0.98,
+        "stopper {}",
+        person(&tail, 3)
+    );
     // The bench and the box are background by then: nothing else is reported.
     assert_eq!(
         tail["false_positives"].as_f64(),

@@ -17,7 +17,10 @@ use std::path::PathBuf;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().collect();
     if a.len() < 6 {
-        return Err("usage: region_diag CAPTURE X0 X1 Y0 Y1 [FIRST LAST] (DIAG_CONFIG=perception.toml)".into());
+        return Err(
+            "usage: region_diag CAPTURE X0 X1 Y0 Y1 [FIRST LAST] (DIAG_CONFIG=perception.toml)"
+                .into(),
+        );
     }
     let capture = PathBuf::from(&a[1]);
     let mut v = [0.0f32; 4];
@@ -58,7 +61,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             if inside(m) {
                 line += &format!(
                     " C[{:.2},{:.2} n{} z{:.2}..{:.2}]",
-                    m[0], m[1], px.len(), c.min_z, c.max_z
+                    m[0],
+                    m[1],
+                    px.len(),
+                    c.min_z,
+                    c.max_z
                 );
             }
         }

@@ -216,8 +216,8 @@ impl Tracker {
                     t.hits += 1;
                     t.misses = 0;
                     t.all_strong &= d.strong;
-                    let moved2 = (t.kf.pos[0] - t.origin[0]).powi(2)
-                        + (t.kf.pos[1] - t.origin[1]).powi(2);
+                    let moved2 =
+                        (t.kf.pos[0] - t.origin[0]).powi(2) + (t.kf.pos[1] - t.origin[1]).powi(2);
                     t.person_evidence |=
                         d.strong || d.static_plausible || moved2 > MOVED_M * MOVED_M;
                     t.static_run = if d.static_plausible {

@@ -295,34 +295,28 @@ def stats_dict(s: Stats) -> dict:
 class HumanSubscriber:
     """Subscribes to `livehps/<sensor>/humans` and waits on `livehps/<sensor>/events`."""
 
+    def _service(self, sensor: str, name: str, payload):
+        """The daemon's publish-subscribe service livehps/SENSOR/NAME, with the settings the
+        Rust side creates it with (src/ipc)."""
+        return (
+            self.node.service_builder(self._iox.ServiceName.new(f"livehps/{sensor}/{name}"))
+            .publish_subscribe(payload)
+            .enable_safe_overflow(True)
+            .subscriber_max_buffer_size(8)
+            .history_size(1)
+            .max_subscribers(16)
+            .max_publishers(2)
+            .open_or_create()
+        )
+
     def __init__(self, sensor: str = "default"):
         import iceoryx2 as iox
 
         self._iox = iox
         iox.set_log_level_from_env_or(iox.LogLevel.Error)
         self.node = iox.NodeBuilder.new().signal_handling_mode(iox.SignalHandlingMode.Disabled).create(iox.ServiceType.Ipc)
-        svc = (
-            self.node.service_builder(iox.ServiceName.new(f"livehps/{sensor}/humans"))
-            .publish_subscribe(HumanFrame)
-            .enable_safe_overflow(True)
-            .subscriber_max_buffer_size(8)
-            .history_size(1)
-            .max_subscribers(16)
-            .max_publishers(2)
-            .open_or_create()
-        )
-        self.subscriber = svc.subscriber_builder().buffer_size(8).create()
-        stats = (
-            self.node.service_builder(iox.ServiceName.new(f"livehps/{sensor}/stats"))
-            .publish_subscribe(Stats)
-            .enable_safe_overflow(True)
-            .subscriber_max_buffer_size(8)
-            .history_size(1)
-            .max_subscribers(16)
-            .max_publishers(2)
-            .open_or_create()
-        )
-        self.stats_subscriber = stats.subscriber_builder().create()
+        self.subscriber = self._service(sensor, "humans", HumanFrame).subscriber_builder().buffer_size(8).create()
+        self.stats_subscriber = self._service(sensor, "stats", Stats).subscriber_builder().create()
         ev = self.node.service_builder(iox.ServiceName.new(f"livehps/{sensor}/events")).event().open_or_create()
         self.listener = ev.listener_builder().create()
 

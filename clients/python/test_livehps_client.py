@@ -138,20 +138,10 @@ def test_stats_mount_fields():
 
 
 def test_python_publisher_to_client_round_trip():
-    iox = pytest.importorskip("iceoryx2")
+    pytest.importorskip("iceoryx2")
     sensor = f"pytest-{os.getpid()}"
     sub = lc.HumanSubscriber(sensor)
-    svc = (
-        sub.node.service_builder(iox.ServiceName.new(f"livehps/{sensor}/humans"))
-        .publish_subscribe(lc.HumanFrame)
-        .enable_safe_overflow(True)
-        .subscriber_max_buffer_size(8)
-        .history_size(1)
-        .max_subscribers(16)
-        .max_publishers(2)
-        .open_or_create()
-    )
-    pub = svc.publisher_builder().create()
+    pub = sub._service(sensor, "humans", lc.HumanFrame).publisher_builder().create()
     f, m = world_frame()
     f.persons[0].joints[15][:] = apply(m, [6.1, 0.45, -2.5])
     pub.send_copy(f)

@@ -9,6 +9,9 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+#[path = "support/mount.rs"]
+mod mount;
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -224,23 +227,9 @@ fn python_ctypes_layout_equals_the_rust_layout() {
 fn python_client_reads_the_world_frame_transform_and_the_mount() {
     use livehps::ipc::types::FRAME_WORLD;
     use livehps::ipc::{HumanFrame, HumanPublisher, Person, Stats};
-    use livehps::perception::mount::{Mount, MountConfidence, MountSource};
     let Some(py) = python() else { return };
     let sensor = format!("e2e-mount-{}", std::process::id());
-    let m = Mount::new(
-        4.0,
-        6.0,
-        -2.0,
-        MountSource::ImuGround,
-        MountConfidence {
-            confident: true,
-            ground_candidates: 1500,
-            ground_inliers: 1234,
-            ground_rms_m: 0.012,
-            imu_samples: 400,
-            imu_ground_deg: 0.25,
-        },
-    );
+    let m = mount::tilted();
     let pose = m.pose();
     let (pelvis, head) = ([6.0f32, 0.5, -3.1], [6.1f32, 0.45, -2.5]);
     let mut f = HumanFrame::EMPTY;

@@ -5,8 +5,11 @@
 
 use livehps::ipc::types::{FRAME_WORLD, IDENTITY4, frame_name, mount_source_name};
 use livehps::ipc::{HumanFrame, HumanPublisher, HumanSubscriber, LAYOUT_VERSION, Person, Stats};
-use livehps::perception::mount::{Mount, MountConfidence, MountSource};
 use std::time::Duration;
+
+#[path = "support/mount.rs"]
+mod mount;
+use mount::tilted;
 
 fn frame(i: u64) -> HumanFrame {
     let mut f = HumanFrame::EMPTY;
@@ -119,24 +122,6 @@ fn layout_is_stable_and_described() {
         Some(50),
         "every Stats field is described"
     );
-}
-
-/// A scan 4 m up, pitched 6 and rolled -2 degrees: the persons in the world frame.
-fn tilted() -> Mount {
-    Mount::new(
-        4.0,
-        6.0,
-        -2.0,
-        MountSource::ImuGround,
-        MountConfidence {
-            confident: true,
-            ground_candidates: 1500,
-            ground_inliers: 1234,
-            ground_rms_m: 0.012,
-            imu_samples: 400,
-            imu_ground_deg: 0.25,
-        },
-    )
 }
 
 #[test]

@@ -19,7 +19,7 @@ from torch import nn
 
 from .batches import Windows, canonicalize
 from .config import NUM_BETAS, NUM_JOINTS, ModelConfig
-from .smpl import BodyModel, SubsetBody, matrix_to_sixd, template_fps
+from .smpl import BodyModel, SubsetBody, axis_angle_to_matrix, matrix_to_sixd, template_fps
 
 
 def _project_rotation(m: torch.Tensor) -> torch.Tensor:
@@ -80,12 +80,9 @@ def nearest_neighbour_predict(body: BodyModel, train: Windows, test: Windows, ca
     seq = train.keep[rng.integers(0, train.n, candidates)]
     fr = rng.integers(0, train.seq_len, candidates)
     cand = torch.from_numpy(train.d["pose"][seq, fr])  # (K,24,3) axis-angle
-    from .smpl import axis_angle_to_matrix
-
     cand_rot = axis_angle_to_matrix(cand)
     P = {"rotmats": [], "betas": [], "trans": []}
     G = {"rotmats": [], "betas": [], "trans": [], "num_points": [], "true_points": []}
-    eye = torch.eye(3).expand(candidates, 3, 3)
     for b, _ in test.eval_windows(8, None, limit):
         B, t = b["trans"].shape[:2]
         rot = b["rotmats"].reshape(B * t, NUM_JOINTS, 3, 3)
@@ -99,7 +96,7 @@ def nearest_neighbour_predict(body: BodyModel, train: Windows, test: Windows, ca
                 continue
             # Every candidate's local pose under this frame's true root, shape and translation.
             r = cand_rot.clone()
-            r[:, 0] = rot[i, 0].expand(candidates, 3, 3) @ eye
+            r[:, 0] = rot[i, 0]
             v = sub(r, betas[i].expand(candidates, -1), trans[i].expand(candidates, 3))["vertices"]
             d = torch.cdist(pts[i].expand(candidates, points, 3), v).amin(-1).pow(2).mean(-1)
             best[i] = int(d.argmin())

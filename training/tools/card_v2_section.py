@@ -28,7 +28,7 @@ retarget, which changes the default split: val subject 61 (salsa), test subject 
 (cartwheels, kicks, figure-eights, sun salutation). The numbers above were measured on the
 earlier split and sensor-frame data; these are the same shipped files on
 `livehps simulate --dataset --sequences 2000` (200 test sequences, {onnx['f32']['frames']} frames),
-through onnxruntime (`training/tools/session8_eval.sh`, `card_v2_section.py`):
+through onnxruntime (`training/tools/score_default_test.py`, then `card_v2_section.py`):
 
 {markdown_table(rows)}
 

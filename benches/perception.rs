@@ -10,7 +10,10 @@
 //! - random scenes (`livehps simulate --random-scene SEED`, `sim::random_scene`): any
 //!   sensor, mode and mount, 1-25 people, clutter; each simulated, segmented and scored as
 //!   `livehps simulate`, `segment` and `eval --seg` do (the same library functions), one
-//!   table row per seed, then the median and 10th percentile of MOTA. `LIVEHPS_SEEDS`
+//!   table row per seed, then the median and 10th percentile of MOTA over the scenes with
+//!   ground truth: a scene where no person ever shows a point (gt 0) has no MOTA (its row
+//!   shows "-"; MOTA is undefined without truth, and 0 or 1 would be made up) and is left
+//!   out of the median and percentile, the summary saying how many were. `LIVEHPS_SEEDS`
 //!   (30; 0: none), `LIVEHPS_SEED0` (first seed, 1), `LIVEHPS_DURATION` (scene seconds, 6),
 //!   `LIVEHPS_RANDOM_DIR` (where the scenes are written, target/random-scenes),
 //!   `LIVEHPS_PERCEPTION_CONFIG` (a perception TOML as `segment --config` takes).
@@ -347,8 +350,9 @@ fn random_scenes() {
         return println!("no scene had a visible person");
     }
     let q = |f: f64| motas[((motas.len() - 1) as f64 * f).round() as usize];
+    let without_truth = rows.len() - motas.len();
     println!(
-        "MOTA over {} scenes: median {:.3}  p10 {:.3}  min {:.3}  mean {:.3};  missed > 1 s: {missed} of {eligible} people ({} scenes with any)",
+        "MOTA over {} scenes ({without_truth} without a visible person left out): median {:.3}  p10 {:.3}  min {:.3}  mean {:.3};  missed > 1 s: {missed} of {eligible} people ({} scenes with any)",
         motas.len(),
         q(0.5),
         q(0.1),

@@ -67,8 +67,10 @@ pub struct PerceptionConfig {
     /// behind them and, farther out, is too coarsely sampled for `trust_min_head_beams`.
     /// Person-shaped clusters without evidence are kept as tentative tracks whose pixels the
     /// background never learns (a person in view from the start is never absorbed, however
-    /// still). Such a track is reported once its detection has passed the static test on
-    /// each of `static_confirm_scans` consecutive scans: the strong test's size and point
+    /// still). Such a track is reported once its detections have shown static evidence
+    /// (`Detection::static_evidence`) on `static_confirm_scans` of the last twice that many
+    /// scans: the static test below, or a strong shape whose shoulders span at least four
+    /// columns (`Detection::strong_resolved`). The static test: the strong test's size and point
     /// count, the whole body in view, at least this many beams *and* columns across the
     /// head slice (`strong_head_m`), a trunk `trust_trunk_leg_ratio` times as wide as the
     /// legs and a head at most `strong_head_ratio` as wide as the trunk (widths across the
@@ -77,10 +79,26 @@ pub struct PerceptionConfig {
     /// (tests/perception_static_captures.rs), the only passes there being single scans of
     /// the moving-sensor capture.
     pub static_min_head_beams: f32,
-    /// Consecutive scans of the static test above before reporting (1 s at 10 Hz). 0 turns
-    /// the static path off: a person without background evidence is reported only by the
-    /// trusted shape test.
+    /// Scans of static evidence (above), among the last twice as many, before reporting (1 s
+    /// at 10 Hz when every scan shows it): a person standing still passes on most scans, not
+    /// all (the beams fall on the swaying body a little differently each scan); clutter of
+    /// the random scenes and the static captures on hardly any. 0 turns the static path off:
+    /// a person without background evidence is reported only by the trusted shape test or
+    /// by micro-motion.
     pub static_confirm_scans: u16,
+    /// Micro-motion: a detection is evidence for a person (`Detection::moving`, believed)
+    /// when at least `micro_motion_min_fraction` of its pixels read more than
+    /// `micro_motion_min_m` (a few times the sensor's range noise: about 1 cm on an OS1 at
+    /// short range) and at most `micro_motion_max_m` from the same pixels
+    /// `micro_motion_lag_s` to twice that before (in scans from the metadata's frame rate),
+    /// in a steady view. People in place shift their weight, turn, move their arms; posts,
+    /// boxes, benches and parked things read the same range scan after scan. A return more
+    /// than `micro_motion_max_m` nearer or farther is something else in the pixel (an edge
+    /// that moved, an object put down), not a surface that shifted. 0 fraction: off.
+    pub micro_motion_min_m: f32,
+    pub micro_motion_max_m: f32,
+    pub micro_motion_min_fraction: f32,
+    pub micro_motion_lag_s: f32,
 
     // ---- ground ----
     /// Largest slope between consecutive beams of a column still called ground (degrees).
@@ -249,12 +267,16 @@ pub struct PerceptionConfig {
     pub birth_hits: u16,
     /// Misses before a tentative track is dropped.
     pub tentative_max_misses: u16,
-    /// Consecutive hits without evidence (a detection neither believed nor passing the
-    /// static test, see `static_min_head_beams`) before a tentative track is dropped: static
+    /// Consecutive hits without evidence (a detection neither believed nor showing static
+    /// evidence, see `static_min_head_beams`) before a tentative track is dropped: static
     /// clutter of the first scans then no longer holds its pixels out of the background
-    /// (they are learned within a few scans) nor a track slot, while a person whose evidence
-    /// lapses for a scan or two (their pixels only partly moved into view) keeps theirs.
-    /// Such detections also start no track (after the first scan). 0: neither.
+    /// (they are learned a few scans later) nor a track slot, while a person whose evidence
+    /// lapses for a while keeps theirs. 3 s at 10 Hz: a person in view from the first scan
+    /// who moves in place only now and then (looking around, a gesture) or passes the
+    /// static test on some scans only needs that long to show it (measured on the random
+    /// scenes: tracked share of people moving in place 0.28 with 3 hits, 0.44 with 30; no
+    /// false track more). Hits before the micro-motion test can run do not count. Such
+    /// detections also start no track (after the first scan). 0: neither.
     pub tentative_evidence_hits: u16,
     /// Misses before a confirmed track is dropped: long enough to bridge an occlusion of a
     /// few seconds and re-identify the person when they reappear.
@@ -303,6 +325,10 @@ impl Default for PerceptionConfig {
             trust_trunk_leg_ratio: 1.2,
             static_min_head_beams: 2.5,
             static_confirm_scans: 10,
+            micro_motion_min_m: 0.05,
+            micro_motion_max_m: 0.3,
+            micro_motion_min_fraction: 0.1,
+            micro_motion_lag_s: 0.4,
             ground_max_slope_deg: 20.0,
             ground_clearance_m: 0.05,
             ground_sectors: 360,
@@ -359,7 +385,7 @@ impl Default for PerceptionConfig {
             max_detections: 64,
             birth_hits: 3,
             tentative_max_misses: 2,
-            tentative_evidence_hits: 3,
+            tentative_evidence_hits: 30,
             max_misses: 30,
             gate_m: 1.0,
             gate_growth_m_per_s: 0.5,
@@ -445,6 +471,15 @@ impl PerceptionConfig {
             return bad(
                 "mount_max_rms_m/mount_update_deg/mount_update_m",
                 "must be positive (mount_update_*: 0 or more)",
+            );
+        }
+        if !(self.micro_motion_lag_s > 0.0)
+            || !(self.micro_motion_min_m >= 0.0)
+            || !(self.micro_motion_max_m > self.micro_motion_min_m)
+        {
+            return bad(
+                "micro_motion_lag_s/micro_motion_min_m/micro_motion_max_m",
+                "lag must be positive, and max above min (0 or more)",
             );
         }
         if self.default_dt_s <= 0.0 {

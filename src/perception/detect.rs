@@ -45,6 +45,10 @@ const ATTACH_Z_TOLERANCE_M: f32 = 0.15;
 const HIDDEN_BOTTOM_FRACTION: f32 = 0.5;
 const OCCLUDER_ROWS: usize = 3;
 const OCCLUDER_MARGIN_M: f32 = 0.3;
+/// The shoulder slice of a resolved strong detection spans at least this many column
+/// pitches at its range (at least four columns see it: a head one pitch wide is then a
+/// third of the shoulders, two pitches fail the head ratio).
+const RESOLVED_SHOULDER_COLUMNS: f32 = 3.0;
 /// Legs (shins and thighs, below the hanging hands) and trunk (hips to chest, arms beside it) as
 /// fractions of a person's height, for the trunk-wider-than-legs test.
 const LEGS_SLICE: [f32; 2] = [0.1, 0.35];
@@ -73,11 +77,32 @@ pub struct Detection {
     /// no background evidence behind them, must show on every scan for
     /// `static_confirm_scans` before they are reported (see `Tracker::update`).
     pub static_plausible: bool,
+    /// Strong, with the shoulder slice at least `RESOLVED_SHOULDER_COLUMNS` column pitches
+    /// wide at its range (from the sensor's columns per frame): a head narrower than
+    /// shoulders that the columns actually resolve. Such a shape held scan after scan is
+    /// evidence for a person standing still (see `Tracker::update`'s `static_run`); a post
+    /// one or two columns wide can look strong (the static OS-2-128 capture's post 24 m
+    /// out), never resolved.
+    pub strong_resolved: bool,
+    /// Set by the stage before tracking: a fraction of its pixels moved by a few centimetres
+    /// against the same pixels a fraction of a second before (see `micro_motion_*`): a
+    /// person in place shifts weight, turns the head, moves the arms; posts, boxes and
+    /// benches read the same range scan after scan, to within the sensor's noise.
+    pub moving: bool,
     /// Set by the stage before tracking: this detection is evidence for a person (it stands
     /// in front of a known background, or its shape alone convinces). A tentative track is
     /// confirmed only on a believed detection; unbelieved ones keep tentative tracks alive,
     /// and their pixels out of the background.
     pub believed: bool,
+}
+
+impl Detection {
+    /// Shape evidence for a person standing still, without background evidence: the static
+    /// test, or a resolved strong shape. A tentative track whose detections show it scan
+    /// after scan (`static_confirm_scans`) is reported.
+    pub fn static_evidence(&self) -> bool {
+        self.static_plausible || self.strong_resolved
+    }
 }
 
 /// Shape of a set of points on the ground plane.
@@ -229,7 +254,7 @@ impl Test<'_> {
         pixels: impl Iterator<Item = u32> + Clone,
         s: &Shape,
         gz: f32,
-    ) -> (bool, bool, bool) {
+    ) -> (bool, bool, bool, bool) {
         let c = self.cfg;
         let height = s.max_z - gz;
         let d2 = self.geom.sensor_dist2(s.mean);
@@ -262,7 +287,7 @@ impl Test<'_> {
         if !(head_beams_ok || static_beams_ok)
             || self.beam_step_rad > c.strong_max_beam_step_deg.to_radians()
         {
-            return (false, false, false);
+            return (false, false, false, false);
         }
         if (s.n as f32) < c.strong_min_point_fraction * expected
             || height < c.strong_min_height_m
@@ -270,7 +295,7 @@ impl Test<'_> {
             || s.length > c.strong_max_length_m
             || s.width > c.strong_max_width_m
         {
-            return (false, false, false);
+            return (false, false, false, false);
         }
         // Widths across the line of sight (what the sensor resolves best) of the head
         // slice and of the shoulder slice below it. Posts, bins and trunks are as wide at
@@ -329,7 +354,9 @@ impl Test<'_> {
             && tn >= HEAD_MIN_POINTS
             && (t1 - t0) >= c.trust_trunk_leg_ratio * (l1 - l0)
             && (h1 - h0) <= c.strong_head_ratio * (t1 - t0);
-        (strong, strong && fine && body, plausible)
+        let resolved =
+            strong && (s1 - s0) >= RESOLVED_SHOULDER_COLUMNS * self.col_step_rad * d2.sqrt();
+        (strong, strong && fine && body, plausible, resolved)
     }
 }
 
@@ -871,7 +898,8 @@ impl PersonDetector {
             self.overflow += 1;
             return;
         }
-        let (strong, shape_trusted, static_plausible) = test.strong(g, px.clone(), s, ground_z);
+        let (strong, shape_trusted, static_plausible, strong_resolved) =
+            test.strong(g, px.clone(), s, ground_z);
         let start = self.members.len();
         self.members.extend(px);
         let len = self.members.len() - start;
@@ -884,6 +912,8 @@ impl PersonDetector {
             strong,
             shape_trusted,
             static_plausible,
+            strong_resolved,
+            moving: false,
             believed: true,
         });
     }

@@ -23,10 +23,15 @@
 //! strong, and resolved finely enough to show head, shoulders and legs). A person standing
 //! still since before the first scan, too far out for the trusted shape, has neither: a
 //! tentative track that passes the static test (`static_*`: whole body, trunk wider than
-//! legs, head narrower than trunk) lives on, its pixels kept out of the background, and is
-//! reported once the test has held on every scan for `static_confirm_scans`. Clutter
-//! without any evidence loses its track after `tentative_evidence_hits` and is learned. The first scan alone cannot tell a fixed sensor from a moving
-//! one: nobody is reported in it, and its `ScanStats::detecting` is false.
+//! legs, head narrower than trunk; or a strong shape resolved by at least four columns)
+//! lives on, its pixels kept out of the background, and is reported once the test has held
+//! on `static_confirm_scans` of the last twice as many scans. Someone moving in place (looking
+//! around, gesturing, swaying) is believed on micro-motion (`micro_motion_*`: a fraction of
+//! the detection's pixels moved by a few centimetres against a snapshot of a fraction of a
+//! second before); posts, boxes and benches do not move. Clutter without any evidence
+//! loses its track after `tentative_evidence_hits` and is learned. The first scan alone
+//! cannot tell a fixed sensor from a moving one: nobody is reported in it, and its
+//! `ScanStats::detecting` is false.
 
 pub mod background;
 pub mod carried;
@@ -113,6 +118,8 @@ const LEARN_STEADY_SCANS: u32 = 2;
 /// Scans at the start of learning that may confirm no one: one scan alone cannot tell a
 /// fixed sensor from a moving one.
 const LEARN_UNDECIDED_SCANS: u32 = 1;
+/// Fewest pixels that must have moved for the micro-motion test (see `moved_a_little`).
+const MOTION_MIN_PIXELS: u32 = 3;
 
 pub struct Perception {
     cfg: PerceptionConfig,
@@ -142,6 +149,17 @@ pub struct Perception {
     steady_scans: u32,
     /// Scans since the background started learning (from the first scan, or a relearn).
     learn_scan: u32,
+    /// Range images (image order) for the micro-motion test: `motion_old` is between
+    /// `motion_lag` and twice that many scans old, `motion_new` younger (see
+    /// `micro_motion_*`); `motion_age` counts scans since `motion_new` was taken, and
+    /// `motion_snaps` snapshots taken (none compared before two).
+    motion_old: Vec<f32>,
+    motion_new: Vec<f32>,
+    motion_lag: u32,
+    /// The sensor's frame rate (metadata), for `motion_lag`.
+    fps: u32,
+    motion_age: u32,
+    motion_snaps: u32,
     stats: ScanStats,
 }
 
@@ -189,6 +207,12 @@ impl Perception {
             predicted: Vec::with_capacity(cfg.max_tracks),
             steady_scans: 0,
             learn_scan: 0,
+            motion_old: vec![0.0; n],
+            motion_new: vec![0.0; n],
+            motion_lag: motion_lag(&cfg, info.fps),
+            fps: info.fps,
+            motion_age: 0,
+            motion_snaps: 0,
             stats: ScanStats::default(),
             geom,
             cfg,
@@ -234,6 +258,7 @@ impl Perception {
         self.ground.set_tunables(&cfg);
         self.tracker.set_tunables(&cfg);
         self.mount_estimator.set_tunables(mount_tunables(&cfg));
+        self.motion_lag = motion_lag(&cfg, self.fps);
         let mount_changed =
             cfg.mount != self.cfg.mount || cfg.mount_estimate != self.cfg.mount_estimate;
         self.cfg = cfg;
@@ -378,6 +403,15 @@ impl Perception {
                 ground_removed += 1;
             }
         }
+        // Micro-motion snapshots: `motion_old` becomes the one taken `motion_lag` scans ago
+        // (then ages up to twice that), `motion_new` this scan's range.
+        self.motion_age = self.motion_age.saturating_add(1);
+        if self.motion_snaps == 0 || self.motion_age >= self.motion_lag {
+            std::mem::swap(&mut self.motion_old, &mut self.motion_new);
+            self.motion_new.copy_from_slice(&self.geom.range);
+            self.motion_age = 0;
+            self.motion_snaps = self.motion_snaps.saturating_add(1);
+        }
         self.clusterer.run(&self.geom, &self.fg);
         self.tracker.predict(time_ns, &self.cfg);
         self.tracker.predicted_confirmed(&mut self.predicted);
@@ -412,24 +446,38 @@ impl Perception {
             let steady =
                 !learning || self.steady_scans >= LEARN_STEADY_SCANS.min(self.learn_scan).max(1);
             let (backed, trust_shape) = (&self.backed, self.cfg.trust_shape_while_learning);
+            // Micro-motion needs a snapshot old enough, and a steady view (a moving
+            // sensor's clutter moves everywhere).
+            let motion = self.cfg.micro_motion_min_fraction > 0.0 && self.motion_snaps >= 2;
+            let (range, old) = (&self.geom.range, &self.motion_old);
+            let cfg = &self.cfg;
             let det = &mut self.detector;
             for d in det.detections.iter_mut() {
                 let px = &det.members[d.start as usize..(d.start + d.len) as usize];
                 let backed_px = px.iter().filter(|&&i| backed[i as usize]).count();
                 let backed_frac = backed_px as f32 / px.len().max(1) as f32;
+                d.moving = motion && steady && moved_a_little(px, range, old, cfg);
                 d.believed = !undecided
                     && steady
                     && ((d.shape_trusted && trust_shape)
+                        || d.moving
                         || backed_frac >= BACKED_FRACTION
                         || (d.strong && backed_frac >= STRONG_BACKED_FRACTION));
             }
         }
         self.learn_scan = self.learn_scan.saturating_add(1);
         let windows = &mut self.windows;
-        self.tracker
-            .update(&self.detector.detections, &self.cfg, !undecided, |slot| {
-                windows.reset(slot)
-            });
+        // Until the micro-motion test can run (a snapshot `motion_lag` old), a hit without
+        // evidence is no evidence against a person either: someone moving in place from
+        // the first scan keeps their tentative track until it can.
+        let judged = self.cfg.micro_motion_min_fraction <= 0.0 || self.motion_snaps >= 2;
+        self.tracker.update(
+            &self.detector.detections,
+            &self.cfg,
+            !undecided,
+            judged,
+            |slot| windows.reset(slot),
+        );
         // Carried objects leave their carrier's detection (see `carried`): after the
         // assignment, because the evidence is kept per track.
         let mut carried_points = 0u32;
@@ -477,6 +525,10 @@ impl Perception {
             });
         }
         self.background.update(&self.geom.range, &self.tracked);
+        if relearn {
+            // The view changed: the snapshots are of another one.
+            self.motion_snaps = 0;
+        }
         self.stats = ScanStats {
             frame_id: scan.frame_id,
             timestamp_ns: time_ns,
@@ -590,6 +642,32 @@ impl Perception {
 fn pixel_azimuth(geom: &ScanGeometry, i: usize) -> f32 {
     let d = geom.to_world.rotate(geom.direction(i));
     d[1].atan2(d[0])
+}
+
+/// Scans between the micro-motion test's snapshots: `micro_motion_lag_s` at the sensor's
+/// frame rate (metadata), at least one.
+fn motion_lag(cfg: &PerceptionConfig, fps: u32) -> u32 {
+    ((cfg.micro_motion_lag_s * fps.max(1) as f32).round() as u32).max(1)
+}
+
+/// Whether a detection's pixels moved a little against the snapshot `old` (see
+/// `micro_motion_*`): at least `micro_motion_min_fraction` of those with a return in both,
+/// and at least `MOTION_MIN_PIXELS`, read more than `micro_motion_min_m` and at most
+/// `micro_motion_max_m` apart (a surface that shifted, not one that appeared in front of
+/// what was there).
+fn moved_a_little(px: &[u32], range: &[f32], old: &[f32], cfg: &PerceptionConfig) -> bool {
+    let (mut both, mut moved) = (0u32, 0u32);
+    for &i in px {
+        let (r, o) = (range[i as usize], old[i as usize]);
+        if r > 0.0 && o > 0.0 {
+            both += 1;
+            let d = (r - o).abs();
+            if d > cfg.micro_motion_min_m && d <= cfg.micro_motion_max_m {
+                moved += 1;
+            }
+        }
+    }
+    moved >= MOTION_MIN_PIXELS && moved as f32 >= cfg.micro_motion_min_fraction * both as f32
 }
 
 fn mount_tunables(cfg: &PerceptionConfig) -> MountTunables {

@@ -37,7 +37,13 @@ pub struct Track {
     /// Whether every detection so far passed the strong person test (such a track is
     /// confirmed after `strong_birth_hits`).
     pub all_strong: bool,
-    /// Consecutive hits whose detection passed the static test (`Detection::static_plausible`).
+    /// Static evidence (`Detection::static_evidence`) of the last 32 scans, one bit each
+    /// (bit 0: this scan; a missed scan is a 0).
+    pub static_hits: u32,
+    /// Scans with static evidence among the last `static_window(cfg)` (from `static_hits`):
+    /// a tentative track is reported once it reaches `static_confirm_scans`. A person
+    /// standing still passes the shape tests on most scans, not all (the beams and columns
+    /// fall on the body a little differently as it sways); clutter passes on hardly any.
     pub static_run: u16,
     /// Hits since the last one that was evidence (a believed or static-plausible
     /// detection): a tentative track without evidence for `tentative_evidence_hits` is
@@ -156,11 +162,15 @@ impl Tracker {
     /// starts tentative tracks from what is left. Calls `on_slot_reset` for each window slot
     /// handed to a new track. With `may_confirm` false, tracks gather hits but none is
     /// confirmed this scan (the evidence cannot be judged yet: see `Perception::process`).
+    /// With `judged` false, a hit without evidence does not count against a tentative track
+    /// (`tentative_evidence_hits`), nor keeps a detection from starting one: the evidence
+    /// tests cannot all run yet (the micro-motion test's first snapshot is not old enough).
     pub fn update(
         &mut self,
         dets: &[Detection],
         cfg: &PerceptionConfig,
         may_confirm: bool,
+        judged: bool,
         mut on_slot_reset: impl FnMut(usize),
     ) {
         self.taken.clear();
@@ -219,14 +229,13 @@ impl Tracker {
                     let moved2 =
                         (t.kf.pos[0] - t.origin[0]).powi(2) + (t.kf.pos[1] - t.origin[1]).powi(2);
                     t.person_evidence |=
-                        d.strong || d.static_plausible || moved2 > MOVED_M * MOVED_M;
-                    t.static_run = if d.static_plausible {
-                        t.static_run.saturating_add(1)
-                    } else {
+                        d.strong || d.static_plausible || d.moving || moved2 > MOVED_M * MOVED_M;
+                    t.static_hits = (t.static_hits << 1) | u32::from(d.static_evidence());
+                    t.static_run = static_count(t.static_hits, cfg);
+                    t.hits_without_evidence = if d.believed || d.static_evidence() {
                         0
-                    };
-                    t.hits_without_evidence = if d.believed || d.static_plausible {
-                        0
+                    } else if !judged {
+                        t.hits_without_evidence
                     } else {
                         t.hits_without_evidence.saturating_add(1)
                     };
@@ -254,7 +263,8 @@ impl Tracker {
                 }
                 None => {
                     t.num_points = 0;
-                    t.static_run = 0;
+                    t.static_hits <<= 1;
+                    t.static_run = static_count(t.static_hits, cfg);
                     t.misses = t.misses.saturating_add(1);
                     for v in &mut t.kf.vel {
                         *v *= cfg.coast_velocity_decay;
@@ -284,8 +294,8 @@ impl Tracker {
             // A detection without evidence starts no track once tracks may be confirmed
             // (it may extend one: see `tentative_evidence_hits`), so the clutter of a real
             // scene takes no track slots and is learned into the background.
-            let evidence = d.believed || d.static_plausible || cfg.tentative_evidence_hits == 0;
-            if self.taken[c] || (may_confirm && !evidence) {
+            let evidence = d.believed || d.static_evidence() || cfg.tentative_evidence_hits == 0;
+            if self.taken[c] || (may_confirm && judged && !evidence) {
                 continue;
             }
             let Some(slot) = self.free_slots.pop() else {
@@ -301,7 +311,8 @@ impl Tracker {
             self.tracks.push(Track {
                 id: 0,
                 all_strong: d.strong,
-                static_run: u16::from(d.static_plausible),
+                static_hits: u32::from(d.static_evidence()),
+                static_run: u16::from(d.static_evidence()),
                 hits_without_evidence: 0,
                 state: if confirm {
                     TrackState::Confirmed
@@ -319,7 +330,7 @@ impl Tracker {
                 slot,
                 carried: CarriedState::default(),
                 origin: [d.centroid[0], d.centroid[1]],
-                person_evidence: d.strong || d.static_plausible,
+                person_evidence: d.strong || d.static_plausible || d.moving,
             });
             if confirm {
                 if let Some(t) = self.tracks.last_mut() {
@@ -329,6 +340,17 @@ impl Tracker {
             }
         }
     }
+}
+
+/// Scans of static evidence a tentative track's last `static_confirm_scans` times
+/// `STATIC_WINDOW_FACTOR` scans (at most 32) must show to be reported.
+const STATIC_WINDOW_FACTOR: u32 = 2;
+
+/// Static evidence among the last scans of `hits` (see `Track::static_run`).
+fn static_count(hits: u32, cfg: &PerceptionConfig) -> u16 {
+    let w = (cfg.static_confirm_scans as u32 * STATIC_WINDOW_FACTOR).clamp(1, 32);
+    let mask = if w >= 32 { u32::MAX } else { (1u32 << w) - 1 };
+    (hits & mask).count_ones() as u16
 }
 
 /// The association radius of a track: wider the longer it has been hidden.
@@ -351,13 +373,15 @@ mod tests {
             strong: false,
             shape_trusted: false,
             static_plausible: false,
+            strong_resolved: false,
+            moving: false,
             believed: true,
         }
     }
 
     fn step(tr: &mut Tracker, k: u64, dets: &[Detection], cfg: &PerceptionConfig) {
         tr.predict(k * 100_000_000, cfg);
-        tr.update(dets, cfg, true, |_| {});
+        tr.update(dets, cfg, true, true, |_| {});
     }
 
     fn confirmed(tr: &Tracker) -> Vec<(u32, f32)> {
@@ -426,7 +450,7 @@ mod tests {
         let mut tr = Tracker::new(&cfg);
         for k in 0..5u64 {
             tr.predict(k * 100_000_000, &cfg);
-            tr.update(&[det(5.0 + 0.1 * k as f32, 0.0)], &cfg, false, |_| {});
+            tr.update(&[det(5.0 + 0.1 * k as f32, 0.0)], &cfg, false, true, |_| {});
             assert!(confirmed(&tr).is_empty(), "confirmed while undecided");
         }
         assert_eq!(tr.tracks.len(), 1);
@@ -446,7 +470,7 @@ mod tests {
     }
 
     #[test]
-    fn unbelieved_detections_confirm_only_once_the_static_test_holds_long_enough() {
+    fn unbelieved_detections_confirm_only_once_the_static_test_holds_on_most_scans() {
         let cfg = PerceptionConfig::default();
         let n = cfg.static_confirm_scans as u64;
         assert!(n >= 2);
@@ -460,30 +484,31 @@ mod tests {
         // its pixels are learned into the background.
         let mut tr = Tracker::new(&cfg);
         tr.predict(0, &cfg);
-        tr.update(&[still(false)], &cfg, false, |_| {});
+        tr.update(&[still(false)], &cfg, false, true, |_| {});
         assert_eq!(tr.tracks.len(), 1);
         for k in 1..600u64 {
             step(&mut tr, k, &[still(false)], &cfg);
             assert!(confirmed(&tr).is_empty());
         }
         assert!(tr.tracks.is_empty(), "a post keeps a track");
-        // Someone standing still: the static test must hold on every one of n scans in a
-        // row; a scan that fails it starts the count again.
+        // Someone standing still: the static evidence must show on n of the last 2n scans;
+        // a post that passes now and then (fewer than half the scans) never gets there.
         let mut tr = Tracker::new(&cfg);
         let mut k = 0u64;
-        for _ in 0..n - 1 {
-            step(&mut tr, k, &[still(true)], &cfg);
+        for j in 0..600u64 {
+            step(&mut tr, k, &[still(j % 3 == 0)], &cfg);
             k += 1;
         }
-        step(&mut tr, k, &[still(false)], &cfg);
-        k += 1;
-        for _ in 0..n - 1 {
-            step(&mut tr, k, &[still(true)], &cfg);
+        assert!(confirmed(&tr).is_empty(), "a third of the scans confirmed");
+        let mut tr = Tracker::new(&cfg);
+        let mut k = 0u64;
+        for j in 0..2 * n - 2 {
+            step(&mut tr, k, &[still(j % 2 == 0)], &cfg);
             k += 1;
-            assert!(confirmed(&tr).is_empty(), "confirmed after a broken run");
+            assert!(confirmed(&tr).is_empty(), "confirmed before n passes");
         }
         step(&mut tr, k, &[still(true)], &cfg);
-        assert_eq!(confirmed(&tr).len(), 1);
+        assert_eq!(confirmed(&tr).len(), 1, "every other scan, n passes");
         // With the static path off, never.
         let off = PerceptionConfig {
             static_confirm_scans: 0,

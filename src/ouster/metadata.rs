@@ -118,6 +118,18 @@ pub fn pixel_shift_from_azimuths(azimuths: &[f64], w: usize) -> Vec<i32> {
         .collect()
 }
 
+/// Half the vertical field of view (degrees) of [`synthetic_sensor`]'s beams for a product
+/// line: OS-0 90 degrees, OS-1 42.4, OS-2 22.5.
+pub fn synthetic_half_fov_deg(prod_line: &str) -> f64 {
+    if prod_line.contains("OS-0") {
+        45.0
+    } else if prod_line.contains("OS-2") {
+        11.25
+    } else {
+        21.2
+    }
+}
+
 /// A plausible OS-family sensor for simulation and tests: `beams` beams spread evenly over
 /// the product line's vertical field of view, the staggered azimuth pattern of real OS
 /// sensors (four beams at +4.2, +1.4, -1.4, -4.2 degrees), Ouster's default transforms.
@@ -144,13 +156,7 @@ pub fn synthetic_sensor(
             format!("{beams} (expected 16, 32, 64 or 128)"),
         ));
     }
-    let half_fov = if prod_line.contains("OS-0") {
-        45.0
-    } else if prod_line.contains("OS-2") {
-        11.25
-    } else {
-        21.2
-    };
+    let half_fov = synthetic_half_fov_deg(prod_line);
     let alt: Vec<f64> = (0..beams)
         .map(|i| half_fov - 2.0 * half_fov * i as f64 / (beams - 1) as f64)
         .collect();

@@ -15,12 +15,15 @@
 //!   single people standing from the first scan, people who walk and stop, people who stand
 //!   still for a while and then walk off, and people playing an in-place mocap clip (crouch,
 //!   pick-up, idle, look around, arm swings) when the clip folder is there (otherwise they
-//!   stand). Mostly within `area` (8-25 m from the sensor); a few walkers out to 35 m.
+//!   stand). Mostly within `area` (8-25 m from the sensor, and at least `VISIBLE_BEYOND_M`
+//!   beyond where the lowest beam passes over a standing person's head); a few walkers out
+//!   to 35 m.
 //! - objects (0-8): walls, benches, poles and boxes; standing people are not put inside one.
 
 use super::geom::Rigid;
 use super::rng::Rng;
 use super::scene::{SceneError, SceneSpec};
+use crate::ouster::metadata::synthetic_half_fov_deg;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
@@ -52,6 +55,13 @@ pub const MAX_PEOPLE: usize = 25;
 pub const MAX_OBJECTS: usize = 8;
 /// The area people are mostly in: a disc of this radius (m) about the sensor, drawn per seed.
 pub const AREA_M: [f32; 2] = [8.0, 25.0];
+/// The area reaches at least this far (m) beyond where the lowest beam passes over a
+/// standing person's head (`blind_radius_m`): a high sensor with a narrow field of view
+/// (an OS-2 at 5 m, looking level) sees nobody within 17 m, and a scene whose people all
+/// stand nearer has no ground truth at all.
+pub const VISIBLE_BEYOND_M: f32 = 5.0;
+/// The head height used for `blind_radius_m` (m).
+const HEAD_M: f32 = 1.7;
 /// Nobody is put nearer the sensor than this (m, ground plane).
 pub const MIN_RANGE_M: f32 = 1.5;
 /// Walkers that start far out do so within this (m).
@@ -188,6 +198,16 @@ impl Obstacle {
 
 fn norm(p: [f32; 2]) -> f32 {
     (p[0] * p[0] + p[1] * p[1]).sqrt()
+}
+
+/// Ground distance (m) within which the lowest beam of `prod_line` (its lower field of view,
+/// plus the pitch down) passes over a standing person's head, for a sensor `height_m` up.
+pub fn blind_radius_m(prod_line: &str, height_m: f32, pitch_down_deg: f32) -> f32 {
+    let down = (synthetic_half_fov_deg(prod_line) as f32 + pitch_down_deg).to_radians();
+    if height_m <= HEAD_M || down <= 0.0 {
+        return 0.0;
+    }
+    (height_m - HEAD_M) / down.tan()
 }
 
 /// A point in the annulus MIN_RANGE_M..r, uniform in area.
@@ -534,6 +554,8 @@ pub fn random_scene(seed: u64, opts: &RandomSceneOptions) -> RandomScene {
     let q = |x: f32| f(x).parse::<f32>().unwrap_or(x);
     let (height, pitch, roll, yaw) = (q(height), q(pitch), q(roll), q(yaw));
     let area = rs.range(AREA_M[0], AREA_M[1]);
+    // People out where the beams reach them (the sensor's draws stay as they were).
+    let area = area.max(blind_radius_m(line, height, pitch) + VISIBLE_BEYOND_M);
     let ground_albedo = rs.range(0.1, 0.4);
     let prod_line = format!("{line}-{beams}");
     let mut text = String::new();
@@ -713,6 +735,32 @@ mod tests {
         assert_eq!(seen_beams.len(), 4);
         assert_eq!(roles.len(), 6, "{roles:?}");
         assert!(n_min <= 3 && n_max >= 22, "{n_min}..{n_max}");
+    }
+
+    #[test]
+    fn someone_is_where_the_beams_reach() {
+        // A scene whose people all stand where the lowest beam passes over their heads has
+        // no ground truth (seed 3 did: an OS-2 5.4 m up, looking level, blind to 17.5 m,
+        // everyone within 18 m). The area reaches past the blind radius, so such scenes are
+        // rare, and none among the bench's seeds.
+        let mut blind_scenes = Vec::new();
+        for seed in 1..=300u64 {
+            let s = random_scene(seed, &opts());
+            let spec = s.spec(Path::new("x.toml")).unwrap();
+            let m = &s.mount;
+            let blind = blind_radius_m(&s.prod_line[..4], m.height_m, m.pitch_deg);
+            let seen = spec
+                .people
+                .iter()
+                .any(|p| p.path.iter().any(|q| norm(*q) > blind + 1.0));
+            if !seen {
+                blind_scenes.push(seed);
+            }
+        }
+        assert!(
+            blind_scenes.iter().all(|&s| s > 30) && blind_scenes.len() <= 3,
+            "seeds with nobody beyond the blind radius: {blind_scenes:?}"
+        );
     }
 
     #[test]

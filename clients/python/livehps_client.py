@@ -22,6 +22,7 @@ import argparse
 import ctypes
 import json
 import numbers
+import signal
 import sys
 import time
 
@@ -320,6 +321,20 @@ class HumanSubscriber:
         ev = self.node.service_builder(iox.ServiceName.new(f"livehps/{sensor}/events")).event().open_or_create()
         self.listener = ev.listener_builder().create()
 
+    def close(self) -> None:
+        """Drops the listener, the subscribers and the node, in that order, so that the node's
+        files under iceoryx2's root (/tmp/iceoryx2/nodes/<id>) are removed now rather than at
+        interpreter exit (or never, when the process is killed while holding them)."""
+        for name in ("listener", "stats_subscriber", "subscriber", "node"):
+            if hasattr(self, name):
+                delattr(self, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def _drain(self, sub, t):
         while True:
             sample = sub.receive()
@@ -356,7 +371,28 @@ def main(argv=None) -> int:
     if a.layout:
         print(json.dumps(layout()))
         return 0
-    sub = HumanSubscriber(a.sensor)
+    # SIGTERM (systemd, `kill`) ends the client like Ctrl-C does: exit 0, node removed. Python
+    # turns SIGINT into KeyboardInterrupt itself; a wait interrupted by either signal inside
+    # iceoryx2 raises ListenerWaitError(InterruptSignal) first, which means the same.
+    from iceoryx2 import ListenerWaitError
+
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        with HumanSubscriber(a.sensor) as sub:
+            return _run(sub, a)
+    except KeyboardInterrupt:
+        return 0
+    except ListenerWaitError as e:
+        if "InterruptSignal" in str(e.args):
+            return 0
+        raise
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _run(sub: HumanSubscriber, a) -> int:
     if a.stats:
         deadline = time.monotonic() + a.timeout
         while time.monotonic() < deadline:

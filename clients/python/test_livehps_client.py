@@ -2,9 +2,13 @@
 iceoryx2 round trip skips without the iceoryx2 package). tests/e2e_subscribers.rs checks the
 layout against the Rust one and reads frames and stats the Rust daemon side publishes."""
 import ctypes
+import glob
 import math
 import os
+import signal
+import subprocess
 import sys
+import time
 
 import pytest
 
@@ -150,3 +154,45 @@ def test_python_publisher_to_client_round_trip():
     g = got[0]
     assert g.frame == lc.FRAME_WORLD and close(list(g.sensor_to_world), m)
     assert close(lc.to_sensor(g, g.persons[0].joints[15]), [6.1, 0.45, -2.5])
+
+
+def _node_dirs_of(pid: int) -> list[str]:
+    """iceoryx2 node directories whose details name process `pid` (iceoryx2's default root)."""
+    found = []
+    for details in glob.glob("/tmp/iceoryx2/nodes/*/iox2_node.details"):
+        try:
+            text = open(details, "rb").read().decode("utf-8", "replace")
+        except OSError:
+            continue
+        if f"process = {pid}\n" in text:
+            found.append(os.path.dirname(details))
+    return found
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_client_stops_cleanly_on_sigint_and_sigterm(sig):
+    """Ctrl-C or `kill` (systemd's stop) ends the client within 1 s with exit 0, no traceback,
+    and its iceoryx2 node removed (no stale files for the daemon to clean up)."""
+    pytest.importorskip("iceoryx2")
+    script = os.path.join(os.path.dirname(__file__), "livehps_client.py")
+    p = subprocess.Popen([sys.executable, script, "--sensor", f"pytest-stop-{os.getpid()}"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 20
+        while not _node_dirs_of(p.pid):
+            assert p.poll() is None, p.stderr.read().decode()
+            assert time.monotonic() < deadline, "the client's node never appeared"
+            time.sleep(0.05)
+        time.sleep(0.3)  # inside its wait loop
+        t = time.monotonic()
+        p.send_signal(sig)
+        rc = p.wait(timeout=5)
+        took = time.monotonic() - t
+        err = p.stderr.read().decode()
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert rc == 0, err
+    assert took < 1.0
+    assert "Traceback" not in err and "Error" not in err, err
+    assert _node_dirs_of(p.pid) == []

@@ -17,6 +17,10 @@ pub struct Cluster {
     pub max_z: f32,
 }
 
+/// Rows join across up to this many beam spacings at the range (when that is more than the
+/// distance threshold), with depths within the threshold.
+const ROW_JOIN_STEPS: f32 = 1.5;
+
 pub struct Clusterer {
     labels: Vec<u32>,
     stack: Vec<u32>,
@@ -87,13 +91,21 @@ impl Clusterer {
                 max_z = max_z.max(p[2]);
                 let thr = self.dist + self.dist_per_m * g.range[i];
                 let thr2 = thr * thr;
+                // Across rows the gap between neighbouring beams on a surface facing the
+                // sensor is the beam spacing (metadata) at the range: with coarse beams (16
+                // or 32 over a wide field of view) more than `thr`, and a body would fall
+                // apart into rows. Such a gap joins when the depths differ by at most `thr`.
+                let row_thr = thr.max(ROW_JOIN_STEPS * g.beam_step_rad * g.range[i]);
+                let rows = [(thr2, row_thr * row_thr), (thr2, 4.0 * row_thr * row_thr)];
                 let (r, c) = (i / w, i % w);
                 // Same row, up to `reach` columns either side (wrapping: the scan is a
                 // full circle); rows above and below, one column either side; two rows
                 // away in the same column (bridges a beam with no return).
+                let ri = g.range[i];
+                let same_row = (thr2, thr2);
                 for dc in 1..=self.reach {
-                    self.visit(g, fg, label, r * w + (c + dc) % w, p, thr2);
-                    self.visit(g, fg, label, r * w + (c + w - dc) % w, p, thr2);
+                    self.visit(g, fg, label, r * w + (c + dc) % w, p, ri, thr, same_row);
+                    self.visit(g, fg, label, r * w + (c + w - dc) % w, p, ri, thr, same_row);
                 }
                 for dr in [-2isize, -1, 1, 2] {
                     let rr = r as isize + dr;
@@ -101,10 +113,11 @@ impl Clusterer {
                         continue;
                     }
                     let base = rr as usize * w;
-                    self.visit(g, fg, label, base + c, p, thr2);
+                    let t = rows[(dr.abs() - 1) as usize];
+                    self.visit(g, fg, label, base + c, p, ri, thr, t);
                     if dr.abs() == 1 {
-                        self.visit(g, fg, label, base + (c + 1) % w, p, thr2);
-                        self.visit(g, fg, label, base + (c + w - 1) % w, p, thr2);
+                        self.visit(g, fg, label, base + (c + 1) % w, p, ri, thr, t);
+                        self.visit(g, fg, label, base + (c + w - 1) % w, p, ri, thr, t);
                     }
                 }
             }
@@ -125,7 +138,10 @@ impl Clusterer {
         }
     }
 
+    /// Joins pixel `j` to the cluster when its point is within `thr2.0` (squared) of `p`,
+    /// or within `thr2.1` with a range within `depth` of `range_i` (see `ROW_JOIN_STEPS`).
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     fn visit(
         &mut self,
         g: &ScanGeometry,
@@ -133,14 +149,16 @@ impl Clusterer {
         label: u32,
         j: usize,
         p: [f32; 3],
-        thr2: f32,
+        range_i: f32,
+        depth: f32,
+        thr2: (f32, f32),
     ) {
         if !fg[j] || self.labels[j] != 0 {
             return;
         }
         let q = g.points[j];
         let d2 = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
-        if d2 <= thr2 {
+        if d2 <= thr2.0 || (d2 <= thr2.1 && (g.range[j] - range_i).abs() <= depth) {
             self.labels[j] = label;
             self.stack.push(j as u32);
         }
@@ -194,5 +212,34 @@ mod tests {
         let mut sizes: Vec<u32> = cl.clusters.iter().map(|c| c.len).collect();
         sizes.sort();
         assert_eq!(sizes, vec![60, 60, 60]);
+    }
+
+    /// A 16-beam OS1 puts its beams 2.8 degrees apart: 0.39 m at 8 m, more than the
+    /// distance threshold there (0.3 m). A body-sized board 8 m out is still one cluster,
+    /// and a wall 1.5 m behind it, seen in the rows above, stays another.
+    #[test]
+    fn coarse_beams_join_across_rows_but_not_across_depth() {
+        let info = synthetic_sensor("OS-1-16", 16, "1024x10", LidarProfile::Legacy).unwrap();
+        let mut g = ScanGeometry::new(&info);
+        let (w, h) = (g.w, g.h);
+        let mut range = vec![0u32; w * h];
+        let mut fg = vec![false; w * h];
+        // Rows 7..11 (about -2 to -13 degrees): the board; rows 3..7 above it: the wall.
+        for r in 3..11 {
+            for c in 500..504 {
+                let i = r * w + c;
+                range[g.staggered[i] as usize] = if r < 7 { 9500 } else { 8000 };
+                fg[i] = true;
+            }
+        }
+        g.project(&range);
+        let cfg = PerceptionConfig::default();
+        let thr = cfg.cluster_dist_m + cfg.cluster_dist_per_m * 8.0;
+        assert!(g.beam_step_rad * 8.0 > thr, "the rows are not apart");
+        let mut cl = Clusterer::new(w * h, &cfg);
+        cl.run(&g, &fg);
+        let mut sizes: Vec<u32> = cl.clusters.iter().map(|c| c.len).collect();
+        sizes.sort();
+        assert_eq!(sizes, vec![16, 16]);
     }
 }

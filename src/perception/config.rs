@@ -116,7 +116,10 @@ pub struct PerceptionConfig {
 
     // ---- clustering ----
     /// Two neighbouring pixels join a cluster when their points are closer than this plus
-    /// `cluster_dist_per_m` times their range (beam spacing grows with range).
+    /// `cluster_dist_per_m` times their range (beam spacing grows with range). Across rows,
+    /// also when they are within 1.5 beam spacings (the metadata's mean) at the range and
+    /// their ranges differ by at most that threshold: a 16- or 32-beam sensor's rows are
+    /// farther apart on a body than the threshold (0.39 m at 8 m for an OS1-16).
     pub cluster_dist_m: f32,
     pub cluster_dist_per_m: f32,
     /// Columns to look across on each side when joining (bridges single missing returns).

@@ -3,10 +3,11 @@
 //!
 //! - Random scene 9 of the perception bench (`livehps simulate --random-scene 9`: an OS1-128
 //!   at 2048x10 on a 4.1 m pole pitched 16 degrees down, 15 people, five of them standing
-//!   still from the first scan 10-13 m out, two playing in-place mocap clips): five of the
-//!   seven people who stand or move in place from the first scan are tracked within 1 s of
-//!   coming into view. Before micro-motion, the resolved strong shape and the windowed
-//!   static count, none of the five standing people was ever tracked.
+//!   still from the first scan 10-13 m out, two 11-14 m out playing in-place mocap clips
+//!   (and a third too far out to be judged)): five of the seven people who stand or move in
+//!   place from the first scan are tracked within 1 s of coming into view. Before
+//!   micro-motion, the resolved strong shape and the windowed static count, none of the
+//!   five standing people was ever tracked, and the clip people were found after 1.2-1.3 s.
 //! - A level OS1-64 at 1024x10 with a box, a post and a bollard of a person's size, a pole
 //!   and a bench, in view from the first scan, and one person walking past: nothing but the
 //!   walker is ever reported.
@@ -106,7 +107,9 @@ fn people_in_view_from_the_first_scan_are_tracked_within_a_second() {
     for p in &report.people {
         let name = names.get(p.id as usize - 1).copied().unwrap_or("?");
         eprintln!("{name}: {p:?}");
-        if within_1s.contains(&name) {
+        // Without the clip folder (../shared/data) the clip people stand instead.
+        let clips = mocap.is_dir() || !name.ends_with("-clip");
+        if within_1s.contains(&name) && clips {
             assert_eq!(p.entered_frame, 1, "{name} in view from the start: {p:?}");
             assert!(
                 p.delay_s <= 1.0,
@@ -116,12 +119,8 @@ fn people_in_view_from_the_first_scan_are_tracked_within_a_second() {
             checked += 1;
         }
     }
-    assert_eq!(
-        checked,
-        within_1s.len(),
-        "people judged: {:?}",
-        report.people
-    );
+    let expected = if mocap.is_dir() { 5 } else { 3 };
+    assert_eq!(checked, expected, "people judged: {:?}", report.people);
     assert_eq!(
         tracking["false_positives"].as_f64(),
         Some(0.0),

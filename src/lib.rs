@@ -21,4 +21,5 @@ pub mod pages;
 pub mod perception;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod pipeline;
+pub mod shutdown;
 pub mod sim;

@@ -6,6 +6,7 @@ use super::CliError;
 use crate::ipc::HumanSubscriber;
 use crate::ipc::json::frame_json;
 use std::io::Write;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
@@ -37,13 +38,17 @@ pub fn run(args: EchoArgs) -> Result<(), CliError> {
             "--idle-timeout {t}: expected a positive number of seconds"
         )));
     }
+    // Ctrl-C / SIGTERM end the loop: exit 0, and the subscriber's node is dropped (its
+    // iceoryx2 files removed) instead of the process dying with them left behind.
+    let stop = crate::shutdown::stop_flag()
+        .map_err(|e| CliError(format!("echo: cannot handle SIGTERM/SIGINT: {e}")))?;
     let sub = HumanSubscriber::new(&args.sensor)?;
     let mut out = std::io::stdout().lock();
     let mut frames = 0u64;
     let mut last = Instant::now();
-    loop {
+    while !stop.load(Ordering::Relaxed) {
         let mut write_err = None;
-        sub.wait(
+        let waited = sub.wait(
             Duration::from_millis(200),
             |f| {
                 frames += 1;
@@ -71,7 +76,12 @@ pub fn run(args: EchoArgs) -> Result<(), CliError> {
                 }
             },
             |_| {},
-        )?;
+        );
+        match waited {
+            // A signal interrupts the wait itself: that is a stop, not an error.
+            Err(_) if stop.load(Ordering::Relaxed) => break,
+            r => r?,
+        }
         if let Some(e) = write_err {
             // A closed pipe (e.g. `| head`) ends the command quietly.
             if e.kind() == std::io::ErrorKind::BrokenPipe {
@@ -91,4 +101,6 @@ pub fn run(args: EchoArgs) -> Result<(), CliError> {
             return Ok(());
         }
     }
+    let _ = out.flush();
+    Ok(())
 }

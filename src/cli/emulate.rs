@@ -9,8 +9,7 @@ use crate::sim::emulate::{EmuOptions, EmuSource, Emulator, StreamOptions};
 use crate::sim::scene::SceneSpec;
 use std::net::{IpAddr, SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
@@ -140,12 +139,8 @@ pub fn run(args: EmulateArgs) -> Result<(), CliError> {
     };
     // Registered before anything is sent, so a SIGTERM at any point still gets the summary.
     // A second signal while stopping kills the process (the operator insists).
-    let term = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register_conditional_shutdown(sig, 1, term.clone())
-            .and_then(|_| signal_hook::flag::register(sig, term.clone()))
-            .map_err(|e| CliError(format!("emulate: cannot handle signal {sig}: {e}")))?;
-    }
+    let term = crate::shutdown::stop_flag()
+        .map_err(|e| CliError(format!("emulate: cannot handle SIGTERM/SIGINT: {e}")))?;
     let emu = Emulator::start_with(source, opts, stream, args.http)?;
     if let Some(a) = emu.http_addr {
         println!("http: {a}");

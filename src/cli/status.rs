@@ -4,6 +4,7 @@
 use super::CliError;
 use crate::ipc::types::{STAGES, mount_source_name};
 use crate::ipc::{HumanSubscriber, Stats};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
@@ -112,11 +113,19 @@ pub fn run(args: StatusArgs) -> Result<(), CliError> {
             args.timeout
         )));
     }
+    let stop = crate::shutdown::stop_flag()
+        .map_err(|e| CliError(format!("status: cannot handle SIGTERM/SIGINT: {e}")))?;
     let sub = HumanSubscriber::new(&args.sensor)?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout);
     let mut latest: Option<Stats> = None;
     while latest.is_none() && Instant::now() < deadline {
-        sub.wait(Duration::from_millis(100), |_| {}, |s| latest = Some(*s))?;
+        if stop.load(Ordering::Relaxed) {
+            return Ok(()); // asked to stop before a sample came: nothing to report
+        }
+        match sub.wait(Duration::from_millis(100), |_| {}, |s| latest = Some(*s)) {
+            Err(_) if stop.load(Ordering::Relaxed) => return Ok(()),
+            r => r?,
+        }
     }
     let Some(s) = latest else {
         return Err(CliError(format!(

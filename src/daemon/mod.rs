@@ -71,13 +71,9 @@ pub fn run(config_path: &Path, set_log_level: SetLogLevel) -> Result<(), DaemonE
 
     // Signals first: a SIGTERM during start-up must still end us cleanly. A second SIGTERM or
     // SIGINT while the first is being handled exits at once (status 1).
-    let stop = Arc::new(AtomicBool::new(false));
+    let stop = crate::shutdown::stop_flag()
+        .map_err(|e| DaemonError::Setup(format!("signal handler: {e}")))?;
     let reload = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
-        signal_hook::flag::register_conditional_shutdown(sig, 1, stop.clone())
-            .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
-            .map_err(|e| DaemonError::Setup(format!("signal handler: {e}")))?;
-    }
     signal_hook::flag::register(signal_hook::consts::SIGHUP, reload.clone())
         .map_err(|e| DaemonError::Setup(format!("signal handler: {e}")))?;
 

@@ -45,6 +45,8 @@ def main(argv=None) -> int:
     t.add_argument("--loss-vertices", type=int, default=1723,
                    help="vertex subset of the vertex and SUCD losses (fewer: a cheaper step)")
     t.add_argument("--loss", default="", help="loss weights that differ from the paper's, e.g. l8=100,sucd_points=32")
+    t.add_argument("--freeze-encoder", action="store_true",
+                   help="stage 2 leaves the stage-0 PointNet as it is (cheaper steps after a long pre-training)")
 
     e = sub.add_parser("evaluate", help="the paper's tables for a run on the test subjects")
     e.add_argument("run")
@@ -114,7 +116,7 @@ def main(argv=None) -> int:
                              max_minutes=a.max_minutes, limit=a.limit, augment=not a.no_augment, T=a.T, device=a.device,
                              encoder_steps=a.encoder_steps, encoder_batch=a.encoder_batch, encoder_lr=a.encoder_lr,
                              init=a.init, strides=a.strides, loss=a.loss,
-                             loss_vertices=a.loss_vertices)
+                             loss_vertices=a.loss_vertices, freeze_encoder=a.freeze_encoder)
             out = train(tc, resume=a.resume)
             if not a.no_eval:
                 res = evaluate_run(load_model(out), load_body(), tc.data_dirs()[0], limit=a.eval_limit or None)

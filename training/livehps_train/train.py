@@ -68,6 +68,10 @@ class TrainConfig:
     strides: str = "1"
     # Loss weights that differ from the paper's (losses.LossWeights), e.g. "l8=100".
     loss: str = ""
+    # Stage 2 leaves the stage-0 PointNet as it is (no gradient through it): a main step costs
+    # its backward less (0.26 of 0.85 s for 8 windows of 32 frames on one core), for when the
+    # encoder was pre-trained long on cheap per-frame steps.
+    freeze_encoder: bool = False
 
     def data_dirs(self) -> list[str]:
         return [d for d in (x.strip() for x in self.data.split(",")) if d]
@@ -284,6 +288,10 @@ def train(tc: TrainConfig, resume: bool = False, log=print, stop_after: int | No
         freeze(vtrack)
 
     # Stage 2: the network.
+    if tc.freeze_encoder:
+        # AdamW skips parameters without a gradient (no update, no weight decay).
+        for p in model.tracker.pointnet.parameters():
+            p.requires_grad_(False)
     done_here = 0
     while epoch < epochs and step < total_steps and not out_of_time():
         if stop_after is not None and done_here >= stop_after:

@@ -112,3 +112,19 @@ def test_warm_start_keeps_the_model_and_adds_the_new_head(tmp_path):
     # A checkpoint of another preset is refused with the run named, not half-loaded.
     with pytest.raises(ValueError, match="old"):
         warm_start(build_model(preset("tiny", gru_hidden=8)), None, run)
+
+
+def test_freeze_encoder_keeps_the_pretrained_pointnet_and_trains_the_rest(fixture_dir, tmp_path):
+    """--freeze-encoder: the main stage leaves stage 0's PointNet exactly as pre-trained (no
+    update, no weight decay) while the rest of the network still learns."""
+    tc = _tc(fixture_dir, tmp_path / "f", epoch_steps=2, encoder_steps=6)
+    tc.freeze_encoder = True
+    train(tc, log=lambda *_: None, stop_after=0)  # stages 0 and 1 only
+    before = torch.load(tmp_path / "f" / "checkpoint.pt", weights_only=False)["model"]
+    train(tc, resume=True, log=lambda *_: None)
+    after = torch.load(tmp_path / "f" / "model.pt", weights_only=False)["model"]
+    pn = [k for k in before if k.startswith("tracker.pointnet.")]
+    assert pn
+    for k in pn:
+        torch.testing.assert_close(after[k], before[k], rtol=0, atol=0, msg=k)
+    assert any(not torch.equal(after[k], before[k]) for k in before if k.startswith("pose_block."))

@@ -10,6 +10,11 @@ pub mod cli;
 pub mod cputime;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod daemon;
+/// Without the runtime features, only the daemon's config parser (fuzzing, tools).
+#[cfg(not(all(feature = "ipc", feature = "inference")))]
+pub mod daemon {
+    pub mod config;
+}
 pub mod eval;
 pub mod inference;
 #[cfg(feature = "ipc")]
@@ -21,5 +26,11 @@ pub mod pages;
 pub mod perception;
 #[cfg(all(feature = "ipc", feature = "inference"))]
 pub mod pipeline;
+/// Without the runtime features, only the pipeline's settings (the daemon's config needs them).
+#[cfg(not(all(feature = "ipc", feature = "inference")))]
+pub mod pipeline {
+    pub mod config;
+    pub use config::PipelineConfig;
+}
 pub mod shutdown;
 pub mod sim;

@@ -4,7 +4,7 @@
 
 use crate::npy::{NpyArray, NpyError};
 use std::fs::File;
-use std::io::{BufReader, Read};
+use std::io::{BufReader, Read, Seek};
 use std::path::Path;
 
 /// Why a member could not be read.
@@ -20,16 +20,21 @@ pub enum NpzError {
     Npy { key: String, source: NpyError },
 }
 
-/// An open archive.
-pub struct Npz {
-    zip: zip::ZipArchive<BufReader<File>>,
+/// An open archive: a file ([`Npz::open`]) or any seekable bytes ([`Npz::from_reader`]).
+pub struct Npz<R = BufReader<File>> {
+    zip: zip::ZipArchive<R>,
 }
 
 impl Npz {
     pub fn open(path: &Path) -> Result<Npz, NpzError> {
-        let file = File::open(path)?;
-        let zip =
-            zip::ZipArchive::new(BufReader::new(file)).map_err(|e| NpzError::Zip(e.to_string()))?;
+        Npz::from_reader(BufReader::new(File::open(path)?))
+    }
+}
+
+impl<R: Read + Seek> Npz<R> {
+    /// Reads the archive's directory from `r` (members are read on demand).
+    pub fn from_reader(r: R) -> Result<Npz<R>, NpzError> {
+        let zip = zip::ZipArchive::new(r).map_err(|e| NpzError::Zip(e.to_string()))?;
         Ok(Npz { zip })
     }
 

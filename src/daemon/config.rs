@@ -295,11 +295,11 @@ impl Config {
         positive_secs("input.resync_after_s", i.resync_after_s)?;
         positive_secs("input.metadata_retry_s", i.metadata_retry_s)?;
         let p = &self.pipeline;
-        if p.max_people == 0 || p.max_people > crate::ipc::MAX_PERSONS {
+        if p.max_people == 0 || p.max_people > crate::pipeline::config::MAX_PEOPLE {
             return Err(format!(
                 "pipeline.max_people = {}: allowed 1..={}",
                 p.max_people,
-                crate::ipc::MAX_PERSONS
+                crate::pipeline::config::MAX_PEOPLE
             ));
         }
         if !(0.0..=90.0).contains(&p.heading_tolerance_deg) {

@@ -13,6 +13,7 @@ use crate::ouster::sensors::{SensorEvent, SensorSet};
 use crate::pipeline::{Pipeline, PipelineConfig};
 use std::io::Write;
 use std::path::PathBuf;
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 /// The bundled demo: a simulated walkway with people (see data/demo/README.md).
@@ -46,6 +47,9 @@ pub struct ReplayArgs {
 }
 
 pub fn run(args: ReplayArgs) -> Result<(), CliError> {
+    // First, so that a signal while the model loads also ends in a clean return.
+    let stop = crate::shutdown::stop_flag()
+        .map_err(|e| CliError(format!("installing signal handlers: {e}")))?;
     let capture = args
         .capture
         .clone()
@@ -88,6 +92,7 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
         None => None,
     };
 
+    let mut interrupted = false;
     let started = Instant::now();
     let mut first_ts: Option<u64> = None;
     let mut scans = 0u64;
@@ -129,6 +134,10 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
             Ok(())
         };
     loop {
+        if stop.load(Ordering::Relaxed) {
+            interrupted = true;
+            break;
+        }
         let next = reader.next()?;
         let d = match next {
             Next::Datagram(d) => d,
@@ -140,8 +149,13 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
             let due = Duration::from_nanos(
                 ((d.timestamp_ns.saturating_sub(first)) as f64 / speed) as u64,
             );
-            if let Some(wait) = due.checked_sub(started.elapsed()) {
-                std::thread::sleep(wait);
+            // In slices, so that a signal during a long gap of the capture (or a slow
+            // --speed) is seen within 50 ms.
+            while let Some(wait) = due.checked_sub(started.elapsed()) {
+                if stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                std::thread::sleep(wait.min(Duration::from_millis(50)));
             }
         }
         sensors.push(&d, |_, ev| {
@@ -160,7 +174,12 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
             return Err(e);
         }
     }
+    // Interrupted: the partial scan is dropped, not run (one more inference would delay
+    // the exit by a scan's latency).
     sensors.flush(|_, ev| {
+        if interrupted {
+            return;
+        }
         if let SensorEvent::Scan(s) = ev {
             if failure.is_none() {
                 if let Err(e) = handle(s, scan_started, &mut pipeline) {
@@ -180,7 +199,15 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
     let wall = started.elapsed().as_secs_f64();
     let l = &pipeline.latency;
     let ms = |h: &crate::pipeline::latency::Histogram, q: f64| h.quantile_ns(q) / 1e6;
-    println!("capture: {}", capture.display());
+    println!(
+        "capture: {}{}",
+        capture.display(),
+        if interrupted {
+            " (interrupted by a signal: the numbers cover the scans up to then)"
+        } else {
+            ""
+        }
+    );
     println!(
         "scans: {scans} in {wall:.2} s ({:.1} scans/s); people: up to {people_max} at once, {} tracks; frames published: {published}",
         scans as f64 / wall.max(1e-9),

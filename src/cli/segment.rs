@@ -83,19 +83,38 @@ pub struct SegmentSummary {
     pub max_people: usize,
     /// Thread CPU time of the perception stage (`Perception::process`) per scan (ms).
     pub process_ms: Vec<f64>,
+    /// Stopped by SIGINT/SIGTERM before the capture's end (the output holds the scans so far).
+    pub interrupted: bool,
 }
 
 pub fn run(args: SegmentArgs) -> Result<(), CliError> {
-    let s = segment(&args)?;
+    let stop = crate::shutdown::stop_flag()
+        .map_err(|e| CliError(format!("installing signal handlers: {e}")))?;
+    let s = segment_until(&args, &stop)?;
     eprintln!(
-        "segment: {} scans, at most {} people at once",
-        s.scans, s.max_people
+        "segment: {} scans, at most {} people at once{}",
+        s.scans,
+        s.max_people,
+        if s.interrupted {
+            " (interrupted: the output ends at that scan)"
+        } else {
+            ""
+        }
     );
     Ok(())
 }
 
 /// Segments `args.capture` into `args.out` (stdout without), as `livehps segment` does.
 pub fn segment(args: &SegmentArgs) -> Result<SegmentSummary, CliError> {
+    segment_until(args, &std::sync::atomic::AtomicBool::new(false))
+}
+
+/// `segment` that stops at the next datagram once `stop` is set, with its output complete
+/// up to that scan (flushed, the PNG written).
+pub fn segment_until(
+    args: &SegmentArgs,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<SegmentSummary, CliError> {
     let infos = load_metas(&args.capture, args.meta.as_slice())?;
     let cfg = load_config(&args.config)?;
     let info = infos[0].clone();
@@ -166,7 +185,7 @@ pub fn segment(args: &SegmentArgs) -> Result<SegmentSummary, CliError> {
             io_error.get_or_insert(e);
         }
     };
-    sensors.run_to_end(&mut reader, &mut on_event)?;
+    let interrupted = sensors.run_until(&mut reader, stop, &mut on_event)?;
     drop(on_event);
     if let Some(e) = io_error {
         return Err(CliError(format!("writing output: {e}")));
@@ -180,6 +199,7 @@ pub fn segment(args: &SegmentArgs) -> Result<SegmentSummary, CliError> {
         scans,
         max_people,
         process_ms,
+        interrupted,
     })
 }
 

@@ -7,10 +7,11 @@
 use super::CliError;
 use crate::sim::frame::SceneSim;
 use crate::sim::random_scene::{RandomScene, RandomSceneOptions, random_scene};
-use crate::sim::record::record;
+use crate::sim::record::record_until;
 use crate::sim::scene::SceneSpec;
 use std::net::IpAddr;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(clap::Args, Debug)]
 pub struct SimulateArgs {
@@ -147,8 +148,8 @@ fn parse_split(s: &str) -> Result<(Vec<String>, Vec<String>), CliError> {
     Ok((val, test))
 }
 
-fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
-    use crate::sim::dataset::{DatasetOptions, generate, sequence::Augment};
+fn run_dataset(args: &SimulateArgs, stop: &AtomicBool) -> Result<(), CliError> {
+    use crate::sim::dataset::{DatasetOptions, generate_until, sequence::Augment};
     let (val_subjects, test_subjects) = match &args.split {
         Some(s) => parse_split(s)?,
         None => (Vec::new(), Vec::new()),
@@ -215,7 +216,17 @@ fn run_dataset(args: &SimulateArgs) -> Result<(), CliError> {
         speeds: args.speeds.clone(),
         sensor: crate::sim::sensor::SensorModel::default(),
     };
-    let s = generate(&o)?;
+    let s = generate_until(&o, stop)?;
+    if s.interrupted {
+        println!(
+            "{}: interrupted after {} sequences in finished shards ({:.1} s); no manifest.json \
+             written, so nothing will load it as a complete dataset: run the command again",
+            args.out.display(),
+            s.counts[0],
+            s.seconds
+        );
+        return Ok(());
+    }
     let n: usize = s.counts.iter().sum();
     println!(
         "{}: {} sequences (train {}, val {}, test {}; val subjects {:?}, test subjects {:?}) in {:.1} s; \
@@ -259,6 +270,8 @@ pub fn write_random_scene(
 }
 
 pub fn run(args: SimulateArgs) -> Result<(), CliError> {
+    let stop = crate::shutdown::stop_flag()
+        .map_err(|e| CliError(format!("installing signal handlers: {e}")))?;
     let sources = [
         args.dataset,
         args.scene.is_some(),
@@ -270,7 +283,7 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         ));
     }
     if args.dataset {
-        return run_dataset(&args);
+        return run_dataset(&args, &stop);
     }
     let (spec, scene) = match (&args.scene, args.random_scene) {
         (Some(scene), _) => (SceneSpec::load(scene)?, scene.clone()),
@@ -332,7 +345,7 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         )));
     }
     let started = std::time::Instant::now();
-    let summary = record(
+    let summary = record_until(
         &mut sim,
         &args.out,
         args.frames,
@@ -340,12 +353,18 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         src,
         dst,
         spec.sensor.imu,
+        &stop,
     )?;
     let secs = started.elapsed().as_secs_f64();
     println!(
-        "{}: {} frames ({} x {}, {}) in {:.1} s ({:.1} frames/s), {} lidar + {} IMU packets -> {}",
+        "{}: {} frames{} ({} x {}, {}) in {:.1} s ({:.1} frames/s), {} lidar + {} IMU packets -> {}",
         scene.display(),
         summary.frames,
+        if stop.load(Ordering::Relaxed) {
+            " (interrupted: the files are complete up to that frame)"
+        } else {
+            ""
+        },
         sim.info.columns_per_frame,
         sim.info.pixels_per_column,
         sim.info.profile.name(),
@@ -355,7 +374,7 @@ pub fn run(args: SimulateArgs) -> Result<(), CliError> {
         summary.imu_packets,
         args.out.display()
     );
-    if let Some(prefix) = &args.png {
+    if let Some(prefix) = args.png.as_ref().filter(|_| !stop.load(Ordering::Relaxed)) {
         sim.step(args.png_frame);
         let name = |suffix: &str| PathBuf::from(format!("{}-{suffix}.png", prefix.display()));
         crate::sim::render::render_frame(&sim, &name("top"), &name("view"), extent, 30.0, 3)

@@ -90,9 +90,26 @@ impl SensorSet {
     pub fn run_to_end<S: crate::capture::DatagramSource>(
         &mut self,
         source: &mut S,
-        mut on_event: impl FnMut(usize, SensorEvent<'_>),
+        on_event: impl FnMut(usize, SensorEvent<'_>),
     ) -> Result<(), crate::capture::CaptureError> {
+        let never = std::sync::atomic::AtomicBool::new(false);
+        self.run_until(source, &never, on_event).map(|_| ())
+    }
+
+    /// `run_to_end` that also stops once `stop` is set (a signal): the scans in progress are
+    /// released either way. Returns whether it stopped early.
+    pub fn run_until<S: crate::capture::DatagramSource>(
+        &mut self,
+        source: &mut S,
+        stop: &std::sync::atomic::AtomicBool,
+        mut on_event: impl FnMut(usize, SensorEvent<'_>),
+    ) -> Result<bool, crate::capture::CaptureError> {
+        let mut stopped = false;
         loop {
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                stopped = true;
+                break;
+            }
             match source.next()? {
                 crate::capture::Next::Datagram(d) => self.push(&d, &mut on_event),
                 crate::capture::Next::Idle => continue,
@@ -100,7 +117,7 @@ impl SensorSet {
             }
         }
         self.flush(on_event);
-        Ok(())
+        Ok(stopped)
     }
 
     /// Releases every sensor's scan in progress.

@@ -4,9 +4,10 @@
 use super::frame::{NONE_LABEL, SceneSim};
 use super::packets::{PacketGen, Port};
 use crate::capture::pcap_write::{PcapWriter, WriterOptions};
-use std::io::Write;
+use std::io::{Seek, SeekFrom, Write};
 use std::net::{IpAddr, SocketAddr};
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct RecordSummary {
@@ -45,6 +46,24 @@ pub fn record(
     dst_ip: IpAddr,
     imu: bool,
 ) -> Result<RecordSummary, RecordError> {
+    let never = AtomicBool::new(false);
+    record_until(sim, out, frames, labels, src_ip, dst_ip, imu, &never)
+}
+
+/// `record` that ends after the frame in progress once `stop` is set (a signal): the files
+/// then hold the frames so far and are complete (pcap finished, labels.npy's header rewritten
+/// to that frame count); `RecordSummary::frames` says how many.
+#[allow(clippy::too_many_arguments)]
+pub fn record_until(
+    sim: &mut SceneSim,
+    out: &Path,
+    frames: Option<usize>,
+    labels: bool,
+    src_ip: IpAddr,
+    dst_ip: IpAddr,
+    imu: bool,
+    stop: &AtomicBool,
+) -> Result<RecordSummary, RecordError> {
     std::fs::create_dir_all(out).map_err(io_err(out))?;
     let meta_path = out.join("metadata.json");
     std::fs::write(&meta_path, sim.info.to_json()).map_err(io_err(&meta_path))?;
@@ -82,6 +101,9 @@ pub fn record(
     };
     let mut write_err = None;
     for k in 0..n_frames {
+        if stop.load(Ordering::Relaxed) {
+            break;
+        }
         let t = packets.frame(sim, k, |ts, port, bytes| {
             let (src, dst) = match port {
                 Port::Lidar => {
@@ -124,7 +146,17 @@ pub fn record(
         msg: e.to_string(),
     })?;
     truth.flush().map_err(io_err(&truth_path))?;
-    if let Some(mut f) = label_file {
+    if let Some(f) = label_file {
+        let mut f = f
+            .into_inner()
+            .map_err(|e| io_err(&labels_path)(e.into_error()))?;
+        if summary.frames < n_frames {
+            // The header was written for n_frames; the fixed-size header is rewritten in
+            // place so that the file is a valid array of the frames written.
+            f.seek(SeekFrom::Start(0)).map_err(io_err(&labels_path))?;
+            crate::npy::write_header_fixed(&mut f, crate::npy::Dtype::I32, &[summary.frames, h, w])
+                .map_err(io_err(&labels_path))?;
+        }
         f.flush().map_err(io_err(&labels_path))?;
     }
     Ok(summary)

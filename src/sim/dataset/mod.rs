@@ -96,6 +96,7 @@ pub fn load_clips(
     fps: f64,
     min_frames: usize,
     speeds: &[f64],
+    stop: &std::sync::atomic::AtomicBool,
 ) -> Result<Vec<Clip>, DatasetError> {
     let rd = std::fs::read_dir(dir).map_err(|e| err(format!("{}: {e}", dir.display())))?;
     let mut files: Vec<PathBuf> = rd
@@ -111,6 +112,11 @@ pub fn load_clips(
     let mut short = Vec::new();
     let mut failed = Vec::new();
     for f in files {
+        // Retargeting all clips takes tens of seconds: a signal ends it between files (the
+        // caller sees `stop` and returns without using the partial list).
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            break;
+        }
         let file = f
             .file_name()
             .map(|n| n.to_string_lossy().to_string())
@@ -266,6 +272,9 @@ pub struct DatasetSummary {
     pub generate_seconds: f64,
     pub val: Vec<String>,
     pub test: Vec<String>,
+    /// Stopped by a signal: no manifest was written; `counts[0]` is the sequences in the
+    /// shards written so far (all splits).
+    pub interrupted: bool,
 }
 
 /// The sensor of every sequence.
@@ -281,6 +290,16 @@ pub fn dataset_sensor(o: &DatasetOptions) -> Result<SensorInfo, DatasetError> {
 
 /// Generates the whole dataset.
 pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
+    generate_until(o, &std::sync::atomic::AtomicBool::new(false))
+}
+
+/// `generate` that stops after the sequence in progress once `stop` is set (a signal). An
+/// interrupted dataset gets no manifest.json (the loader then refuses it by name), so a
+/// partial set is never mistaken for the one asked for; `DatasetSummary::interrupted` says so.
+pub fn generate_until(
+    o: &DatasetOptions,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<DatasetSummary, DatasetError> {
     let started = std::time::Instant::now();
     if o.frames == 0 || o.max_points == 0 || o.per_shard == 0 {
         return Err(err("--frames, --max-points and the shard size must be > 0"));
@@ -288,7 +307,17 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
     let model = BodyModel::load(&o.body_model).map_err(|e| err(e.to_string()))?;
     let info = dataset_sensor(o)?;
     let rays = RayTable::new(&info);
-    let clips = load_clips(&o.mocap_dir, &model, o.fps, o.frames, &o.speeds)?;
+    let clips = load_clips(&o.mocap_dir, &model, o.fps, o.frames, &o.speeds, stop)?;
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        return Ok(DatasetSummary {
+            counts: [0; 3],
+            seconds: started.elapsed().as_secs_f64(),
+            generate_seconds: 0.0,
+            val: Vec::new(),
+            test: Vec::new(),
+            interrupted: true,
+        });
+    }
     if clips.is_empty() {
         return Err(err(format!(
             "{}: no clip has {} frames at {} Hz",
@@ -364,7 +393,8 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
     let mut shards = Vec::new();
     let gen_started = std::time::Instant::now();
     let mut index = 0u64;
-    for (k, list) in by_split.iter().enumerate() {
+    let mut interrupted = false;
+    'splits: for (k, list) in by_split.iter().enumerate() {
         // Clips weighted by their usable start frames, so every moment of motion is as likely.
         let weights: Vec<usize> = list
             .iter()
@@ -374,6 +404,10 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
         let mut shard = Shard::default();
         let mut shard_no = 0usize;
         for i in 0..counts[k] {
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                interrupted = true;
+                break 'splits;
+            }
             let mut rng = Rng::derive(o.seed, index);
             index += 1;
             let mut pick = rng.below(total);
@@ -403,6 +437,17 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
         }
     }
     let generate_seconds = gen_started.elapsed().as_secs_f64();
+    if interrupted {
+        let done: usize = shards.iter().filter_map(|s| s["n"].as_u64()).sum::<u64>() as usize;
+        return Ok(DatasetSummary {
+            counts: [done, 0, 0],
+            seconds: started.elapsed().as_secs_f64(),
+            generate_seconds,
+            val,
+            test,
+            interrupted: true,
+        });
+    }
     let subj_list = |k: usize| {
         subjects
             .iter()
@@ -436,5 +481,6 @@ pub fn generate(o: &DatasetOptions) -> Result<DatasetSummary, DatasetError> {
         generate_seconds,
         val,
         test,
+        interrupted: false,
     })
 }

@@ -294,7 +294,14 @@ impl Bvh {
             ));
         }
         let frames = frames as usize;
-        let mut motion = Vec::with_capacity(frames.min(1 << 20) * num_channels);
+        // The header's count is only a claim: every value takes at least two bytes of text
+        // ("0 "), so the text bounds what can be reserved (a short file claiming a million
+        // frames of a huge hierarchy must be an error, not an allocation of hundreds of GB).
+        let mut motion = Vec::with_capacity(
+            frames
+                .saturating_mul(num_channels)
+                .min(motion_txt.len() / 2 + 1),
+        );
         let mut rows = 0;
         for (ln, l) in lines {
             if l.trim().is_empty() {
@@ -507,6 +514,27 @@ impl Bvh {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Found while fuzzing (fuzz/corpus/bvh/crash-huge-frames-claim): a 190 KB file whose
+    /// header claims 2^20 frames of a 9000-channel hierarchy reserved 36 GB for the motion
+    /// and aborted the process; now it is the error its first frame earns.
+    #[test]
+    fn a_frame_count_the_text_cannot_hold_is_an_error_not_an_allocation() {
+        let mut t = String::from("HIERARCHY\nROOT J0\n{\nOFFSET 0 0 0\n");
+        let six = "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n";
+        t.push_str(six);
+        for i in 1..1500 {
+            t.push_str(&format!(
+                "JOINT J{i}\n{{\nOFFSET 0 1 0\n{six}End Site\n{{\nOFFSET 0 1 0\n}}\n}}\n"
+            ));
+        }
+        t.push_str("}\nMOTION\nFrames: 1048576\nFrame Time: 0.01\n0 0 0 0 0 0\n");
+        let e = Bvh::parse(&t, Path::new("huge.bvh"))
+            .err()
+            .map(|e| e.to_string());
+        let e = e.unwrap_or_default();
+        assert!(e.contains("has 6 values"), "{e}");
+    }
 
     const TINY: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT Leg\n {\n  OFFSET 0 -10 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  End Site\n  {\n   OFFSET 0 -5 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3 0 0 0 0 0 0\n0 0 0 90 0 0 0 0 90\n";
 

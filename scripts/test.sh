@@ -34,6 +34,10 @@ export LIVEHPS_PYTHON="$PWD/$VENV/bin/python"
 # no incremental cache (it would add ~0.6 GB to a CI machine's disk for nothing).
 CARGO_INCREMENTAL=0 cargo test --all-features
 
+# Every fuzz target over its committed corpus once (fuzz/run.sh regress; docs/fuzzing.md): the
+# target bodies as a plain test of the fuzz crate, no libFuzzer, so stable Rust builds it.
+CARGO_INCREMENTAL=0 bash fuzz/run.sh regress
+
 # The Python client's helpers and ctypes mirror (its layout against Rust's is in
 # tests/e2e_subscribers.rs).
 "$VENV/bin/python" -m pytest -q clients/python

@@ -32,7 +32,10 @@ fi
 export LIVEHPS_PYTHON="$PWD/$VENV/bin/python"
 # Unit, integration and doc tests (benchmarks are run separately: cargo bench). One build, so
 # no incremental cache (it would add ~0.6 GB to a CI machine's disk for nothing).
-CARGO_INCREMENTAL=0 cargo test --all-features
+# The whole workspace: the daemon and the C client library (clients/c), whose cdylib
+# tests/e2e_subscribers.rs builds its C++ example against (built first, so that it is there).
+CARGO_INCREMENTAL=0 cargo build --workspace --all-features
+CARGO_INCREMENTAL=0 cargo test --workspace --all-features
 
 # Every fuzz target over its committed corpus once (fuzz/run.sh regress; docs/fuzzing.md): the
 # target bodies as a plain test of the fuzz crate, no libFuzzer, so stable Rust builds it.

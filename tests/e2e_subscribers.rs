@@ -1,7 +1,8 @@
 //! End to end: `livehps replay` of a simulated capture in one process while a Rust subscriber
-//! (`livehps echo`) and a Python subscriber (clients/python) in two others receive every frame;
-//! what they receive equals results.jsonl; a third subscriber killed mid-stream changes
-//! nothing for the others. The ctypes layout of the Python client equals the Rust layout.
+//! (`livehps echo`), a Python subscriber (clients/python) and a C++ one (clients/c's example
+//! over the C client library) in three others receive every frame; what they receive equals
+//! results.jsonl; another subscriber killed mid-stream changes nothing for the others. The
+//! ctypes layout of the Python client and the C header's layout equal the Rust layout.
 #![cfg(all(feature = "ipc", feature = "inference"))]
 
 use serde_json::Value;
@@ -52,6 +53,48 @@ fn model() -> Option<PathBuf> {
         eprintln!("skipping: no model at {}", m.display());
         None
     }
+}
+
+/// The C++ example (clients/c/examples/echo.cpp) built against the C client library, which
+/// the README's test command builds first (`cargo build -p livehps-c`) beside this build's
+/// binary.
+fn cpp_echo() -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_BIN_EXE_livehps"))
+        .parent()
+        .map(PathBuf::from)
+        .unwrap_or_default();
+    if !dir.join("liblivehps_c.so").exists() {
+        if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
+            panic!(
+                "{}: missing (cargo build -p livehps-c)",
+                dir.join("liblivehps_c.so").display()
+            );
+        }
+        eprintln!(
+            "skipping the C++ client: no liblivehps_c.so in {}",
+            dir.display()
+        );
+        return None;
+    }
+    let exe = dir.join(format!("livehps-echo-cpp-{}", std::process::id()));
+    let out = Command::new("g++")
+        .args(["-std=c++17", "-O1", "-Wall", "-Wextra", "-Werror", "-I"])
+        .arg(root().join("clients/c/include"))
+        .arg(root().join("clients/c/examples/echo.cpp"))
+        .arg("-L")
+        .arg(&dir)
+        .arg("-llivehps_c")
+        .arg(format!("-Wl,-rpath,{}", dir.display()))
+        .arg("-o")
+        .arg(&exe)
+        .output()
+        .expect("g++ (the C++ compiler) must be installed");
+    assert!(
+        out.status.success(),
+        "g++ echo.cpp: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(exe)
 }
 
 fn lines(text: &str) -> Vec<Value> {
@@ -115,7 +158,17 @@ fn rust_and_python_subscribers_receive_every_frame() {
     // Read the subscribers' output as it comes: a full pipe would stall them, and a stalled
     // subscriber loses frames by design.
     let drain = |c: std::process::Child| std::thread::spawn(move || c.wait_with_output().unwrap());
+    let cpp = cpp_echo();
+    let cpp_sub = cpp.as_ref().map(|exe| {
+        Command::new(exe)
+            .args(["--sensor", &sensor, "--idle-timeout", "4"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    });
     let (rust_out, py_out) = (drain(rust_sub), drain(py_sub));
+    let cpp_out = cpp_sub.map(drain);
     // Let the subscribers connect before the first frame.
     std::thread::sleep(Duration::from_millis(2500));
     let results = root().join(format!("target/e2e-results-{}.jsonl", std::process::id()));
@@ -157,7 +210,9 @@ fn rust_and_python_subscribers_receive_every_frame() {
             .any(|f| !f["persons"].as_array().unwrap().is_empty()),
         "people must be estimated"
     );
-    for (name, out) in [("rust", rust_out), ("python", py_out)] {
+    let mut subscribers = vec![("rust", rust_out), ("python", py_out)];
+    subscribers.extend(cpp_out.map(|o| ("c++", o)));
+    for (name, out) in subscribers {
         let out = out.join().unwrap();
         assert!(
             out.status.success(),
@@ -186,6 +241,57 @@ fn rust_and_python_subscribers_receive_every_frame() {
         }
     }
     let _ = std::fs::remove_file(results);
+    if let Some(exe) = cpp {
+        let _ = std::fs::remove_file(exe);
+    }
+}
+
+/// The C header's structs, as a C++ compiler lays them out, equal the Rust types; the header
+/// also compiles as strict C99.
+#[test]
+fn c_header_layout_equals_the_rust_layout() {
+    let Some(exe) = cpp_echo() else { return };
+    let rust: Value = serde_json::from_slice(
+        &Command::new(env!("CARGO_BIN_EXE_livehps"))
+            .args(["echo", "--layout"])
+            .output()
+            .unwrap()
+            .stdout,
+    )
+    .unwrap();
+    let out = Command::new(&exe).arg("--layout").output().unwrap();
+    let _ = std::fs::remove_file(&exe);
+    assert!(out.status.success());
+    let c: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rust["layout_version"], c["layout_version"]);
+    for t in ["Person", "HumanFrame"] {
+        assert_eq!(rust[t]["size"], c[t]["size"], "{t} size");
+        let offsets = rust[t]["offsets"].as_object().unwrap();
+        assert_eq!(offsets.len(), c[t]["offsets"].as_object().unwrap().len());
+        for (field, off) in offsets {
+            assert_eq!(&c[t]["offsets"][field], off, "{t}.{field} offset");
+        }
+    }
+    let cc = Command::new("cc")
+        .args([
+            "-x",
+            "c",
+            "-std=c99",
+            "-pedantic",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+        ])
+        .args(["-fsyntax-only", "-I"])
+        .arg(root().join("clients/c/include"))
+        .arg(root().join("clients/c/include/livehps.h"))
+        .output()
+        .expect("cc");
+    assert!(
+        cc.status.success(),
+        "livehps.h as C99: {}",
+        String::from_utf8_lossy(&cc.stderr)
+    );
 }
 
 #[test]

@@ -240,16 +240,22 @@ impl HumanSubscriber {
         })
     }
 
-    /// Waits up to `timeout` for an event, then hands every pending frame to `on_frame` and
-    /// stats to `on_stats`.
+    /// Waits up to `timeout` for an event (zero: does not wait), then hands every pending
+    /// frame to `on_frame` and stats to `on_stats`.
     pub fn wait(
         &self,
         timeout: core::time::Duration,
         mut on_frame: impl FnMut(&HumanFrame),
         mut on_stats: impl FnMut(&Stats),
     ) -> Result<(), IpcError> {
-        // timed_wait collects every pending activation, so none is left to wake us again.
-        if let Err(e) = self.listener.timed_wait(|_| {}, timeout) {
+        // timed_wait collects every pending activation, so none is left to wake us again. A
+        // zero timeout polls: iceoryx2's timed wait with zero would block until an event.
+        let waited = if timeout.is_zero() {
+            self.listener.try_wait(|_| {})
+        } else {
+            self.listener.timed_wait(|_| {}, timeout)
+        };
+        if let Err(e) = waited {
             return Err(err("events", e));
         }
         loop {

@@ -155,6 +155,8 @@ impl Bvh {
             return Err(err(lx.line(), "file does not start with HIERARCHY".into()));
         }
         let mut joints: Vec<BvhJoint> = Vec::new();
+        // Names seen, for the duplicate check (a scan of `joints` made big files quadratic).
+        let mut names = std::collections::HashSet::new();
         let mut stack: Vec<usize> = Vec::new();
         let mut num_channels = 0;
         let number = |lx: &mut Lexer, what: &str| -> Result<f64, BvhError> {
@@ -209,7 +211,7 @@ impl Bvh {
                             err(cl, format!("joint {name}: unknown channel `{c}`"))
                         })?);
                     }
-                    if joints.iter().any(|j| j.name == name) {
+                    if !names.insert(name.clone()) {
                         return Err(err(line, format!("joint name {name} appears twice")));
                     }
                     joints.push(BvhJoint {
@@ -534,6 +536,27 @@ mod tests {
             .map(|e| e.to_string());
         let e = e.unwrap_or_default();
         assert!(e.contains("has 6 values"), "{e}");
+    }
+
+    /// Joint names were checked for duplicates by scanning every joint before: quadratic, so a
+    /// large hierarchy stalled the parse (seen as slow inputs while fuzzing). Now a set.
+    #[test]
+    fn a_large_hierarchy_parses_and_duplicate_names_are_still_errors() {
+        let six = "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n";
+        let hierarchy = |n: usize, dup: bool| {
+            let mut t = format!("HIERARCHY\nROOT J0\n{{\nOFFSET 0 0 0\n{six}");
+            for i in 1..n {
+                let name = if dup && i == n - 1 { 1 } else { i };
+                t.push_str(&format!(
+                    "JOINT J{name}\n{{\nOFFSET 0 1 0\nCHANNELS 0\nEnd Site\n{{\nOFFSET 0 1 0\n}}\n}}\n"
+                ));
+            }
+            t + "}\nMOTION\nFrames: 1\nFrame Time: 0.01\n0 0 0 0 0 0\n"
+        };
+        let b = Bvh::parse(&hierarchy(60_000, false), Path::new("big.bvh")).unwrap();
+        assert_eq!(b.joints.len(), 60_000);
+        let e = Bvh::parse(&hierarchy(60_000, true), Path::new("big.bvh")).unwrap_err();
+        assert!(e.to_string().contains("J1 appears twice"), "{e}");
     }
 
     const TINY: &str = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n JOINT Leg\n {\n  OFFSET 0 -10 0\n  CHANNELS 3 Zrotation Yrotation Xrotation\n  End Site\n  {\n   OFFSET 0 -5 0\n  }\n }\n}\nMOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3 0 0 0 0 0 0\n0 0 0 90 0 0 0 0 90\n";

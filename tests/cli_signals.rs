@@ -8,6 +8,10 @@
 //! a partial dataset is never loaded as the one asked for. (`run` and `emulate`: daemon tests.)
 
 use std::path::{Path, PathBuf};
+
+#[path = "support/nodes.rs"]
+mod nodes;
+use nodes::node_dirs_of;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -15,22 +19,6 @@ use livehps::capture::pcap::PcapReader;
 use livehps::ouster::decoder::DecodeOptions;
 use livehps::ouster::metadata::SensorInfo;
 use livehps::ouster::sensors::{SensorEvent, SensorSet};
-
-/// Node directories whose details name process `pid`.
-fn node_dirs_of(pid: u32) -> Vec<PathBuf> {
-    let Ok(dir) = std::fs::read_dir("/tmp/iceoryx2/nodes") else {
-        return Vec::new();
-    };
-    let want = format!("process = {pid}\n");
-    dir.flatten()
-        .map(|e| e.path())
-        .filter(|p| {
-            std::fs::read(p.join("iox2_node.details"))
-                .map(|b| String::from_utf8_lossy(&b).contains(&want))
-                .unwrap_or(false)
-        })
-        .collect()
-}
 
 fn start(args: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_livehps"))
@@ -51,7 +39,17 @@ struct Stopped {
 
 /// Starts the command, waits until `ready(pid)` (it is inside its main loop), sends `sig`,
 /// and checks that it exits 0 within 1 s with no error printed.
-fn interrupt(args: &[&str], sig: libc::c_int, mut ready: impl FnMut(u32) -> bool) -> Stopped {
+fn interrupt(args: &[&str], sig: libc::c_int, ready: impl FnMut(u32) -> bool) -> Stopped {
+    interrupt_within(args, sig, ready, Duration::from_secs(1))
+}
+
+/// `interrupt` with another bound on the time from the signal to the exit.
+fn interrupt_within(
+    args: &[&str],
+    sig: libc::c_int,
+    mut ready: impl FnMut(u32) -> bool,
+    bound: Duration,
+) -> Stopped {
     let mut child = start(args);
     let pid = child.id();
     let deadline = Instant::now() + Duration::from_secs(60);
@@ -91,7 +89,7 @@ fn interrupt(args: &[&str], sig: libc::c_int, mut ready: impl FnMut(u32) -> bool
         "{args:?} after signal {sig}: {} ({stderr})",
         out.status
     );
-    assert!(took < Duration::from_secs(1), "{args:?}: {took:?} to stop");
+    assert!(took < bound, "{args:?}: {took:?} to stop");
     assert!(!stderr.contains("rror"), "{args:?}: {stderr}");
     Stopped {
         stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -316,8 +314,7 @@ fn simulate_dataset_stops_without_a_manifest() {
             "val=6;test=10",
             "--sequences",
             "1000000",
-            // No shard is finished before the signal; short sequences keep the unit of work
-            // (one sequence: ~50 ms in release, ~0.4 s in a debug build) inside the budget.
+            // No shard is finished before the signal; short sequences, a small sensor.
             "--shard-size",
             "1000",
             "--frames",
@@ -334,8 +331,12 @@ fn simulate_dataset_stops_without_a_manifest() {
             "--max-distance",
             "12",
         ];
-        // The output folder is made once the clips are loaded, as generation starts.
-        let s = interrupt(&args, sig, |_| out.exists());
+        // The output folder is made once the clips are loaded, as generation starts. The
+        // stop is seen between frames of a sequence: ~10 ms of work in a release build, but a
+        // debug build (the test suite's) runs the ray casting ~20x slower, and more on a
+        // loaded box, so there the bound is 3 s.
+        let bound = Duration::from_secs(if cfg!(debug_assertions) { 3 } else { 1 });
+        let s = interrupt_within(&args, sig, |_| out.exists(), bound);
         assert!(s.stdout.contains("interrupted"), "{}", s.stdout);
         assert!(
             !out.join("manifest.json").exists(),

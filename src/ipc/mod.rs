@@ -13,6 +13,7 @@ pub mod types;
 
 pub use types::{HumanFrame, LAYOUT_VERSION, MAX_PERSONS, Person, Stats, TrackPoint};
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::prelude::*;
 
@@ -65,12 +66,50 @@ fn quiet_iceoryx2() {
     set_log_level(LogLevel::Error);
 }
 
+/// A node of ours. iceoryx2 removes dead nodes silently whenever any node is created or
+/// dropped; ours leave that to the publisher, which does it when it starts and logs what it removed
+/// ([`HumanPublisher::new`]), so that an operator learns that a participant was killed.
 pub fn node() -> Result<Node<ipc::Service>, IpcError> {
     quiet_iceoryx2();
+    let mut config = iceoryx2::config::Config::global_config().clone();
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
     NodeBuilder::new()
+        .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| err("(node)", e))
+}
+
+/// Removes the resources of every dead node (a participant killed without cleaning up) and
+/// logs each one; returns how many were removed.
+fn remove_dead_nodes(config: &iceoryx2::config::Config) -> u64 {
+    let mut removed = 0;
+    let listed = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(dead) = state {
+            let who = dead.details().as_ref().map_or_else(
+                || "unknown process".to_string(),
+                |d| format!("{}", d.executable()),
+            );
+            let id = format!("{:?}", dead.id());
+            match dead.blocking_remove_stale_resources(core::time::Duration::from_millis(200)) {
+                Ok(()) => {
+                    removed += 1;
+                    tracing::warn!(
+                        "removed the shared-memory resources of a dead iceoryx2 node ({who}, {id}): a participant killed without cleaning up"
+                    );
+                }
+                Err(e) => {
+                    tracing::warn!("could not remove the dead iceoryx2 node ({who}, {id}): {e:?}")
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if let Err(e) = listed {
+        tracing::warn!("could not list iceoryx2 nodes to remove dead ones: {e:?}");
+    }
+    removed
 }
 
 fn service_name(s: &str) -> Result<ServiceName, IpcError> {
@@ -103,6 +142,9 @@ pub struct HumanPublisher {
     pub names: ServiceNames,
     /// Publications that failed (counted, never fatal).
     pub failures: u64,
+    /// Dead iceoryx2 nodes (participants killed without cleaning up) whose resources were
+    /// removed when this publisher started.
+    pub dead_nodes_removed: u64,
 }
 
 impl HumanPublisher {
@@ -110,6 +152,11 @@ impl HumanPublisher {
     pub fn new(sensor: &str, with_points: bool) -> Result<HumanPublisher, IpcError> {
         let names = ServiceNames::for_sensor(sensor);
         let node = node()?;
+        // A consumer (or an earlier daemon) killed by SIGKILL leaves its node's files and its
+        // ports in the services behind; enough of them would use up the subscriber slots.
+        // The publisher starting is the moment to remove them (iceoryx2's dead-node cleanup),
+        // and the log says how many there were.
+        let removed = remove_dead_nodes(node.config());
         let humans = pubsub!(node, &names.humans, HumanFrame)?
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -149,6 +196,7 @@ impl HumanPublisher {
             notifier,
             names,
             failures: 0,
+            dead_nodes_removed: removed,
         })
     }
 

@@ -388,6 +388,7 @@ pub fn generate_until(
         aug: o.augment,
         t: o.frames,
         max_points: o.max_points,
+        stop,
     };
     let mut ws = Workspace::new(&model, &rays, o.frames);
     let mut shards = Vec::new();
@@ -419,6 +420,10 @@ pub fn generate_until(
             let clip = &clips[list[ci]];
             let start = pick;
             let seq = sequence::generate(&setup, &mut ws, &clip.motion, start, &mut rng);
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                interrupted = true; // `seq` may be unfinished: not written
+                break 'splits;
+            }
             let subject = subjects
                 .iter()
                 .position(|s| *s == clip.subject)

@@ -105,6 +105,9 @@ pub struct Setup<'a> {
     pub aug: Augment,
     pub t: usize,
     pub max_points: usize,
+    /// Set by a signal: `generate` returns at the next frame with the sequence unfinished
+    /// (the caller discards it), so that a stop never waits for a whole sequence.
+    pub stop: &'a std::sync::atomic::AtomicBool,
 }
 
 const PERSON: u32 = 1;
@@ -149,7 +152,11 @@ pub fn generate(
     // leg length, so the clip's own grounding no longer holds).
     let mut pose_mats = Vec::with_capacity(t_len);
     let mut min_z = f32::INFINITY;
+    let stopped = || s.stop.load(std::sync::atomic::Ordering::Relaxed);
     for k in 0..t_len {
+        if stopped() {
+            break;
+        }
         let f = &clip.frames[start + k];
         let mut pose = f.pose;
         pose[0] = mat_mul(&turn, &f.pose[0]);
@@ -232,6 +239,9 @@ pub fn generate(
     };
     let faces = s.model.faces();
     for k in 0..t_len {
+        if stopped() {
+            break;
+        }
         let verts = &ws.verts[k];
         match &mut ws.bvh {
             Some(b) if k > 0 => b.refit(verts),

@@ -48,6 +48,9 @@ for t in "${list[@]}"; do
     log="work/$t.log"
     extra=()
     [ -n "${RUNS:-}" ] && extra+=("-runs=$RUNS")
+    # Inputs up to 64 KB (longer corpus files, such as a crash that needs a big file, are
+    # read truncated): long inputs would slow every execution of the text targets.
+    extra+=("-max_len=${MAX_LEN:-65536}")
     start=$(date +%s)
     set +e
     "$bin/$t" "work/$t" "corpus/$t" -max_total_time="$secs" -timeout=5 -rss_limit_mb="$rss" \

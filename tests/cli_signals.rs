@@ -11,24 +11,13 @@ use std::path::{Path, PathBuf};
 
 #[path = "support/nodes.rs"]
 mod nodes;
-use nodes::node_dirs_of;
-use std::process::{Child, Command, Stdio};
+use nodes::{node_dirs_of, start};
 use std::time::{Duration, Instant};
 
 use livehps::capture::pcap::PcapReader;
 use livehps::ouster::decoder::DecodeOptions;
 use livehps::ouster::metadata::SensorInfo;
 use livehps::ouster::sensors::{SensorEvent, SensorSet};
-
-fn start(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_livehps"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn livehps")
-}
 
 /// What an interrupted command left: its output and how long it took to exit.
 struct Stopped {

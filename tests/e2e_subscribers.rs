@@ -246,31 +246,44 @@ fn rust_and_python_subscribers_receive_every_frame() {
     }
 }
 
+/// `livehps echo --layout`: the Rust sizes and offsets that every foreign client must match.
+fn rust_layout() -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .args(["echo", "--layout"])
+        .output()
+        .unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// The foreign client's `layout` has the Rust version, and the Rust size and offsets for each
+/// of `types`.
+fn assert_same_layout(client: &str, layout: &Value, types: &[&str]) {
+    let rust = rust_layout();
+    assert_eq!(rust["layout_version"], layout["layout_version"], "{client}");
+    for t in types {
+        assert_eq!(rust[t]["size"], layout[t]["size"], "{client}: {t} size");
+        for (field, off) in rust[t]["offsets"].as_object().unwrap() {
+            assert_eq!(
+                &layout[t]["offsets"][field], off,
+                "{client}: {t}.{field} offset"
+            );
+        }
+    }
+}
+
 /// The C header's structs, as a C++ compiler lays them out, equal the Rust types; the header
 /// also compiles as strict C99.
 #[test]
 fn c_header_layout_equals_the_rust_layout() {
     let Some(exe) = cpp_echo() else { return };
-    let rust: Value = serde_json::from_slice(
-        &Command::new(env!("CARGO_BIN_EXE_livehps"))
-            .args(["echo", "--layout"])
-            .output()
-            .unwrap()
-            .stdout,
-    )
-    .unwrap();
     let out = Command::new(&exe).arg("--layout").output().unwrap();
     let _ = std::fs::remove_file(&exe);
     assert!(out.status.success());
     let c: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(rust["layout_version"], c["layout_version"]);
+    assert_same_layout("C header", &c, &["Person", "HumanFrame"]);
     for t in ["Person", "HumanFrame"] {
-        assert_eq!(rust[t]["size"], c[t]["size"], "{t} size");
-        let offsets = rust[t]["offsets"].as_object().unwrap();
-        assert_eq!(offsets.len(), c[t]["offsets"].as_object().unwrap().len());
-        for (field, off) in offsets {
-            assert_eq!(&c[t]["offsets"][field], off, "{t}.{field} offset");
-        }
+        let n = |l: &Value| l[t]["offsets"].as_object().map(|o| o.len());
+        assert_eq!(n(&c), n(&rust_layout()), "C header: {t} has every field");
     }
     let cc = Command::new("cc")
         .args([
@@ -297,14 +310,6 @@ fn c_header_layout_equals_the_rust_layout() {
 #[test]
 fn python_ctypes_layout_equals_the_rust_layout() {
     let Some(py) = python() else { return };
-    let rust: Value = serde_json::from_slice(
-        &Command::new(env!("CARGO_BIN_EXE_livehps"))
-            .args(["echo", "--layout"])
-            .output()
-            .unwrap()
-            .stdout,
-    )
-    .unwrap();
     let out = Command::new(&py)
         .arg(root().join("clients/python/livehps_client.py"))
         .arg("--layout")
@@ -316,14 +321,12 @@ fn python_ctypes_layout_equals_the_rust_layout() {
         String::from_utf8_lossy(&out.stderr)
     );
     let pyl: Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(rust["layout_version"], pyl["layout_version"]);
-    assert_eq!(rust["type_names"], pyl["type_names"]);
-    for t in ["Person", "HumanFrame", "TrackPoint", "Stats"] {
-        assert_eq!(rust[t]["size"], pyl[t]["size"], "{t} size");
-        for (field, off) in rust[t]["offsets"].as_object().unwrap() {
-            assert_eq!(&pyl[t]["offsets"][field], off, "{t}.{field} offset");
-        }
-    }
+    assert_eq!(rust_layout()["type_names"], pyl["type_names"]);
+    assert_same_layout(
+        "Python client",
+        &pyl,
+        &["Person", "HumanFrame", "TrackPoint", "Stats"],
+    );
 }
 
 /// The Python client reads what the Rust side publishes for a tilted sensor: the frame code,

@@ -5,22 +5,11 @@
 //! (and the log line) away from this one.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 #[path = "support/nodes.rs"]
 mod nodes;
-use nodes::node_dirs_of;
-
-fn start(args: &[&str]) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_livehps"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn livehps")
-}
+use nodes::{node_dirs_of, start};
 
 #[test]
 fn killed_participants_are_cleaned_up_when_a_publisher_starts() {

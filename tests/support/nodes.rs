@@ -3,6 +3,18 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+
+/// Starts `livehps ARGS` in the repository root with its output piped.
+pub fn start(args: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_livehps"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn livehps")
+}
 
 /// Node directories whose details name process `pid`.
 pub fn node_dirs_of(pid: u32) -> Vec<PathBuf> {

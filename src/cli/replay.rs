@@ -176,18 +176,17 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
     }
     // Interrupted: the partial scan is dropped, not run (one more inference would delay
     // the exit by a scan's latency).
-    sensors.flush(|_, ev| {
-        if interrupted {
-            return;
-        }
-        if let SensorEvent::Scan(s) = ev {
-            if failure.is_none() {
-                if let Err(e) = handle(s, scan_started, &mut pipeline) {
-                    failure = Some(e);
+    if !interrupted {
+        sensors.flush(|_, ev| {
+            if let SensorEvent::Scan(s) = ev {
+                if failure.is_none() {
+                    if let Err(e) = handle(s, scan_started, &mut pipeline) {
+                        failure = Some(e);
+                    }
                 }
             }
-        }
-    });
+        });
+    }
     if let Some(e) = failure {
         return Err(e);
     }

@@ -321,9 +321,9 @@ fn simulate_dataset_stops_without_a_manifest() {
             "12",
         ];
         // The output folder is made once the clips are loaded, as generation starts. The
-        // stop is seen between frames of a sequence: ~10 ms of work in a release build, but a
-        // debug build (the test suite's) runs the ray casting ~20x slower, and more on a
-        // loaded box, so there the bound is 3 s.
+        // stop is seen between frames of a sequence. 8-frame sequences of this sensor took 0.05 s
+        // each in a release build and 0.68 s in a debug build (the test suite's; measured on this
+        // 2-core box under load), so a frame's work can pass 1 s there: the bound is 3 s.
         let bound = Duration::from_secs(if cfg!(debug_assertions) { 3 } else { 1 });
         let s = interrupt_within(&args, sig, |_| out.exists(), bound);
         assert!(s.stdout.contains("interrupted"), "{}", s.stdout);

@@ -15,6 +15,8 @@ fi
 if [ -f training/pyproject.toml ]; then
     "$VENV/bin/pip" install --quiet --disable-pip-version-check -e "training[test]"
 fi
+# Rerun (viewing, tests/viz.rs): see the file for why --no-deps.
+"$VENV/bin/pip" install --quiet --disable-pip-version-check --no-deps -r tests/reference/requirements-view.txt
 
 # Reference decodes of every shared capture by ouster-sdk, compared against ours in cargo test.
 if [ -d ../shared/captures/ouster-sdk ]; then

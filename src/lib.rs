@@ -34,3 +34,4 @@ pub mod pipeline {
 }
 pub mod shutdown;
 pub mod sim;
+pub mod viz;

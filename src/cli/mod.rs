@@ -16,6 +16,8 @@ pub mod sensor;
 pub mod simulate;
 #[cfg(feature = "ipc")]
 pub mod status;
+#[cfg(feature = "ipc")]
+pub mod view;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -52,6 +54,10 @@ pub enum Command {
     /// Subscribe to the daemon's shared-memory services and print each frame's persons.
     #[cfg(feature = "ipc")]
     Echo(echo::EchoArgs),
+    /// Show the daemon's people live in Rerun (skeletons, points, paths, mount, stats), or
+    /// record them to an .rrd file.
+    #[cfg(feature = "ipc")]
+    View(view::ViewArgs),
     /// Retarget BVH mocap clips onto the body model: contact sheets, SMPL pose sequences, checks.
     Mocap(mocap::MocapArgs),
     /// Simulate a scene (capture, metadata and truth) or a training dataset.
@@ -102,6 +108,8 @@ pub fn main() -> ExitCode {
         Command::Decode(args) => decode::run(args),
         #[cfg(feature = "ipc")]
         Command::Echo(args) => echo::run(args),
+        #[cfg(feature = "ipc")]
+        Command::View(args) => view::run(args),
         #[cfg(all(feature = "ipc", feature = "inference"))]
         Command::Replay(args) => replay::run(args),
         #[cfg(all(feature = "ipc", feature = "inference"))]

@@ -1,6 +1,7 @@
-//! `livehps replay [CAPTURE] [--meta JSON] [--speed X|max] [--out results.jsonl]`: the full
-//! pipeline over a capture, publishing like the daemon. With no capture it runs the bundled
-//! demo with the shipped model.
+//! `livehps replay [CAPTURE] [--meta JSON] [--speed X|max] [--out results.jsonl] [--png DIR]
+//! [--rerun FILE.rrd]`: the full pipeline over a capture, publishing like the daemon. With no
+//! capture it runs the bundled demo with the shipped model. `--png` and `--rerun` show what
+//! it saw (src/viz).
 
 use super::CliError;
 use crate::capture::pcap::PcapReader;
@@ -44,6 +45,48 @@ pub struct ReplayArgs {
     /// Do not publish over shared memory.
     #[arg(long)]
     pub no_publish: bool,
+    /// Write a picture every --png-every scans (and of the last) into this folder: the scan from above over
+    /// the same ground from the side, people's points and skeletons in their track's colour.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Scans between pictures.
+    #[arg(long, default_value_t = 50)]
+    pub png_every: u64,
+    /// Write a Rerun recording of every scan (points, people, skeletons, paths, the mount,
+    /// stats); open it with `rerun FILE` (`pip install rerun-sdk==0.36.3`).
+    #[arg(long)]
+    pub rerun: Option<PathBuf>,
+    /// With --rerun: each person's body mesh too (13k vertices a person a scan).
+    #[arg(long)]
+    pub rerun_meshes: bool,
+}
+
+/// Background and ground points kept per scan for pictures and recordings (people's points
+/// are all kept): enough to see the scene, small enough for a long recording.
+const VIEW_BACKGROUND_POINTS: usize = 20_000;
+
+/// The `--rerun` recording, where the build has the viewer's crate.
+#[cfg(feature = "rerun")]
+fn open_rerun(args: &ReplayArgs) -> Result<Option<crate::viz::rerun::RerunLog>, CliError> {
+    let Some(path) = args.rerun.as_deref() else {
+        return Ok(None);
+    };
+    let meshes = args.rerun_meshes.then_some(args.body_model.as_path());
+    crate::viz::rerun::RerunLog::new(crate::viz::rerun::Sink::File(path), meshes)
+        .map(Some)
+        .map_err(CliError)
+}
+
+#[cfg(not(feature = "rerun"))]
+fn open_rerun(args: &ReplayArgs) -> Result<Option<std::convert::Infallible>, CliError> {
+    match args.rerun {
+        Some(_) => Err(CliError(
+            "--rerun: this livehps was built without Rerun support; build it with \
+             `cargo build --release --features rerun`"
+                .into(),
+        )),
+        None => Ok(None),
+    }
 }
 
 pub fn run(args: ReplayArgs) -> Result<(), CliError> {
@@ -92,6 +135,17 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
         None => None,
     };
 
+    let mut pictures = match &args.png {
+        Some(dir) => {
+            Some(crate::viz::pictures::ScanPictures::new(dir, args.png_every).map_err(CliError)?)
+        }
+        None => None,
+    };
+    #[allow(unused_mut)]
+    let mut recording = open_rerun(&args)?;
+    let mut view = crate::viz::scene::SceneView::new();
+    let viewing = pictures.is_some() || recording.is_some();
+
     let mut interrupted = false;
     let started = Instant::now();
     let mut first_ts: Option<u64> = None;
@@ -127,6 +181,19 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
                 .total
                 .record((t2 - decode_started).as_nanos() as u64);
             scans += 1;
+            // Pictures and recordings are drawn outside the timed stages.
+            if viewing {
+                view.capture(pipeline.perception(), &frame, VIEW_BACKGROUND_POINTS);
+                if let Some(p) = pictures.as_mut() {
+                    p.scan(&view).map_err(CliError)?;
+                }
+                #[cfg(feature = "rerun")]
+                if let Some(r) = recording.as_mut() {
+                    r.scene(&view).map_err(CliError)?;
+                    r.scalar("stats/latency_ms", frame.latency_ns as f64 / 1e6)
+                        .map_err(CliError)?;
+                }
+            }
             people_max = people_max.max(frame.n_persons);
             for p in frame.persons() {
                 track_ids.insert(p.track_id);
@@ -191,6 +258,13 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
         return Err(e);
     }
     drop(handle);
+    if let Some(p) = pictures.as_mut() {
+        p.finish(&view).map_err(CliError)?;
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(r) = &recording {
+        r.flush().map_err(CliError)?;
+    }
     if let Some(mut o) = out {
         o.flush()
             .map_err(|e| CliError(format!("writing results: {e}")))?;
@@ -222,6 +296,24 @@ pub fn run(args: ReplayArgs) -> Result<(), CliError> {
         ("total", &l.total),
     ] {
         println!("{name:<11} {:>9.2} {:>9.2}", ms(h, 0.5), ms(h, 0.99));
+    }
+    if let Some(p) = &pictures {
+        match (p.written.first(), p.written.last()) {
+            (Some(a), Some(b)) => println!(
+                "pictures: {} ({} to {})",
+                p.written.len(),
+                a.display(),
+                b.display()
+            ),
+            _ => println!("pictures: none (no scan)"),
+        }
+    }
+    if let Some(path) = &args.rerun {
+        println!(
+            "rerun recording: {} (open with `rerun {}`)",
+            path.display(),
+            path.display()
+        );
     }
     let st = sensors.stats(0);
     println!(

@@ -256,6 +256,7 @@ pub struct HumanSubscriber {
     _node: Node<ipc::Service>,
     humans: iceoryx2::port::subscriber::Subscriber<ipc::Service, HumanFrame, ()>,
     stats: iceoryx2::port::subscriber::Subscriber<ipc::Service, Stats, ()>,
+    points: Option<iceoryx2::port::subscriber::Subscriber<ipc::Service, [TrackPoint], ()>>,
     listener: iceoryx2::port::listener::Listener<ipc::Service>,
 }
 
@@ -284,8 +285,37 @@ impl HumanSubscriber {
             _node: node,
             humans,
             stats,
+            points: None,
             listener,
         })
+    }
+
+    /// Also subscribes to the points service (the daemon publishes it with `ipc.points`).
+    pub fn with_points(sensor: &str) -> Result<HumanSubscriber, IpcError> {
+        let mut s = HumanSubscriber::new(sensor)?;
+        let name = ServiceNames::for_sensor(sensor).points;
+        let points = pubsub!(s._node, &name, [TrackPoint])?
+            .subscriber_builder()
+            .buffer_size(SUBSCRIBER_BUFFER)
+            .create()
+            .map_err(|e| err(&name, e))?;
+        s.points = Some(points);
+        Ok(s)
+    }
+
+    /// Hands every pending points slice to `on_points` (none without `with_points`); call
+    /// after `wait`, which the same events wake.
+    pub fn take_points(&self, mut on_points: impl FnMut(&[TrackPoint])) -> Result<(), IpcError> {
+        let Some(p) = self.points.as_ref() else {
+            return Ok(());
+        };
+        loop {
+            match p.receive() {
+                Ok(Some(s)) => on_points(s.payload()),
+                Ok(None) => return Ok(()),
+                Err(e) => return Err(err("points", e)),
+            }
+        }
     }
 
     /// Waits up to `timeout` for an event (zero: does not wait), then hands every pending

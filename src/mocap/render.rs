@@ -6,7 +6,7 @@
 use super::retarget::Motion;
 use crate::body::rotation::mat_vec;
 use crate::body::{BodyModel, NUM_JOINTS, SMPL_PARENTS};
-use std::io::BufWriter;
+use crate::viz::canvas::Canvas;
 use std::path::Path;
 
 const CELL_W: usize = 200;
@@ -14,64 +14,6 @@ const CELL_H: usize = 300;
 /// Pixels per metre: a 2.1 m tall cell above a 20 px margin.
 const SCALE: f32 = 130.0;
 const GROUND_PX: usize = 20;
-
-struct Canvas {
-    w: usize,
-    h: usize,
-    rgb: Vec<u8>,
-}
-
-impl Canvas {
-    fn new(w: usize, h: usize) -> Canvas {
-        Canvas {
-            w,
-            h,
-            rgb: vec![255; w * h * 3],
-        }
-    }
-
-    fn put(&mut self, x: i64, y: i64, c: [u8; 3]) {
-        if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
-            let i = (y as usize * self.w + x as usize) * 3;
-            self.rgb[i..i + 3].copy_from_slice(&c);
-        }
-    }
-
-    /// A line of `width` pixels (1 or more), clipped to the canvas.
-    fn line(&mut self, a: (f32, f32), b: (f32, f32), c: [u8; 3], width: i64) {
-        let steps = (b.0 - a.0)
-            .abs()
-            .max((b.1 - a.1).abs())
-            .ceil()
-            .clamp(1.0, 10_000.0) as i64;
-        for s in 0..=steps {
-            let t = s as f32 / steps as f32;
-            let (x, y) = (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1));
-            for dx in 0..width {
-                for dy in 0..width {
-                    self.put(
-                        x.round() as i64 + dx - width / 2,
-                        y.round() as i64 + dy - width / 2,
-                        c,
-                    );
-                }
-            }
-        }
-    }
-
-    fn save(&self, path: &Path) -> Result<(), String> {
-        let file = std::fs::File::create(path)
-            .map_err(|e| format!("{}: cannot create: {e}", path.display()))?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), self.w as u32, self.h as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc
-            .write_header()
-            .map_err(|e| format!("{}: {e}", path.display()))?;
-        w.write_image_data(&self.rgb)
-            .map_err(|e| format!("{}: {e}", path.display()))
-    }
-}
 
 /// Draws `columns` evenly spaced frames of `motion` and writes a PNG to `path`.
 pub fn contact_sheet(
@@ -85,7 +27,7 @@ pub fn contact_sheet(
         return Err("the clip has no frames".into());
     }
     let columns = columns.clamp(1, n);
-    let mut cv = Canvas::new(CELL_W * columns, CELL_H * 2);
+    let mut cv = Canvas::new(CELL_W * columns, CELL_H * 2, [255; 3]);
     // Heading of frame 0: the model's +Z (forward) and +X (left) in the world, flattened.
     let flat = |v: [f32; 3]| {
         let n = (v[0] * v[0] + v[1] * v[1]).sqrt().max(1e-6);

@@ -620,7 +620,8 @@ impl Perception {
             .map(|&i| self.geom.points[i as usize])
     }
 
-    fn image_pixels(&self, t: &Track) -> &[u32] {
+    /// A track's pixels this scan as image-order indices (those of `geometry().points`).
+    pub fn image_pixels(&self, t: &Track) -> &[u32] {
         match t.detection {
             Some(d) => self.detector.pixels(&self.detector.detections[d as usize]),
             None => &[],

@@ -3,6 +3,7 @@
 
 use super::caster::NONE;
 use super::frame::{CARRIED_BASE, GROUND, PERSON_BASE, SceneSim};
+use crate::viz::canvas::write_png;
 use std::path::Path;
 
 const PALETTE: [[u8; 3]; 10] = [
@@ -30,18 +31,6 @@ fn colour(label: u32, shade: f32) -> [u8; 3] {
         let g = (90.0 + 110.0 * shade) as u8;
         [g, g, (g as f32 * 0.9) as u8]
     }
-}
-
-fn write_png(path: &Path, w: usize, h: usize, rgb: &[u8]) -> Result<(), String> {
-    let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(f), w as u32, h as u32);
-    enc.set_color(png::ColorType::Rgb);
-    enc.set_depth(png::BitDepth::Eight);
-    let mut wr = enc
-        .write_header()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    wr.write_image_data(rgb)
-        .map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// Writes the last simulated frame: `top` (x-y plane over `extent` = [xmin, xmax, ymin,

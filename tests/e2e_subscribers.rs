@@ -12,47 +12,16 @@ use std::time::Duration;
 
 #[path = "support/mount.rs"]
 mod mount;
+#[path = "support/reference.rs"]
+mod reference;
+use reference::model;
+
+fn python() -> Option<PathBuf> {
+    reference::python_with("iceoryx2")
+}
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("LIVEHPS_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join(".venv/bin/python"));
-    let ok = p.exists()
-        && Command::new(&p)
-            .args(["-c", "import iceoryx2"])
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false);
-    if ok {
-        Some(p)
-    } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!(
-            "{}: no Python with iceoryx2 (the README's test command installs it)",
-            p.display()
-        );
-    } else {
-        eprintln!("skipping: no Python with iceoryx2 at {}", p.display());
-        None
-    }
-}
-
-fn model() -> Option<PathBuf> {
-    let m = root().join("target/inference-ref/model.onnx");
-    if m.exists() {
-        Some(m)
-    } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!(
-            "{}: missing (training/tools/inference_reference.py makes it)",
-            m.display()
-        );
-    } else {
-        eprintln!("skipping: no model at {}", m.display());
-        None
-    }
 }
 
 /// The C++ example (clients/c/examples/echo.cpp) built against the C client library, which

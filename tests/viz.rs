@@ -3,29 +3,18 @@
 //! read back by the rerun-sdk Python package, hold every scan's points and every published
 //! person's joints.
 
+#![cfg(all(feature = "ipc", feature = "inference"))]
+
 #[path = "support/cli.rs"]
 mod cli;
+#[path = "support/reference.rs"]
+mod reference;
+use reference::model;
 
 use cli::{bin, root};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-/// The small exported network of the test command (fast in debug builds).
-fn model() -> Option<PathBuf> {
-    let m = root().join("target/inference-ref/model.onnx");
-    if m.exists() {
-        Some(m)
-    } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!(
-            "{}: missing (training/tools/inference_reference.py makes it)",
-            m.display()
-        );
-    } else {
-        eprintln!("skipping: no model at {}", m.display());
-        None
-    }
-}
 
 /// `livehps replay` of the demo with `extra` options; its results.jsonl. It publishes only
 /// when `extra` names a sensor (the view test's).
@@ -113,25 +102,7 @@ fn replay_pictures_show_every_published_person() {
 
 #[cfg(feature = "rerun")]
 fn python_with_rerun() -> Option<PathBuf> {
-    let p = std::env::var_os("LIVEHPS_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| root().join(".venv/bin/python"));
-    let ok = Command::new(&p)
-        .args(["-c", "import rerun.experimental"])
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
-    if ok {
-        Some(p)
-    } else if std::env::var_os("LIVEHPS_REQUIRE_REFERENCE").is_some() {
-        panic!(
-            "{}: no Python with rerun-sdk (the README's test command installs it)",
-            p.display()
-        );
-    } else {
-        eprintln!("skipping: no Python with rerun-sdk at {}", p.display());
-        None
-    }
+    reference::python_with("rerun.experimental")
 }
 
 #[cfg(feature = "rerun")]

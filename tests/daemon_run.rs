@@ -1,7 +1,7 @@
 //! `livehps run` on loopback against the sensor emulator (`livehps emulate`, replaying a
 //! simulated capture with its HTTP API): start, first frames published, SIGHUP reload (a live
-//! change applied, a bad file rejected while publishing goes on), SIGTERM exit 0 in under 2 s
-//! with the shared memory released.
+//! change applied, a bad file rejected while publishing goes on), SIGTERM (and, in its own test, SIGINT:
+//! Ctrl-C) exit 0 in under 2 s with the shared memory released.
 #![cfg(all(feature = "ipc", feature = "inference"))]
 
 mod daemon_support;
@@ -135,4 +135,47 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
         sent["lidar_sent"] > 0 && sent["send_errors"] == 0,
         "{sent:?}"
     );
+}
+
+/// Ctrl-C on a daemon run in a terminal: the same clean stop as SIGTERM (exit 0, shared
+/// memory released), with a subscriber still attached.
+#[test]
+fn daemon_stops_cleanly_on_ctrl_c() {
+    let model = model();
+    let (pcap, meta) = capture();
+    let (lp, ip) = free_port_pair();
+    let name = unique_name("run-int");
+    let dir = work_dir().join(&name);
+    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
+    let http = emu
+        .http
+        .clone()
+        .expect("the emulator printed its HTTP address");
+    let q = |s: &str| format!("{s:?}");
+    let mut edits = base_edits(lp, ip, &model, &name);
+    edits.push(("sensor.host", q(&http)));
+    edits.push(("sensor.metadata", q("http")));
+    let cfg = config_from_example(&dir, "livehps.toml", &edits);
+    let mut d = Proc::daemon(&cfg);
+    d.wait_for("first scan processed", 1, Duration::from_secs(180));
+    let sub = HumanSubscriber::new(&name).expect("subscribe");
+    let (frames, _) = receive(&sub, Duration::from_secs(2));
+    assert!(frames >= 3, "only {frames} frames in 2 s at 10 Hz");
+    d.signal(libc::SIGINT);
+    let (status, took) = d.wait_exit(Duration::from_secs(10));
+    let status = status.expect("daemon still running 10 s after SIGINT");
+    eprintln!("SIGINT -> exit in {:.0} ms", took.as_secs_f64() * 1e3);
+    assert!(
+        status.success(),
+        "exit status {status}:\n{}",
+        d.lines().join("\n")
+    );
+    // The bound of the SIGTERM test: debug builds on a loaded CI box are slower than release.
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    drop(sub);
+    for svc in ["humans", "points", "stats"] {
+        let n = format!("livehps/{name}/{svc}");
+        assert!(!service_exists(&n), "{n} still in shared memory after exit");
+    }
+    emu.stop();
 }

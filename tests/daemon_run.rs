@@ -27,14 +27,26 @@ fn receive(sub: &HumanSubscriber, timeout: Duration) -> (u64, Option<livehps::ip
     (frames, stats)
 }
 
-#[test]
-fn daemon_starts_publishes_reloads_and_stops_cleanly() {
+/// A looping sensor emulator with its HTTP API and a daemon configured from the example
+/// config to read it.
+struct Setup {
+    emu: Emulator,
+    d: Proc,
+    /// The sensor name (service names).
+    name: String,
+    /// The config file, its folder, and the edits of the example config that made it.
+    cfg: std::path::PathBuf,
+    dir: std::path::PathBuf,
+    edits: Vec<(&'static str, String)>,
+}
+
+fn emulator_and_daemon(tag: &str) -> Setup {
     let model = model();
     let (pcap, meta) = capture();
     let (lp, ip) = free_port_pair();
-    let name = unique_name("run");
+    let name = unique_name(tag);
     let dir = work_dir().join(&name);
-    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
+    let emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
     let http = emu
         .http
         .clone()
@@ -44,7 +56,51 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     edits.push(("sensor.host", q(&http)));
     edits.push(("sensor.metadata", q("http")));
     let cfg = config_from_example(&dir, "livehps.toml", &edits);
-    let mut d = Proc::daemon(&cfg);
+    let d = Proc::daemon(&cfg);
+    Setup {
+        emu,
+        d,
+        name,
+        cfg,
+        dir,
+        edits,
+    }
+}
+
+/// Sends `signal` and checks the clean stop: exit 0 within 2 s (debug builds on a loaded CI
+/// box are slower than release), and, once `sub` (a subscriber attached during the stop) is
+/// dropped, no service left in shared memory.
+fn stops_cleanly_on(d: &mut Proc, signal: i32, sub: Option<HumanSubscriber>, name: &str) {
+    d.signal(signal);
+    let (status, took) = d.wait_exit(Duration::from_secs(10));
+    let status = status.expect("daemon still running 10 s after the signal");
+    eprintln!(
+        "signal {signal} -> exit in {:.0} ms",
+        took.as_secs_f64() * 1e3
+    );
+    assert!(
+        status.success(),
+        "exit status {status}:\n{}",
+        d.lines().join("\n")
+    );
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    drop(sub);
+    for svc in ["humans", "points", "stats"] {
+        let n = format!("livehps/{name}/{svc}");
+        assert!(!service_exists(&n), "{n} still in shared memory after exit");
+    }
+}
+
+#[test]
+fn daemon_starts_publishes_reloads_and_stops_cleanly() {
+    let Setup {
+        mut emu,
+        mut d,
+        name,
+        cfg,
+        dir,
+        mut edits,
+    } = emulator_and_daemon("run");
     // Debug builds load the network in seconds; the first scan comes after that.
     d.wait_for("first scan processed", 1, Duration::from_secs(180));
     let sub = HumanSubscriber::new(&name).expect("subscribe");
@@ -79,7 +135,7 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     assert!(!text.contains("frames published 0"), "{text}");
 
     // SIGHUP with live changes: the log level and a perception threshold.
-    edits.push(("log.level", q("debug")));
+    edits.push(("log.level", format!("{:?}", "debug")));
     edits.push(("pipeline.perception.gate_m", "1.5".into()));
     config_from_example(&dir, "livehps.toml", &edits);
     d.signal(libc::SIGHUP);
@@ -116,20 +172,7 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
     drop(sub);
 
     // SIGTERM: exit 0 within 2 s, our services gone from shared memory.
-    d.signal(libc::SIGTERM);
-    let (status, took) = d.wait_exit(Duration::from_secs(10));
-    let status = status.expect("daemon still running 10 s after SIGTERM");
-    eprintln!("SIGTERM -> exit in {:.0} ms", took.as_secs_f64() * 1e3);
-    assert!(
-        status.success(),
-        "exit status {status}:\n{}",
-        d.lines().join("\n")
-    );
-    assert!(took < Duration::from_secs(2), "took {took:?}");
-    for svc in ["humans", "points", "stats"] {
-        let n = format!("livehps/{name}/{svc}");
-        assert!(!service_exists(&n), "{n} still in shared memory after exit");
-    }
+    stops_cleanly_on(&mut d, libc::SIGTERM, None, &name);
     let sent = emu.stop();
     assert!(
         sent["lidar_sent"] > 0 && sent["send_errors"] == 0,
@@ -141,41 +184,16 @@ fn daemon_starts_publishes_reloads_and_stops_cleanly() {
 /// memory released), with a subscriber still attached.
 #[test]
 fn daemon_stops_cleanly_on_ctrl_c() {
-    let model = model();
-    let (pcap, meta) = capture();
-    let (lp, ip) = free_port_pair();
-    let name = unique_name("run-int");
-    let dir = work_dir().join(&name);
-    let mut emu = Emulator::start(&pcap, &meta, lp, ip, Some("127.0.0.1:0"), &["--loop"]);
-    let http = emu
-        .http
-        .clone()
-        .expect("the emulator printed its HTTP address");
-    let q = |s: &str| format!("{s:?}");
-    let mut edits = base_edits(lp, ip, &model, &name);
-    edits.push(("sensor.host", q(&http)));
-    edits.push(("sensor.metadata", q("http")));
-    let cfg = config_from_example(&dir, "livehps.toml", &edits);
-    let mut d = Proc::daemon(&cfg);
+    let Setup {
+        mut emu,
+        mut d,
+        name,
+        ..
+    } = emulator_and_daemon("run-int");
     d.wait_for("first scan processed", 1, Duration::from_secs(180));
     let sub = HumanSubscriber::new(&name).expect("subscribe");
     let (frames, _) = receive(&sub, Duration::from_secs(2));
     assert!(frames >= 3, "only {frames} frames in 2 s at 10 Hz");
-    d.signal(libc::SIGINT);
-    let (status, took) = d.wait_exit(Duration::from_secs(10));
-    let status = status.expect("daemon still running 10 s after SIGINT");
-    eprintln!("SIGINT -> exit in {:.0} ms", took.as_secs_f64() * 1e3);
-    assert!(
-        status.success(),
-        "exit status {status}:\n{}",
-        d.lines().join("\n")
-    );
-    // The bound of the SIGTERM test: debug builds on a loaded CI box are slower than release.
-    assert!(took < Duration::from_secs(2), "took {took:?}");
-    drop(sub);
-    for svc in ["humans", "points", "stats"] {
-        let n = format!("livehps/{name}/{svc}");
-        assert!(!service_exists(&n), "{n} still in shared memory after exit");
-    }
+    stops_cleanly_on(&mut d, libc::SIGINT, Some(sub), &name);
     emu.stop();
 }

@@ -68,18 +68,8 @@ pub fn run(args: ViewArgs) -> Result<(), CliError> {
     let (mut frames, mut last) = (0u64, Instant::now());
     let mut failure: Option<String> = None;
     let stats = |log: &RerunLog, s: &Stats| -> Result<(), String> {
-        let dropped = s.dropped_wrong_size
-            + s.dropped_bad_crc
-            + s.dropped_unknown_type
-            + s.dropped_serial
-            + s.dropped_init_id
-            + s.dropped_foreign
-            + s.dropped_late
-            + s.kernel_drops
-            + s.dropped_oversize
-            + s.dropped_resync;
         log.scalar("stats/lidar_packets", s.lidar_packets as f64)?;
-        log.scalar("stats/dropped_datagrams", dropped as f64)?;
+        log.scalar("stats/dropped_datagrams", s.dropped_datagrams() as f64)?;
         log.scalar("stats/scans_partial", s.scans_partial as f64)?;
         for (k, name) in STAGES.iter().enumerate() {
             log.scalar(

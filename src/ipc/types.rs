@@ -274,6 +274,22 @@ pub struct Stats {
 }
 
 impl Stats {
+    /// Datagrams dropped for any reason (the sum of every `dropped_*` counter, kernel drops
+    /// and queue overflows).
+    pub fn dropped_datagrams(&self) -> u64 {
+        self.queue_overflows
+            + self.kernel_drops
+            + self.dropped_foreign
+            + self.dropped_oversize
+            + self.dropped_resync
+            + self.dropped_wrong_size
+            + self.dropped_bad_crc
+            + self.dropped_unknown_type
+            + self.dropped_serial
+            + self.dropped_init_id
+            + self.dropped_late
+    }
+
     /// Fills the `mount_*` fields from the mount in use.
     pub fn set_mount(&mut self, m: &Mount) {
         let c = &m.confidence;
@@ -435,6 +451,26 @@ mod tests {
     use super::*;
     use crate::perception::mount::MountConfidence;
     use core::mem::{offset_of, size_of};
+
+    #[test]
+    fn dropped_datagrams_counts_every_reason_once() {
+        let s = Stats {
+            queue_overflows: 1,
+            kernel_drops: 2,
+            dropped_foreign: 4,
+            dropped_oversize: 8,
+            dropped_resync: 16,
+            dropped_wrong_size: 32,
+            dropped_bad_crc: 64,
+            dropped_unknown_type: 128,
+            dropped_serial: 256,
+            dropped_init_id: 512,
+            dropped_late: 1024,
+            lidar_packets: 1 << 20,
+            ..Stats::default()
+        };
+        assert_eq!(s.dropped_datagrams(), 2047);
+    }
 
     fn tilted() -> Mount {
         let c = MountConfidence {
